@@ -1,0 +1,101 @@
+"""Command line of ``train.py``: ``--task NAME`` plus the common flags every stage understands."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+from apt_warp.tasks.registry import Task, all_tasks, get_task
+
+_DEVICE_RE = re.compile(r"^(cpu|cuda(:\d+)?)$")
+
+
+class UsageError(ValueError):
+    """Bad command-line input; printed without a traceback."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _device(text: str) -> str:
+    if not _DEVICE_RE.match(text):
+        raise argparse.ArgumentTypeError(f"--device must be 'cpu', 'cuda' or 'cuda:N', got {text!r}")
+    return text
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("common")
+    g.add_argument("--device", type=_device, default="cpu", help="cpu | cuda | cuda:N (default: cpu)")
+    g.add_argument("--num-envs", type=_positive_int, default=None, help="number of parallel worlds")
+    g.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    g.add_argument("--out", default=None, help="output file or directory (task specific default)")
+    g.add_argument("--max-iterations", type=_positive_int, default=None, help="training iterations / steps")
+    g.add_argument("--resume", default=None, help="checkpoint to resume from")
+    g.add_argument("--preset", default="default", help="named configuration, e.g. 'default' or 'paper'")
+
+
+def build_parser(task: Task | None = None) -> argparse.ArgumentParser:
+    tasks = all_tasks()
+    epilog = "tasks:\n" + "\n".join(f"  {t.name:16s} {t.help}" for t in tasks.values())
+    parser = argparse.ArgumentParser(
+        prog="train.py",
+        description="APT-Warp pipeline: one task per stage.",
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--task", required=True, help="stage to run (see the list below)")
+    add_common_arguments(parser)
+    if task is not None and task.add_arguments is not None:
+        task.add_arguments(parser.add_argument_group(f"task {task.name}"))
+    return parser
+
+
+def check_device(device: str) -> None:
+    """Fail early, with a clear message, when a CUDA device is asked for but not available."""
+    if device == "cpu":
+        return
+    import warp as wp
+
+    wp.init()
+    names = [str(d) for d in wp.get_cuda_devices()]
+    wanted = "cuda:0" if device == "cuda" else device
+    if wanted not in names:
+        have = ", ".join(names) or "none"
+        raise UsageError(f"--device {device}: no such CUDA device (available: {have}); use --device cpu")
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[Task, argparse.Namespace]:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--task")
+    known, _ = pre.parse_known_args(argv)
+    if known.task is None:
+        build_parser().parse_args(argv)  # prints usage and the task list, exits 2
+        raise UsageError("--task is required")
+    try:
+        task = get_task(known.task)
+    except KeyError as e:
+        raise UsageError(e.args[0]) from None
+    args = build_parser(task).parse_args(argv)
+    if args.preset not in task.presets:
+        raise UsageError(f"--preset {args.preset!r} is not known to task {task.name!r}; choose from {task.presets}")
+    return task, args
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        task, args = parse_args(argv)
+        check_device(args.device)
+        rc = task.run(args)
+    except UsageError as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    return int(rc or 0)

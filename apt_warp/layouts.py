@@ -1,0 +1,67 @@
+"""Named-slice layouts of every flat vector the pipeline passes around.
+
+One home for each dimension: the motion dataset, the TVAE, the env observations and the action
+all import their layout from here. A layout is an ordered list of (name, size) fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from robots import NUM_JOINTS, NUM_LEGS
+
+
+@dataclass(frozen=True)
+class Layout:
+    name: str
+    fields: tuple[tuple[str, int], ...]
+
+    @property
+    def dim(self) -> int:
+        return sum(size for _, size in self.fields)
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for field, size in self.fields:
+            out[field] = slice(start, start + size)
+            start += size
+        return out
+
+    def __getitem__(self, field: str) -> slice:
+        try:
+            return self.slices[field]
+        except KeyError:
+            raise KeyError(f"{self.name} has no field {field!r}; fields: {[f for f, _ in self.fields]}") from None
+
+    def names(self) -> list[str]:
+        return [f for f, _ in self.fields]
+
+
+# The 69-d state of the motion dataset and the TVAE encoder input (SPEC section 4, the first 11 rows
+# of table S1). Velocities are in the base (body) frame; joint positions are absolute angles [rad].
+MOTION_STATE = Layout(
+    "motion_state",
+    (
+        ("base_lin_vel_b", 3),  # [m/s]
+        ("base_ang_vel_b", 3),  # [rad/s]
+        ("base_height", 1),  # [m] above the ground under the base
+        ("foot_height", NUM_LEGS),  # [m] foot sphere bottom above ground
+        ("foot_contact", NUM_LEGS),  # 0/1 (dataset) or probability (estimator)
+        ("command_vel", 3),  # (vx [m/s], vy [m/s], yaw rate [rad/s])
+        ("projected_gravity", 3),  # unit gravity in the base frame
+        ("joint_pos", NUM_JOINTS),  # [rad]
+        ("joint_vel", NUM_JOINTS),  # [rad/s]
+        ("joint_pos_hist2", NUM_JOINTS),  # q two policy steps ago [rad]
+        ("joint_vel_hist2", NUM_JOINTS),  # qd two policy steps ago [rad/s]
+    ),
+)
+assert MOTION_STATE.dim == 69
+
+# The 12-d torque the decoders output, in the project joint order [N m].
+TORQUE_DIM = NUM_JOINTS
+
+# The 29-d policy action (SPEC section 3, 7).
+ACTION = Layout("action", (("latent", 16), ("aux", NUM_JOINTS), ("gait_logit", 1)))
+assert ACTION.dim == 29
+LATENT_DIM = ACTION.fields[0][1]

@@ -1,0 +1,120 @@
+"""The HOUND-class quadruped: ordering constants and a typed description read from ``hound.xml``.
+
+Every number lives in the MJCF once; :func:`load_robot_spec` compiles it with plain MuJoCo and
+exposes what the rest of the project needs (trajectory optimisation, PD law, env, export).
+The one ordering used everywhere: legs FL, FR, HL, HR; per leg HAA, HFE, KFE; joint index
+``3 * leg + kind``.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
+JOINT_KINDS: tuple[str, ...] = ("HAA", "HFE", "KFE")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{kind}" for leg in LEGS for kind in JOINT_KINDS)
+FOOT_SHAPE_NAMES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEGS)
+NUM_LEGS = len(LEGS)
+NUM_JOINTS = len(JOINT_NAMES)
+
+MJCF_PATH = Path(__file__).with_name("hound.xml")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """What the MJCF says, in SI units. Arrays are in the project joint order (12,) or leg order (4, ...)."""
+
+    mjcf_path: Path
+    total_mass_kg: float
+    base_mass_kg: float
+    body_pitch_inertia_kgm2: float
+    """Whole-robot inertia about the pitch (y) axis through the COM, standing pose [kg m^2]."""
+    hfe_pos_b_m: np.ndarray
+    """(4, 3) HFE axis position of each leg in the base frame [m] (the sagittal 'hip')."""
+    thigh_length_m: float
+    shank_length_m: float
+    foot_radius_m: float
+    q_default_rad: np.ndarray
+    q_lower_rad: np.ndarray
+    q_upper_rad: np.ndarray
+    torque_limit_Nm: np.ndarray
+    speed_limit_rad_s: np.ndarray
+    armature_kgm2: np.ndarray
+    nominal_base_height_m: float
+    """Base height above flat ground in the standing keyframe [m]."""
+
+    @property
+    def leg_length_m(self) -> float:
+        return self.thigh_length_m + self.shank_length_m
+
+
+def _per_kind(values: np.ndarray) -> np.ndarray:
+    """Expand (HAA, HFE, KFE) values to the 12 joints."""
+    return np.tile(np.asarray(values, dtype=np.float64), NUM_LEGS)
+
+
+@functools.lru_cache(maxsize=4)
+def load_robot_spec(path: str | Path = MJCF_PATH) -> RobotSpec:
+    """Compile the MJCF with MuJoCo and read the robot description from it."""
+    import mujoco
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"robot MJCF not found: {path}")
+    m = mujoco.MjModel.from_xml_path(str(path))
+    names = [m.joint(i).name for i in range(m.njnt) if m.jnt_type[i] != mujoco.mjtJoint.mjJNT_FREE]
+    if tuple(names) != JOINT_NAMES:
+        raise ValueError(f"{path}: joints {names} do not follow the project order {JOINT_NAMES}")
+
+    d = mujoco.MjData(m)
+    key = m.key("stand").id
+    mujoco.mj_resetDataKeyframe(m, d, key)
+    mujoco.mj_forward(m, d)
+
+    base = m.body("base").id
+    # Composite pitch inertia about the COM: sum of body inertias rotated to world plus parallel axis.
+    com = d.subtree_com[base].copy()
+    iyy = 0.0
+    for b in range(1, m.nbody):
+        rot = d.ximat[b].reshape(3, 3)
+        inertia_w = rot @ np.diag(m.body_inertia[b]) @ rot.T
+        r = d.xipos[b] - com
+        iyy += inertia_w[1, 1] + m.body_mass[b] * (r[0] ** 2 + r[2] ** 2)
+
+    hfe_pos = []
+    for leg in LEGS:
+        hfe_pos.append(m.body(f"{leg}_hip").pos + m.body(f"{leg}_thigh").pos)
+    thigh = float(-m.body(f"{LEGS[0]}_shank").pos[2])
+    foot_geom = m.geom(FOOT_SHAPE_NAMES[0])
+    shank = float(-foot_geom.pos[2])
+
+    jnt_ids = [m.joint(n).id for n in JOINT_NAMES]
+    dof_ids = [m.jnt_dofadr[j] for j in jnt_ids]
+    qpos_ids = [m.jnt_qposadr[j] for j in jnt_ids]
+    torque = np.array([m.jnt_actfrcrange[j][1] for j in jnt_ids])
+    speed = _per_kind(m.numeric("max_speed_rad_s").data)
+    peak = _per_kind(m.numeric("peak_torque_Nm").data)
+    if not np.allclose(peak, torque):
+        raise ValueError(f"{path}: custom peak_torque_Nm {peak} disagrees with actuatorfrcrange {torque}")
+
+    return RobotSpec(
+        mjcf_path=path,
+        total_mass_kg=float(m.body_subtreemass[base]),
+        base_mass_kg=float(m.body_mass[base]),
+        body_pitch_inertia_kgm2=float(iyy),
+        hfe_pos_b_m=np.array(hfe_pos),
+        thigh_length_m=thigh,
+        shank_length_m=shank,
+        foot_radius_m=float(foot_geom.size[0]),
+        q_default_rad=np.array(m.key_qpos[key][qpos_ids]),
+        q_lower_rad=np.array([m.jnt_range[j][0] for j in jnt_ids]),
+        q_upper_rad=np.array([m.jnt_range[j][1] for j in jnt_ids]),
+        torque_limit_Nm=torque,
+        speed_limit_rad_s=speed,
+        armature_kgm2=np.array([m.dof_armature[i] for i in dof_ids]),
+        nominal_base_height_m=float(m.key_qpos[key][2]),
+    )
