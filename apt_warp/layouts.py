@@ -65,3 +65,9 @@ TORQUE_DIM = NUM_JOINTS
 ACTION = Layout("action", (("latent", 16), ("aux", NUM_JOINTS), ("gait_logit", 1)))
 assert ACTION.dim == 29
 LATENT_DIM = ACTION.fields[0][1]
+
+# Gait ids used by the dataset, the decoders and the env. The RL action head selects between the
+# first two (a_gait < 0.5 -> trot, >= 0.5 -> bound); the others exist for the paper's gait study.
+GAITS: tuple[str, ...] = ("trot", "bound", "pace", "gallop", "pronk")
+GAIT_ID = {name: i for i, name in enumerate(GAITS)}
+DECODER_GAITS: tuple[str, ...] = GAITS[:2]
