@@ -64,7 +64,9 @@ def check_device(device: str) -> None:
         return
     import warp as wp
 
-    wp.init()
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
     names = [str(d) for d in wp.get_cuda_devices()]
     wanted = "cuda:0" if device == "cuda" else device
     if wanted not in names:

@@ -31,8 +31,12 @@ class RobotSpec:
     mjcf_path: Path
     total_mass_kg: float
     base_mass_kg: float
+    com_b_m: np.ndarray
+    """(3,) whole-robot centre of mass in the base frame, standing pose [m]."""
     body_pitch_inertia_kgm2: float
     """Whole-robot inertia about the pitch (y) axis through the COM, standing pose [kg m^2]."""
+    haa_pos_b_m: np.ndarray
+    """(4, 3) HAA axis position of each leg in the base frame [m]."""
     hfe_pos_b_m: np.ndarray
     """(4, 3) HFE axis position of each leg in the base frame [m] (the sagittal 'hip')."""
     thigh_length_m: float
@@ -85,9 +89,8 @@ def load_robot_spec(path: str | Path = MJCF_PATH) -> RobotSpec:
         r = d.xipos[b] - com
         iyy += inertia_w[1, 1] + m.body_mass[b] * (r[0] ** 2 + r[2] ** 2)
 
-    hfe_pos = []
-    for leg in LEGS:
-        hfe_pos.append(m.body(f"{leg}_hip").pos + m.body(f"{leg}_thigh").pos)
+    haa_pos = np.array([m.body(f"{leg}_hip").pos for leg in LEGS])
+    hfe_pos = haa_pos + np.array([m.body(f"{leg}_thigh").pos for leg in LEGS])
     thigh = float(-m.body(f"{LEGS[0]}_shank").pos[2])
     foot_geom = m.geom(FOOT_SHAPE_NAMES[0])
     shank = float(-foot_geom.pos[2])
@@ -105,8 +108,10 @@ def load_robot_spec(path: str | Path = MJCF_PATH) -> RobotSpec:
         mjcf_path=path,
         total_mass_kg=float(m.body_subtreemass[base]),
         base_mass_kg=float(m.body_mass[base]),
+        com_b_m=d.xmat[base].reshape(3, 3).T @ (com - d.xpos[base]),
         body_pitch_inertia_kgm2=float(iyy),
-        hfe_pos_b_m=np.array(hfe_pos),
+        haa_pos_b_m=haa_pos,
+        hfe_pos_b_m=hfe_pos,
         thigh_length_m=thigh,
         shank_length_m=shank,
         foot_radius_m=float(foot_geom.size[0]),

@@ -36,7 +36,7 @@
   </default>
 
   <worldbody>
-    <body name="base" pos="0 0 0.485">
+    <body name="base" pos="0 0 0.4855">
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="33.0" diaginertia="0.240 1.111 1.243"/>
       <geom name="base_collision" class="collision" type="box" size="0.33 0.13 0.07"/>
@@ -50,13 +50,13 @@
         <body name="FL_thigh" pos="0 0.09 0">
           <inertial pos="0 0 -0.08" mass="1.3" diaginertia="0.012 0.012 0.0012"/>
           <joint name="FL_HFE" class="hfe"/>
-          <geom name="FL_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.23"/>
-          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.27" rgba="0.8 0.45 0.1 1"/>
-          <body name="FL_shank" pos="0 0 -0.27">
+          <geom name="FL_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.21"/>
+          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.25" rgba="0.8 0.45 0.1 1"/>
+          <body name="FL_shank" pos="0 0 -0.25">
             <inertial pos="0 0 -0.10" mass="0.5" diaginertia="0.004 0.004 0.0002"/>
             <joint name="FL_KFE" class="kfe"/>
-            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.27" rgba="0.2 0.2 0.2 1"/>
-            <geom name="FL_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.27" mass="0"/>
+            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.25" rgba="0.2 0.2 0.2 1"/>
+            <geom name="FL_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.25" mass="0"/>
           </body>
         </body>
       </body>
@@ -68,13 +68,13 @@
         <body name="FR_thigh" pos="0 -0.09 0">
           <inertial pos="0 0 -0.08" mass="1.3" diaginertia="0.012 0.012 0.0012"/>
           <joint name="FR_HFE" class="hfe"/>
-          <geom name="FR_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.23"/>
-          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.27" rgba="0.8 0.45 0.1 1"/>
-          <body name="FR_shank" pos="0 0 -0.27">
+          <geom name="FR_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.21"/>
+          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.25" rgba="0.8 0.45 0.1 1"/>
+          <body name="FR_shank" pos="0 0 -0.25">
             <inertial pos="0 0 -0.10" mass="0.5" diaginertia="0.004 0.004 0.0002"/>
             <joint name="FR_KFE" class="kfe"/>
-            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.27" rgba="0.2 0.2 0.2 1"/>
-            <geom name="FR_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.27" mass="0"/>
+            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.25" rgba="0.2 0.2 0.2 1"/>
+            <geom name="FR_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.25" mass="0"/>
           </body>
         </body>
       </body>
@@ -86,13 +86,13 @@
         <body name="HL_thigh" pos="0 0.09 0">
           <inertial pos="0 0 -0.08" mass="1.3" diaginertia="0.012 0.012 0.0012"/>
           <joint name="HL_HFE" class="hfe"/>
-          <geom name="HL_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.23"/>
-          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.27" rgba="0.8 0.45 0.1 1"/>
-          <body name="HL_shank" pos="0 0 -0.27">
+          <geom name="HL_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.21"/>
+          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.25" rgba="0.8 0.45 0.1 1"/>
+          <body name="HL_shank" pos="0 0 -0.25">
             <inertial pos="0 0 -0.10" mass="0.5" diaginertia="0.004 0.004 0.0002"/>
             <joint name="HL_KFE" class="kfe"/>
-            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.27" rgba="0.2 0.2 0.2 1"/>
-            <geom name="HL_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.27" mass="0"/>
+            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.25" rgba="0.2 0.2 0.2 1"/>
+            <geom name="HL_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.25" mass="0"/>
           </body>
         </body>
       </body>
@@ -104,13 +104,13 @@
         <body name="HR_thigh" pos="0 -0.09 0">
           <inertial pos="0 0 -0.08" mass="1.3" diaginertia="0.012 0.012 0.0012"/>
           <joint name="HR_HFE" class="hfe"/>
-          <geom name="HR_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.23"/>
-          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.27" rgba="0.8 0.45 0.1 1"/>
-          <body name="HR_shank" pos="0 0 -0.27">
+          <geom name="HR_thigh_collision" class="collision" type="capsule" size="0.03" fromto="0 0 -0.04 0 0 -0.21"/>
+          <geom class="visual" type="capsule" size="0.03" fromto="0 0 0 0 0 -0.25" rgba="0.8 0.45 0.1 1"/>
+          <body name="HR_shank" pos="0 0 -0.25">
             <inertial pos="0 0 -0.10" mass="0.5" diaginertia="0.004 0.004 0.0002"/>
             <joint name="HR_KFE" class="kfe"/>
-            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.27" rgba="0.2 0.2 0.2 1"/>
-            <geom name="HR_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.27" mass="0"/>
+            <geom class="visual" type="capsule" size="0.018" fromto="0 0 0 0 0 -0.25" rgba="0.2 0.2 0.2 1"/>
+            <geom name="HR_foot" class="collision" type="sphere" size="0.025" pos="0 0 -0.25" mass="0"/>
           </body>
         </body>
       </body>
@@ -118,7 +118,7 @@
   </worldbody>
 
   <keyframe>
-    <!-- Standing pose: HFE 0.55, KFE -1.1 puts each foot 0.460 m below its hip; plus the 0.025 m foot radius. -->
-    <key name="stand" qpos="0 0 0.485 1 0 0 0  0 0.55 -1.1  0 0.55 -1.1  0 0.55 -1.1  0 0.55 -1.1"/>
+    <!-- Standing pose: HFE 0.4, KFE -0.8 puts each foot 0.4605 m below its hip; plus the 0.025 m foot radius. -->
+    <key name="stand" qpos="0 0 0.4855 1 0 0 0  0 0.4 -0.8  0 0.4 -0.8  0 0.4 -0.8  0 0.4 -0.8"/>
   </keyframe>
 </mujoco>

@@ -1,0 +1,280 @@
+"""N replicated HOUND worlds in Newton, stepped by SolverMuJoCo with the batched PD torque law.
+
+Data flow per policy step (:meth:`QuadrupedSim.step`), all on the device and graph-captured:
+
+    for each of ``decimation`` physics substeps:
+        pd_torque_kernel(tau_dec, a_aux, q, qd) -> control.joint_f      (kernels/pd_torque.py)
+        SolverMuJoCo.step(state_0 -> state_1)
+    SensorContact.update -> per-foot contact force                     (last substep only)
+    base_state_kernel -> body-frame velocities, gravity, foot positions (kernels/robot_state.py)
+
+The caller writes the held inputs ``tau_dec`` and ``a_aux`` (torch views) before :meth:`step` and
+reads the state views after; no host synchronisation happens inside the step. Torch views stay
+valid for the life of the object (the substep count keeps the same State objects current).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+import warp as wp
+
+from apt_warp.sim.config import SimConfig
+from apt_warp.warp_init import init_warp
+from kernels.pd_torque import pd_torque_kernel
+from kernels.robot_state import base_state_kernel
+from robots import FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, RobotSpec, load_robot_spec
+
+FREE_COORDS = 7  # position (3) + quaternion xyzw (4)
+FREE_DOFS = 6  # linear (3) + angular (3) velocity, world frame
+
+
+def _robot_builder(spec: RobotSpec, spawn_height_m: float):
+    import newton
+
+    robot = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(robot)
+    robot.add_mjcf(str(spec.mjcf_path), floating=True, enable_self_collisions=False)
+    # The importer leaves joints at zero; the standing keyframe of the MJCF is the default pose.
+    robot.joint_q[2] = spawn_height_m
+    robot.joint_q[FREE_COORDS:] = [float(v) for v in spec.q_default_rad]
+    return robot
+
+
+class QuadrupedSim:
+    """Batched HOUND simulation. ``terrain_fn(builder)`` adds shared ground; default: a plane."""
+
+    def __init__(self, cfg: SimConfig, terrain_fn: Callable | None = None, spec: RobotSpec | None = None):
+        import newton
+
+        self.cfg = cfg
+        self.spec = spec or load_robot_spec()
+        init_warp()
+        self.device = wp.get_device(cfg.device)
+        self.torch_device = wp.device_to_torch(self.device)
+        n = cfg.num_worlds
+        spawn_h = cfg.spawn_height_m if cfg.spawn_height_m is not None else self.spec.nominal_base_height_m
+
+        robot = _robot_builder(self.spec, spawn_h)
+        foot_links = [self._body_index(robot.body_label, f"{leg}_shank") for leg in LEGS]
+        builder = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+        builder.replicate(robot, n)
+        if terrain_fn is None:
+            builder.add_ground_plane()
+        else:
+            terrain_fn(builder)
+        with wp.ScopedDevice(self.device):
+            self.model = builder.finalize(device=self.device)
+
+        m = self.model
+        self.coord_stride = m.joint_coord_count // n
+        self.dof_stride = m.joint_dof_count // n
+        self.bodies_per_world = m.body_count // n
+        assert self.coord_stride == FREE_COORDS + NUM_JOINTS and self.dof_stride == FREE_DOFS + NUM_JOINTS
+
+        self.solver = newton.solvers.SolverMuJoCo(
+            m,
+            use_mujoco_contacts=True,
+            njmax=cfg.njmax,
+            nconmax=cfg.nconmax,
+            iterations=cfg.solver_iterations,
+            ls_iterations=cfg.ls_iterations,
+            solver="newton",
+            integrator="implicitfast",
+            cone="pyramidal",
+        )
+        self.state_0 = m.state()
+        self.state_1 = m.state()
+        self.control = m.control()
+        newton.eval_fk(m, self.state_0.joint_q, self.state_0.joint_qd, self.state_0)
+        self.state_1.assign(self.state_0)
+
+        dev = self.device
+        self._q_default = wp.array(self.spec.q_default_rad.astype(np.float32), dtype=wp.float32, device=dev)
+        self._tau_max = wp.array(self.spec.torque_limit_Nm.astype(np.float32), dtype=wp.float32, device=dev)
+        self._foot_links = wp.array(np.array(foot_links, dtype=np.int32), dtype=wp.int32, device=dev)
+        self._foot_offset = wp.vec3(0.0, 0.0, -self.spec.shank_length_m)
+        self._tau_dec = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
+        self._a_aux = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
+        self._tau = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
+        self._lin_vel_b = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._ang_vel_b = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._gravity_b = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._foot_pos_w = wp.zeros((n, len(LEGS)), dtype=wp.vec3, device=dev)
+        # Newton's reset masks carry one extra entry for global (world -1) entities; it stays false.
+        self._world_mask = wp.zeros(n + 1, dtype=wp.bool, device=dev)
+        self._articulation_mask = self._world_mask[:n]
+
+        self._setup_contact_sensing(newton)
+        self._bind_views()
+        self.default_joint_q = self.joint_q[0].clone()
+        self.default_joint_q[:2] = 0.0
+        self.default_joint_qd = torch.zeros_like(self.joint_qd[0])
+
+        self.graph = None
+        self._simulate()  # warm-up: compiles kernels and lets the solver allocate lazily
+        self.reset_all()
+        if cfg.use_cuda_graph:
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._simulate()
+            self.graph = capture.graph
+
+    # ------------------------------------------------------------------ construction helpers
+    @staticmethod
+    def _body_index(labels: list[str], name: str) -> int:
+        hits = [i for i, lbl in enumerate(labels) if lbl.rsplit("/", 1)[-1] == name]
+        if len(hits) != 1:
+            raise ValueError(f"expected exactly one body named {name!r} in the robot, found {len(hits)}")
+        return hits[0]
+
+    def _setup_contact_sensing(self, newton) -> None:
+        self.contact_sensor = None
+        self.contacts = None
+        self.observables = None
+        if not self.cfg.contact_sensing:
+            self._foot_force_w = wp.zeros(self.cfg.num_worlds * len(LEGS), dtype=wp.vec3, device=self.device)
+            return
+        from newton.sensors import SensorContact
+
+        patterns = [f"*/{name}" for name in FOOT_SHAPE_NAMES]
+        self.contact_sensor = SensorContact(self.model, sensing_shapes=patterns, request_contact_attributes=False)
+        if len(self.contact_sensor.sensing_indices) != self.cfg.num_worlds * len(LEGS):
+            raise RuntimeError("contact sensor did not find one foot shape per leg and world")
+        pipeline = newton.CollisionPipeline(
+            self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
+        )
+        self.contacts = pipeline.contacts()
+        self.observables = self.solver.observables(
+            kinds=self.contact_sensor.solver_observable_kinds, contacts=self.contacts
+        )
+        self._foot_force_w = self.contact_sensor.total_force
+
+    def _bind_views(self) -> None:
+        n = self.cfg.num_worlds
+        t = wp.to_torch
+        self.joint_q = t(self.state_0.joint_q).view(n, self.coord_stride)
+        """[N, 19] base position [m], quaternion xyzw, 12 joint angles [rad] (zero-copy)."""
+        self.joint_qd = t(self.state_0.joint_qd).view(n, self.dof_stride)
+        """[N, 18] base linear [m/s] and angular [rad/s] velocity (world), 12 joint rates [rad/s]."""
+        self.tau_dec = t(self._tau_dec)
+        """[N, 12] decoder torque input [N m], held over the policy step (write before step())."""
+        self.a_aux = t(self._a_aux)
+        """[N, 12] auxiliary action input, held over the policy step (write before step())."""
+        self.torque = t(self._tau)
+        """[N, 12] torque applied on the last substep, after clipping [N m]."""
+        self.base_lin_vel_b = t(self._lin_vel_b)
+        self.base_ang_vel_b = t(self._ang_vel_b)
+        self.projected_gravity_b = t(self._gravity_b)
+        self.foot_pos_w = t(self._foot_pos_w)
+        """[N, 4, 3] foot-sphere centres [m]."""
+        self.foot_force_w = t(self._foot_force_w).view(n, len(LEGS), 3)
+        """[N, 4, 3] total contact force on each foot on the last substep [N] (zeros if sensing is off)."""
+        self.world_mask = t(self._articulation_mask)
+
+    # ------------------------------------------------------------------ views
+    @property
+    def base_pos_w(self) -> torch.Tensor:
+        return self.joint_q[:, 0:3]
+
+    @property
+    def base_quat_w(self) -> torch.Tensor:
+        """[N, 4] xyzw."""
+        return self.joint_q[:, 3:7]
+
+    @property
+    def q(self) -> torch.Tensor:
+        return self.joint_q[:, FREE_COORDS:]
+
+    @property
+    def qd(self) -> torch.Tensor:
+        return self.joint_qd[:, FREE_DOFS:]
+
+    @property
+    def base_lin_vel_w(self) -> torch.Tensor:
+        return self.joint_qd[:, 0:3]
+
+    @property
+    def base_ang_vel_w(self) -> torch.Tensor:
+        return self.joint_qd[:, 3:6]
+
+    @property
+    def num_worlds(self) -> int:
+        return self.cfg.num_worlds
+
+    # ------------------------------------------------------------------ stepping
+    def _simulate(self) -> None:
+        cfg = self.cfg
+        n = cfg.num_worlds
+        for k in range(cfg.decimation):
+            s0 = self.state_0
+            wp.launch(
+                pd_torque_kernel,
+                dim=(n, NUM_JOINTS),
+                inputs=[
+                    self._tau_dec, self._a_aux, s0.joint_q, s0.joint_qd, self._q_default, self._tau_max,
+                    cfg.kp_Nm_per_rad, cfg.kd_Nms_per_rad, cfg.a_scale_rad,
+                    self.coord_stride, FREE_COORDS, self.dof_stride, FREE_DOFS,
+                ],
+                outputs=[self.control.joint_f, self._tau],
+                device=self.device,
+            )
+            last = k == cfg.decimation - 1
+            self.solver.step(
+                s0,
+                self.state_1,
+                self.control,
+                self.contacts if last else None,
+                cfg.physics_dt_s,
+                observables=self.observables if last else None,
+            )
+            if last and cfg.decimation % 2 == 1:
+                self.state_0.assign(self.state_1)  # keep the State that the torch views alias
+            else:
+                self.state_0, self.state_1 = self.state_1, self.state_0
+        if self.contact_sensor is not None:
+            self.contact_sensor.update(self.state_0, self.contacts, observables=self.observables)
+        s0 = self.state_0
+        wp.launch(
+            base_state_kernel,
+            dim=n,
+            inputs=[s0.joint_q, s0.joint_qd, s0.body_q, self.coord_stride, self.dof_stride, self.bodies_per_world,
+                    self._foot_links, self._foot_offset],
+            outputs=[self._lin_vel_b, self._ang_vel_b, self._gravity_b, self._foot_pos_w],
+            device=self.device,
+        )
+
+    def step(self) -> None:
+        """Advance one policy step (``decimation`` physics substeps)."""
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            self._simulate()
+
+    # ------------------------------------------------------------------ resets
+    def reset_worlds(self, mask: torch.Tensor, joint_q: torch.Tensor, joint_qd: torch.Tensor) -> None:
+        """Set the state of the worlds where ``mask`` [N] bool is true; others stay bit-identical.
+
+        ``joint_q`` [N, 19] and ``joint_qd`` [N, 18] hold the new rows (rows outside the mask are ignored).
+        No host synchronisation: selection is done with ``torch.where`` and Warp masks.
+        """
+        import newton
+
+        m = mask.to(torch.bool).view(-1, 1)
+        self.joint_q.copy_(torch.where(m, joint_q, self.joint_q))
+        self.joint_qd.copy_(torch.where(m, joint_qd, self.joint_qd))
+        self.tau_dec.masked_fill_(m, 0.0)
+        self.a_aux.masked_fill_(m, 0.0)
+        self.world_mask.copy_(mask.to(torch.bool))
+        # One articulation per world, so the world mask is the articulation mask.
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
+        self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
+        self.state_1.assign(self.state_0)
+
+    def reset_all(self) -> None:
+        n = self.cfg.num_worlds
+        mask = torch.ones(n, dtype=torch.bool, device=self.torch_device)
+        self.reset_worlds(mask, self.default_joint_q.expand(n, -1), self.default_joint_qd.expand(n, -1))
+        self.control.joint_f.zero_()
