@@ -1,0 +1,48 @@
+"""Helpers shared by the benchmark scripts: device naming, table printing, JSON output."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+
+RESULTS_DIR = Path(__file__).with_name("results")
+
+
+def device_name(device: str) -> str:
+    """Human name of the device, e.g. 'NVIDIA H100 80GB HBM3' or 'CPU, 2 cores (x86_64)'."""
+    if device.startswith("cuda"):
+        import torch
+
+        return torch.cuda.get_device_name(torch.device(device))
+    import os
+
+    return f"CPU, {os.cpu_count()} cores ({platform.machine()})"
+
+
+def card_tag(device: str) -> str:
+    """Short tag for file names: h100, h200, cpu."""
+    name = device_name(device).lower()
+    for tag in ("h100", "h200", "a100", "l40", "4090"):
+        if tag in name:
+            return tag
+    return "cpu" if device == "cpu" else "gpu"
+
+
+def print_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> None:
+    """columns: (key, header, format)."""
+    headers = [h for _, h, _ in columns]
+    cells = [[format(r[k], f) if r.get(k) is not None else "-" for k, _, f in columns] for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(headers)]
+    print(" | ".join(h.rjust(w) for h, w in zip(headers, widths)))
+    print("-+-".join("-" * w for w in widths))
+    for c in cells:
+        print(" | ".join(v.rjust(w) for v, w in zip(c, widths)))
+
+
+def write_json(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"date": time.strftime("%Y-%m-%d"), **payload}
+    path.write_text(json.dumps(payload, indent=2))
+    print(f"wrote {path}")
