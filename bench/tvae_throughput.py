@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""TVAE training throughput: samples/s of an encoder step and of a decoder step on ``--device``.
+
+Times the real training functions (:func:`encoder_epoch`, :func:`decoder_epoch`) on a synthetic
+dataset held on the device, and extrapolates to the paper dataset (5,560,286 windows per encoder
+epoch, the same number split over the two decoders). Prints a table, writes JSON.
+
+    python bench/tvae_throughput.py --device cpu --label "CPU, 2 cores"
+    python bench/tvae_throughput.py --device cuda --label "H100" --steps 300
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+PAPER_WINDOWS = 5_560_286  # paper: 5,560,286 steps at 100 Hz; with wrap, one window per row
+
+
+def _sync(device):
+    import torch
+
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch-size", type=int, nargs="+", default=[500])
+    ap.add_argument("--steps", type=int, default=40, help="timed optimiser steps per measurement")
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    ap.add_argument("--budget-min", type=float, default=8.0, help="wall budget for the epoch estimate [min]")
+    ap.add_argument("--label", default=None, help="device label stored in the JSON (e.g. 'CPU, 2 cores')")
+    ap.add_argument("--out", default=None, help="JSON path (default bench/results/tvae_throughput_<device>.json)")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from apt_warp.tvae.config import TVAENetConfig, TVAETrainConfig
+    from apt_warp.tvae.data import to_tensors, window_rows
+    from apt_warp.tvae.model import TVAE, TorqueDecoder, num_parameters
+    from apt_warp.tvae.synthetic import make_synthetic_motion
+    from apt_warp.tvae.trainer import LatentTargets, Windows, decoder_epoch, encoder_epoch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+    data = to_tensors(make_synthetic_motion(trajectories_per_gait=400, seed=0), device)
+    rows, traj = window_rows(data.start, data.length, 3, True)
+    windows = Windows(rows, traj)
+    net = TVAENetConfig()
+    results = []
+    for bs in args.batch_size:
+        cfg = replace(TVAETrainConfig(), batch_size=bs, log_every_steps=10**9)
+        need = (args.steps + args.warmup) * bs
+        reps = max(1, -(-need // len(windows)))
+        big = Windows(windows.rows.repeat(reps, 1), windows.traj.repeat(reps))
+        gen = torch.Generator(device=device).manual_seed(0)
+
+        model = TVAE(net).to(device)
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        encoder_epoch(model, opt, data, big, replace(cfg, steps_per_epoch=args.warmup), gen)
+        _sync(device)
+        t = time.perf_counter()
+        encoder_epoch(model, opt, data, big, replace(cfg, steps_per_epoch=args.steps), gen)
+        _sync(device)
+        enc_sps = args.steps * bs / (time.perf_counter() - t)
+
+        dec = TorqueDecoder(net).to(device)
+        dopt = torch.optim.Adam(dec.parameters(), lr=cfg.lr)
+        n = len(big)
+        targets = LatentTargets(torch.randn(n, net.latent_dim, device=device), torch.zeros(n, net.latent_dim, device=device) - 2,
+                                data.torques[big.rows[:, 0]])
+        decoder_epoch(dec, dopt, targets, replace(cfg, steps_per_epoch=args.warmup), gen)
+        _sync(device)
+        t = time.perf_counter()
+        decoder_epoch(dec, dopt, targets, replace(cfg, steps_per_epoch=args.steps), gen)
+        _sync(device)
+        dec_sps = args.steps * bs / (time.perf_counter() - t)
+
+        enc_epoch_s = PAPER_WINDOWS / enc_sps
+        dec_epoch_s = PAPER_WINDOWS / dec_sps  # both decoders together see every window once
+        budget = args.budget_min * 60.0
+        results.append({
+            "batch_size": bs,
+            "encoder_samples_per_s": enc_sps,
+            "decoder_samples_per_s": dec_sps,
+            "paper_epoch_s": {"encoder": enc_epoch_s, "both_decoders": dec_epoch_s},
+            f"paper_epochs_in_{args.budget_min:g}_min": budget / (enc_epoch_s + dec_epoch_s),
+        })
+
+    label = args.label or str(device)
+    print(f"TVAE training throughput on {label} (torch {torch.__version__}, {torch.get_num_threads()} CPU threads)")
+    print(f"params: TVAE (encoder + recon head) {num_parameters(TVAE(net))}, decoder {num_parameters(TorqueDecoder(net))}")
+    print(f"{'batch':>6} {'encoder samples/s':>18} {'decoder samples/s':>18} {'paper enc epoch s':>18} "
+          f"{'paper dec epochs s':>19} {'epochs in ' + format(args.budget_min, 'g') + ' min':>15}")
+    for r in results:
+        print(f"{r['batch_size']:>6} {r['encoder_samples_per_s']:>18.0f} {r['decoder_samples_per_s']:>18.0f} "
+              f"{r['paper_epoch_s']['encoder']:>18.1f} {r['paper_epoch_s']['both_decoders']:>19.1f} "
+              f"{r[f'paper_epochs_in_{args.budget_min:g}_min']:>15.2f}")
+    out = Path(args.out or Path(__file__).parent / "results" / f"tvae_throughput_{device.type}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "label": label, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads(),
+        "machine": platform.processor() or platform.machine(), "steps": args.steps, "warmup": args.warmup,
+        "net_config": net.__dict__, "paper_windows": PAPER_WINDOWS, "results": results,
+    }
+    if device.type == "cuda":
+        payload["gpu"] = torch.cuda.get_device_name(device)
+    out.write_text(json.dumps(payload, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
