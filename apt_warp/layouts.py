@@ -71,3 +71,67 @@ LATENT_DIM = ACTION.fields[0][1]
 GAITS: tuple[str, ...] = ("trot", "bound", "pace", "gallop", "pronk")
 GAIT_ID = {name: i for i, name in enumerate(GAITS)}
 DECODER_GAITS: tuple[str, ...] = GAITS[:2]
+
+
+# ---------------------------------------------------------------------------------------------
+# Environment observations (table S1). The env returns a TensorDict with these groups.
+# In POLICY the four estimated quantities are zero placeholders: the actor's concurrent estimator
+# writes its estimates there (the policy never sees the truths); ESTIMATOR_TARGET holds the truths
+# the estimator regresses, and CRITIC carries the truths in the same slots.
+PROPRIO = Layout(
+    "proprio",
+    (
+        ("base_lin_vel_b", 3),  # estimated [m/s]
+        ("base_ang_vel_b", 3),  # [rad/s]
+        ("base_height", 1),  # estimated [m] above the terrain under the base
+        ("foot_height", NUM_LEGS),  # estimated [m]
+        ("foot_contact", NUM_LEGS),  # estimated contact probability
+        ("command_vel", 3),  # (vx [m/s], vy [m/s], yaw rate [rad/s])
+        ("projected_gravity", 3),
+        ("joint_pos", NUM_JOINTS),  # q - q_default [rad]
+        ("joint_vel", NUM_JOINTS),  # [rad/s]
+        ("joint_pos_hist2", NUM_JOINTS),
+        ("joint_vel_hist2", NUM_JOINTS),
+        ("joint_torque", NUM_JOINTS),  # applied torque [N m]
+        ("joint_torque_hist2", NUM_JOINTS),
+        ("aux_action", NUM_JOINTS),
+        ("aux_action_hist2", NUM_JOINTS),
+    ),
+)
+assert PROPRIO.dim == 117
+
+GAIT_HISTORY = 10  # entries at the 2 Hz switch instants (5 s)
+GAIT_OBS = Layout(
+    "gait_obs",
+    (
+        ("selected_gait_history", GAIT_HISTORY),  # psi at the last 10 switch instants (0 trot, 1 bound)
+        ("gait_output_history", GAIT_HISTORY),  # a_gait at the last 10 switch instants
+        ("latent_action", LATENT_DIM),
+        ("latent_action_hist2", LATENT_DIM),
+        ("is_gait_selected", 1),  # 1 at the 2 Hz switch instants
+        ("gait_output", 1),  # current a_gait (applied only at the next switch instant)
+    ),
+)
+assert GAIT_OBS.dim == 54
+
+POLICY = Layout("policy", PROPRIO.fields + GAIT_OBS.fields)
+assert POLICY.dim == 171
+ESTIMATED_FIELDS: tuple[str, ...] = ("base_lin_vel_b", "base_height", "foot_height", "foot_contact")
+ESTIMATOR_TARGET = Layout("estimator_target", tuple((f, POLICY[f].stop - POLICY[f].start) for f in ESTIMATED_FIELDS))
+assert ESTIMATOR_TARGET.dim == 12
+
+NUM_HEIGHT_SAMPLES = 210
+NUM_LIDAR_BINS = 45
+EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM_LIDAR_BINS)))
+assert EXTERO.dim == 255
+EXTERO_LATENT_DIM = 32  # teacher extero encoder output; policy input 171 + 32 = 203 (S1)
+
+PRIVILEGED = Layout(
+    "privileged",
+    (
+        ("friction", 1),  # foot-ground friction coefficient
+        ("added_mass", 1),  # trunk mass randomisation [kg]
+        ("foot_force_z", NUM_LEGS),  # vertical contact force [N] / body weight
+    ),
+)
+CRITIC = Layout("critic", POLICY.fields + EXTERO.fields + PRIVILEGED.fields)
