@@ -1,0 +1,109 @@
+"""Teacher height samples: 210 terrain heights around the base, one thread per (world, point).
+
+Points (paper, Supplementary "states"): x in {-0.8 .. -0.2} U {0.2 .. 1.5}, y in {-0.5 .. -0.1} U
+{0.1 .. 0.5}, 0.1 m apart: 21 x values times 10 y values = 210. Order: x-major, i.e.
+``index = ix * 10 + iy`` with ``x`` ascending (-0.8 first) and ``y`` ascending (-0.5 first).
+The pattern is rotated by the base yaw only (roll and pitch ignored) and centred on the base
+position; each value is ``terrain_height(point) - base_z`` [m] (about -0.49 standing on flat
+ground), read by bilinear interpolation of the vertex grid and clamped at the grid edge.
+
+No torch and no env code here: inputs and outputs are Warp arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+@wp.struct
+class HeightGrid:
+    """A heightfield on a regular vertex grid: ``heights[row, col]`` at ``origin + (col, row) * res``."""
+
+    heights: wp.array2d(dtype=wp.float32)
+    origin: wp.vec2
+    res: float
+    max_z: float
+
+
+def height_grid(heights: wp.array, origin_xy, resolution_m: float) -> HeightGrid:
+    """Build the kernel-side grid from a ``wp.array2d`` of heights [m] (rows <-> y, columns <-> x)."""
+    g = HeightGrid()
+    g.heights = heights
+    g.origin = wp.vec2(float(origin_xy[0]), float(origin_xy[1]))
+    g.res = float(resolution_m)
+    g.max_z = float(heights.numpy().max())
+    return g
+
+
+def grid_from_terrain(terrain) -> HeightGrid:
+    """Duck-typed: anything with ``heights`` (wp.array2d), ``origin_xy`` and ``resolution_m``."""
+    return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m)
+
+
+def sample_points_b() -> np.ndarray:
+    """(210, 2) float32 sample offsets in the yaw-aligned base frame [m], in kernel order."""
+    xs = np.concatenate([np.arange(-8, -1), np.arange(2, 16)]) * 0.1
+    ys = np.concatenate([np.arange(-5, 0), np.arange(1, 6)]) * 0.1
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
+
+
+NUM_HEIGHT_SAMPLES = 210
+
+
+@wp.func
+def grid_height(grid: HeightGrid, x: float, y: float) -> float:
+    """Bilinear height of the vertex grid at world (x, y), clamped to the grid [m]."""
+    nrow = grid.heights.shape[0]
+    ncol = grid.heights.shape[1]
+    gx = wp.clamp((x - grid.origin[0]) / grid.res, 0.0, float(ncol - 1))
+    gy = wp.clamp((y - grid.origin[1]) / grid.res, 0.0, float(nrow - 1))
+    c = wp.min(int(wp.floor(gx)), ncol - 2)
+    r = wp.min(int(wp.floor(gy)), nrow - 2)
+    fx = gx - float(c)
+    fy = gy - float(r)
+    h0 = (1.0 - fx) * grid.heights[r, c] + fx * grid.heights[r, c + 1]
+    h1 = (1.0 - fx) * grid.heights[r + 1, c] + fx * grid.heights[r + 1, c + 1]
+    return (1.0 - fy) * h0 + fy * h1
+
+
+@wp.func
+def yaw_of(q: wp.quat) -> float:
+    """Yaw [rad] of an xyzw quaternion (rotation about world z)."""
+    return wp.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
+
+
+@wp.kernel
+def height_samples_kernel(
+    grid: HeightGrid,
+    points_b: wp.array(dtype=wp.vec2),  # [P] offsets in the yaw frame [m]
+    base_pos: wp.array(dtype=wp.vec3),  # [W] world base position [m]
+    base_quat: wp.array(dtype=wp.quat),  # [W] world base orientation, xyzw
+    out: wp.array2d(dtype=wp.float32),  # [W, P] terrain height minus base height [m]
+):
+    w, i = wp.tid()
+    p = base_pos[w]
+    yaw = yaw_of(base_quat[w])
+    c = wp.cos(yaw)
+    s = wp.sin(yaw)
+    o = points_b[i]
+    x = p[0] + c * o[0] - s * o[1]
+    y = p[1] + s * o[0] + c * o[1]
+    out[w, i] = grid_height(grid, x, y) - p[2]
+
+
+class HeightSampler:
+    """Owns the point table; :meth:`launch` writes ``out[W, 210]`` (one launch, graph-capturable)."""
+
+    def __init__(self, device=None, points_b: np.ndarray | None = None):
+        pts = sample_points_b() if points_b is None else np.asarray(points_b, dtype=np.float32)
+        self.points_b = wp.array(pts, dtype=wp.vec2, device=device)
+        self.num_points = int(pts.shape[0])
+
+    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array) -> None:
+        n = base_pos.shape[0]
+        if tuple(out.shape) != (n, self.num_points):
+            raise ValueError(f"out must have shape ({n}, {self.num_points}), got {tuple(out.shape)}")
+        wp.launch(height_samples_kernel, dim=(n, self.num_points), inputs=[grid, self.points_b, base_pos, base_quat],
+                  outputs=[out], device=out.device)

@@ -1,0 +1,314 @@
+"""2D LiDAR on the heightfield: real ray casts from a head-mounted sensor, binned to the paper's
+45-sample elevation profile (0.6 .. 5.0 m ahead of the base, 0.1 m apart).
+
+Two modes (:class:`LidarConfig.mode`):
+
+``"raycast"`` (default)
+    One thread per (world, ray) walks the grid cells under the ray (Amanatides-Woo traversal)
+    and intersects the two triangles of each cell -- the same triangulation Newton and MuJoCo
+    collide with -- so the first hit is exact and anything behind it is hidden. The ray fan lies
+    in the sensor's x-z plane (the robot's sagittal plane) and moves with the body (roll, pitch,
+    yaw). A second kernel, one thread per (world, bin), turns the hits into the profile: a bin
+    ``[c - 0.05, c + 0.05)`` takes the highest point of the scan inside it, where the scan is the
+    hit points joined by straight segments between consecutive rays that are *connected*
+    (both hit, height step <= ``max_step_m``, forward gap <= ``max_gap_m``). An occluder always
+    puts a height step between the last hit on it and the first hit behind it, so shadows stay
+    open while sparse far-range hits on one surface are joined. Bins no segment or point
+    reaches -- shadows behind walls and gap edges, beyond range, sky -- read ``no_return_m``.
+
+``"heightmap"``
+    What the paper did in simulation: read the terrain height at the 45 points straight ahead
+    of the base (yaw-aligned), no occlusion.
+
+Both write ``out[W, 45]`` = surface height minus base height [m], bin ``b`` centred at
+``bin_start_m + b * bin_step_m`` along the base heading. No torch and no env code here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from kernels.height_samples import HeightGrid, grid_height, yaw_of
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    mode: str = "raycast"
+    """"raycast" (occlusion-aware scan) or "heightmap" (the paper's direct height lookup)."""
+    sensor_pos_b: tuple[float, float, float] = (0.36, 0.0, 0.05)
+    """Sensor origin in the base frame [m] (the MJCF ``head`` site)."""
+    mount_pitch_rad: float = 0.0
+    """Tilt of the scan's zero angle about the base y axis (positive = nose down) [rad]."""
+    angle_min_deg: float = -70.0
+    """Lowest beam, below the sensor's forward axis [deg]; -70 reaches the ground 0.56 m ahead."""
+    angle_max_deg: float = 20.0
+    """Highest beam [deg]; upward beams see the tops of walls taller than the sensor."""
+    angle_step_deg: float = 0.25
+    """Angular resolution (Hokuyo UST-30LX: 0.25 deg) [deg]."""
+    max_range_m: float = 8.0
+    bin_start_m: float = 0.6
+    bin_step_m: float = 0.1
+    num_bins: int = 45
+    no_return_m: float = -2.0
+    """Value of a bin with no return (shadow, out of range) [m]."""
+    max_step_m: float = 0.1
+    max_gap_m: float = 1.0
+
+    @property
+    def num_rays(self) -> int:
+        return int(round((self.angle_max_deg - self.angle_min_deg) / self.angle_step_deg)) + 1
+
+    def beam_angles_rad(self) -> np.ndarray:
+        """(R,) beam elevation in the base x-z plane, mount pitch included (positive = up) [rad]."""
+        a = np.deg2rad(self.angle_min_deg + self.angle_step_deg * np.arange(self.num_rays))
+        return a - self.mount_pitch_rad
+
+    def ray_dirs_b(self) -> np.ndarray:
+        a = self.beam_angles_rad()
+        return np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1).astype(np.float32)
+
+
+NO_HIT = wp.constant(-1.0)
+
+
+@wp.func
+def ray_triangle(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> float:
+    """Moller-Trumbore, two-sided; distance along ``d`` or -1."""
+    e1 = b - a
+    e2 = c - a
+    p = wp.cross(d, e2)
+    det = wp.dot(e1, p)
+    t = float(-1.0)
+    if wp.abs(det) > 1.0e-12:
+        inv = 1.0 / det
+        s = o - a
+        u = wp.dot(s, p) * inv
+        q = wp.cross(s, e1)
+        v = wp.dot(d, q) * inv
+        if u >= -1.0e-6 and v >= -1.0e-6 and u + v <= 1.0 + 1.0e-6:
+            t = wp.dot(e2, q) * inv
+    return t
+
+
+@wp.func
+def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3) -> float:
+    """First hit of the ray with the two triangles of cell (r, c) (split p00-p11, as Newton/MuJoCo)."""
+    x0 = grid.origin[0] + float(c) * grid.res
+    y0 = grid.origin[1] + float(r) * grid.res
+    p00 = wp.vec3(x0, y0, grid.heights[r, c])
+    p10 = wp.vec3(x0 + grid.res, y0, grid.heights[r, c + 1])
+    p01 = wp.vec3(x0, y0 + grid.res, grid.heights[r + 1, c])
+    p11 = wp.vec3(x0 + grid.res, y0 + grid.res, grid.heights[r + 1, c + 1])
+    t0 = ray_triangle(o, d, p00, p10, p11)
+    t1 = ray_triangle(o, d, p00, p11, p01)
+    t = float(-1.0)
+    if t0 >= 0.0:
+        t = t0
+    if t1 >= 0.0 and (t < 0.0 or t1 < t):
+        t = t1
+    return t
+
+
+@wp.func
+def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.vec2:
+    """Clip [t0, t1] to the parameter range where o + t d lies in [lo, hi]."""
+    if wp.abs(d) < 1.0e-12:
+        if o < lo or o > hi:
+            t1 = -1.0
+    else:
+        a = (lo - o) / d
+        b = (hi - o) / d
+        t0 = wp.max(t0, wp.min(a, b))
+        t1 = wp.min(t1, wp.max(a, b))
+    return wp.vec2(t0, t1)
+
+
+@wp.func
+def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> float:
+    """Distance to the first surface hit along unit ``d`` within ``t_max``, or -1 (exact cell walk)."""
+    nrow = grid.heights.shape[0]
+    ncol = grid.heights.shape[1]
+    x_hi = grid.origin[0] + float(ncol - 1) * grid.res
+    y_hi = grid.origin[1] + float(nrow - 1) * grid.res
+    span = slab(o[0], d[0], grid.origin[0], x_hi, 0.0, t_max)
+    span = slab(o[1], d[1], grid.origin[1], y_hi, span[0], span[1])
+    span = slab(o[2], d[2], -1.0e6, grid.max_z, span[0], span[1])  # nothing to hit above max_z
+    t_hit = float(-1.0)
+    if span[0] <= span[1]:
+        t = span[0]
+        u = (o[0] + t * d[0] - grid.origin[0]) / grid.res
+        v = (o[1] + t * d[1] - grid.origin[1]) / grid.res
+        c = wp.clamp(int(wp.floor(u)), 0, ncol - 2)
+        r = wp.clamp(int(wp.floor(v)), 0, nrow - 2)
+        du = d[0] / grid.res
+        dv = d[1] / grid.res
+        big = float(1.0e30)
+        step_c = int(0)
+        step_r = int(0)
+        next_u = big
+        next_v = big
+        if du > 1.0e-12:
+            step_c = 1
+            next_u = t + (float(c + 1) - u) / du
+        elif du < -1.0e-12:
+            step_c = -1
+            next_u = t + (float(c) - u) / du
+        if dv > 1.0e-12:
+            step_r = 1
+            next_v = t + (float(r + 1) - v) / dv
+        elif dv < -1.0e-12:
+            step_r = -1
+            next_v = t + (float(r) - v) / dv
+        delta_u = wp.where(step_c != 0, 1.0 / wp.abs(du), big)
+        delta_v = wp.where(step_r != 0, 1.0 / wp.abs(dv), big)
+        steps = int(0)
+        max_steps = ncol + nrow
+        while t_hit < 0.0 and t <= span[1] and steps < max_steps:
+            h = cell_hit(grid, r, c, o, d)
+            if h >= 0.0 and h <= t_max:
+                t_hit = h
+            if next_u < next_v:
+                t = next_u
+                next_u = next_u + delta_u
+                c = c + step_c
+            else:
+                t = next_v
+                next_v = next_v + delta_v
+                r = r + step_r
+            if c < 0 or c > ncol - 2 or r < 0 or r > nrow - 2:
+                steps = max_steps
+            steps += 1
+    return t_hit
+
+
+@wp.kernel
+def lidar_cast_kernel(
+    grid: HeightGrid,
+    base_pos: wp.array(dtype=wp.vec3),  # [W] [m]
+    base_quat: wp.array(dtype=wp.quat),  # [W] xyzw
+    sensor_pos_b: wp.vec3,
+    ray_dirs_b: wp.array(dtype=wp.vec3),  # [R] unit, base frame
+    max_range: float,
+    hits: wp.array2d(dtype=wp.vec3),  # [W, R] (forward [m], height - base z [m], 1 hit / 0 none)
+    ranges: wp.array2d(dtype=wp.float32),  # [W, R] distance to the hit [m], -1 none
+):
+    w, k = wp.tid()
+    p = base_pos[w]
+    q = base_quat[w]
+    o = p + wp.quat_rotate(q, sensor_pos_b)
+    d = wp.quat_rotate(q, ray_dirs_b[k])
+    t = raycast_grid(grid, o, d, max_range)
+    ranges[w, k] = t
+    if t >= 0.0:
+        yaw = yaw_of(q)
+        x = o + t * d - p
+        hits[w, k] = wp.vec3(wp.cos(yaw) * x[0] + wp.sin(yaw) * x[1], x[2], 1.0)
+    else:
+        hits[w, k] = wp.vec3(0.0, 0.0, 0.0)
+
+
+@wp.func
+def segment_max(sa: float, ha: float, sb: float, hb: float, lo: float, hi: float, best: float) -> float:
+    """Max of ``best`` and the segment's height over the window [lo, hi) (the segment may be a point)."""
+    if sb < sa:
+        ts = sa
+        sa = sb
+        sb = ts
+        th = ha
+        ha = hb
+        hb = th
+    a = wp.max(sa, lo)
+    b = wp.min(sb, hi)
+    if a <= b and a < hi:
+        span = sb - sa
+        if span > 1.0e-9:
+            best = wp.max(best, wp.max(ha + (hb - ha) * (a - sa) / span, ha + (hb - ha) * (b - sa) / span))
+        else:
+            best = wp.max(best, wp.max(ha, hb))
+    return best
+
+
+@wp.kernel
+def lidar_bins_kernel(
+    hits: wp.array2d(dtype=wp.vec3),  # [W, R] from lidar_cast_kernel
+    bin_start: float,
+    bin_step: float,
+    max_step: float,
+    max_gap: float,
+    no_return: float,
+    out: wp.array2d(dtype=wp.float32),  # [W, B] [m]
+):
+    w, b = wp.tid()
+    center = bin_start + float(b) * bin_step
+    lo = center - 0.5 * bin_step
+    hi = center + 0.5 * bin_step
+    best = float(-1.0e30)
+    n = hits.shape[1]
+    for k in range(n):
+        a = hits[w, k]
+        if a[2] > 0.5:
+            best = segment_max(a[0], a[1], a[0], a[1], lo, hi, best)
+            if k + 1 < n:
+                e = hits[w, k + 1]
+                if e[2] > 0.5 and wp.abs(e[1] - a[1]) <= max_step and wp.abs(e[0] - a[0]) <= max_gap:
+                    best = segment_max(a[0], a[1], e[0], e[1], lo, hi, best)
+    out[w, b] = wp.where(best > -1.0e29, best, no_return)
+
+
+@wp.kernel
+def lidar_heightmap_kernel(
+    grid: HeightGrid,
+    base_pos: wp.array(dtype=wp.vec3),
+    base_quat: wp.array(dtype=wp.quat),
+    bin_start: float,
+    bin_step: float,
+    out: wp.array2d(dtype=wp.float32),  # [W, B] [m]
+):
+    w, b = wp.tid()
+    p = base_pos[w]
+    yaw = yaw_of(base_quat[w])
+    s = bin_start + float(b) * bin_step
+    out[w, b] = grid_height(grid, p[0] + s * wp.cos(yaw), p[1] + s * wp.sin(yaw)) - p[2]
+
+
+class Lidar2D:
+    """Scratch buffers and launches for one world count; :meth:`launch` fills ``out[W, num_bins]``."""
+
+    def __init__(self, num_worlds: int, device=None, cfg: LidarConfig | None = None):
+        self.cfg = cfg or LidarConfig()
+        if self.cfg.mode not in ("raycast", "heightmap"):
+            raise ValueError(f"LidarConfig.mode must be 'raycast' or 'heightmap', got {self.cfg.mode!r}")
+        self.num_worlds = int(num_worlds)
+        self.ray_dirs_b = wp.array(self.cfg.ray_dirs_b(), dtype=wp.vec3, device=device)
+        self.hits = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.vec3, device=device)
+        self.ranges = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.float32, device=device)
+        """[W, R] distance of every beam's hit [m] (-1: none); valid after a raycast launch."""
+
+    def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array) -> None:
+        c = self.cfg
+        wp.launch(lidar_cast_kernel, dim=(self.num_worlds, c.num_rays),
+                  inputs=[grid, base_pos, base_quat, wp.vec3(*c.sensor_pos_b), self.ray_dirs_b, c.max_range_m],
+                  outputs=[self.hits, self.ranges], device=self.hits.device)
+
+    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array) -> None:
+        c = self.cfg
+        if tuple(out.shape) != (self.num_worlds, c.num_bins):
+            raise ValueError(f"out must have shape ({self.num_worlds}, {c.num_bins}), got {tuple(out.shape)}")
+        if c.mode == "heightmap":
+            wp.launch(lidar_heightmap_kernel, dim=out.shape, inputs=[grid, base_pos, base_quat, c.bin_start_m,
+                      c.bin_step_m], outputs=[out], device=out.device)
+            return
+        self.cast(grid, base_pos, base_quat)
+        wp.launch(lidar_bins_kernel, dim=out.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
+                  c.max_gap_m, c.no_return_m], outputs=[out], device=out.device)
+
+
+def lidar_angle_coverage(cfg: LidarConfig, sensor_height_m: float) -> tuple[float, float]:
+    """Forward distance from the sensor of the steepest and shallowest downward beams on flat ground [m]."""
+    a = cfg.beam_angles_rad()
+    down = a[a < 0]
+    return sensor_height_m / math.tan(-down.min()), sensor_height_m / math.tan(-down.max())
