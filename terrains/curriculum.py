@@ -1,0 +1,130 @@
+"""Terrain curriculum on lanes: each env holds a (type, level) and moves one level per reset.
+
+Rule (legged_gym's distance rule adapted to lanes that are longer than one episode's run):
+at an env's reset, with ``d`` the planar distance it travelled from its spawn point and ``c``
+the commanded distance of the episode (``sum |v_cmd_xy| dt``, capped at the lane length),
+
+* promote (level + 1) if ``d >= promote_ratio * c`` and ``c >= min_command_m`` (it was asked to
+  cross at least one obstacle section and did);
+* demote (level - 1, not below 0) if ``d < demote_ratio * c`` and not promoted;
+* an env promoted beyond the top level wraps to a uniformly random level (legged_gym), so the
+  hardest lanes do not fill up with envs that have mastered them.
+
+The type (column) never changes. Torch tensors on the env device; the random source for the wrap
+is a ``torch.Generator`` on that device whose state is part of :meth:`state_dict`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from terrains.terrain import Terrain
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    promote_ratio: float = 0.8
+    demote_ratio: float = 0.5
+    min_command_m: float | None = None
+    """Commanded distance needed for a promotion [m]; ``None``: one obstacle section."""
+    init_max_level: int = 1
+    """New envs start uniformly in levels 0..init_max_level (the two flat levels)."""
+    type_weights: tuple[float, ...] | None = None
+    """Share of envs per terrain type (``None``: equal); envs are dealt out in this proportion."""
+
+
+class LaneCurriculum:
+    """Per-env (type, level, replica) -> lane, spawn origins, and the promotion rule."""
+
+    def __init__(self, terrain: Terrain, num_envs: int, device: str | torch.device = "cpu",
+                 cfg: CurriculumConfig | None = None, seed: int = 0):
+        tc = terrain.config
+        if tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
+            raise ValueError("the curriculum needs every level; build the terrain with levels=None")
+        self.cfg = cfg or CurriculumConfig()
+        self.device = torch.device(device)
+        self.num_envs = int(num_envs)
+        self.num_types = len(tc.types)
+        self.num_levels = tc.num_levels
+        self.replicas = tc.replicas
+        self.lane_length_m = float(tc.lane_course_length_m - 0.5 * tc.spawn_length_m)
+        self.min_command_m = tc.section_length_m if self.cfg.min_command_m is None else self.cfg.min_command_m
+        self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
+        self.lane_origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=self.device)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(int(seed))
+
+        self.env_type = self._deal_types().to(self.device)
+        self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
+        self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
+                                       generator=self.generator)
+
+    def _deal_types(self) -> torch.Tensor:
+        """Env -> type column, round-robin, or in proportion to ``type_weights``."""
+        w = self.cfg.type_weights
+        if w is None:
+            return torch.arange(self.num_envs) % self.num_types
+        w = np.asarray(w, dtype=np.float64)
+        if w.shape != (self.num_types,) or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError(f"type_weights needs {self.num_types} non-negative weights, got {self.cfg.type_weights}")
+        counts = np.floor(w / w.sum() * self.num_envs).astype(int)
+        counts[np.argsort(-w)[: self.num_envs - counts.sum()]] += 1
+        return torch.as_tensor(np.repeat(np.arange(self.num_types), counts), dtype=torch.long)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def env_lane(self) -> torch.Tensor:
+        """(num_envs,) lane index of every env."""
+        return self.lane_of[self.env_type, self.env_level, self.env_replica]
+
+    def origins(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
+        """(n, 3) spawn points on the terrain surface [m] (add the base height yourself)."""
+        lanes = self.env_lane if env_ids is None else self.env_lane[env_ids]
+        return self.lane_origins[lanes]
+
+    def mean_level(self) -> torch.Tensor:
+        return self.env_level.float().mean()
+
+    # ------------------------------------------------------------------ the rule
+    def update(self, env_ids: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor) -> torch.Tensor:
+        """Apply the rule to the envs being reset; returns their new spawn origins (n, 3).
+
+        ``distance_m`` and ``commanded_distance_m`` are per entry of ``env_ids`` [m].
+        """
+        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
+        d = torch.as_tensor(distance_m, device=self.device, dtype=torch.float32)
+        c = torch.clamp(torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32),
+                        max=self.lane_length_m)
+        up = (d >= self.cfg.promote_ratio * c) & (c >= self.min_command_m)
+        down = (d < self.cfg.demote_ratio * c) & ~up
+        level = self.env_level[env_ids] + up.long() - down.long()
+        wrap = torch.randint(0, self.num_levels, level.shape, device=self.device, generator=self.generator)
+        level = torch.where(level >= self.num_levels, wrap, torch.clamp(level, min=0))
+        self.env_level[env_ids] = level
+        return self.origins(env_ids)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "env_type": self.env_type.clone(),
+            "env_level": self.env_level.clone(),
+            "env_replica": self.env_replica.clone(),
+            "generator": self.generator.get_state(),
+            "num_types": self.num_types,
+            "num_levels": self.num_levels,
+            "replicas": self.replicas,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for key in ("num_types", "num_levels", "replicas"):
+            if int(state[key]) != int(getattr(self, key)):
+                raise ValueError(f"curriculum checkpoint has {key}={state[key]}, this terrain has {getattr(self, key)}")
+        if state["env_level"].shape[0] != self.num_envs:
+            raise ValueError(f"curriculum checkpoint is for {state['env_level'].shape[0]} envs, not {self.num_envs}")
+        self.env_type = state["env_type"].to(self.device).clone()
+        self.env_level = state["env_level"].to(self.device).clone()
+        self.env_replica = state["env_replica"].to(self.device).clone()
+        self.generator.set_state(state["generator"].cpu() if hasattr(state["generator"], "cpu") else state["generator"])

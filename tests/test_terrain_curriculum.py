@@ -1,0 +1,94 @@
+"""Lane curriculum: promotion, demotion, clamping, top-level wrap, spawn origins, checkpoint round trip."""
+
+import pytest
+import torch
+import warp as wp
+
+from terrains import TerrainConfig, generate_terrain
+from terrains.curriculum import CurriculumConfig, LaneCurriculum
+
+wp.config.quiet = True
+N = 64
+
+
+@pytest.fixture(scope="module")
+def terrain():
+    return generate_terrain(TerrainConfig(types=("flat", "gap", "hurdle"), lane_width_m=1.0, num_sections=2), device="cpu")
+
+
+def test_initial_assignment(terrain):
+    cur = LaneCurriculum(terrain, N, seed=0)
+    assert torch.equal(cur.env_type, torch.arange(N) % 3)
+    assert set(cur.env_level.tolist()) == {0, 1}  # the two flat levels
+    lanes = cur.env_lane
+    assert torch.equal(torch.as_tensor(terrain.lanes.column)[lanes], cur.env_type)
+    assert torch.equal(torch.as_tensor(terrain.lanes.level)[lanes], cur.env_level)
+
+
+def test_type_weights_deal_envs_in_proportion(terrain):
+    cur = LaneCurriculum(terrain, 60, cfg=CurriculumConfig(type_weights=(1.0, 2.0, 3.0)))
+    assert torch.bincount(cur.env_type).tolist() == [10, 20, 30]
+
+
+def test_promote_demote_stay_and_clamp(terrain):
+    cur = LaneCurriculum(terrain, N, seed=0)
+    cur.env_level[:] = 5
+    ids = torch.arange(6)
+    c = torch.tensor([20.0, 20.0, 20.0, 20.0, 0.0, 4.0])
+    d = torch.tensor([17.0, 5.0, 12.0, 16.0, 0.0, 4.0])  # 0.85c up, 0.25c down, 0.6c stay, 0.8c up, idle, short
+    cur.update(ids, d, c)
+    # the last env walked all it was asked to, but 4 m is less than one 8 m obstacle section: no promotion
+    assert cur.env_level[:6].tolist() == [6, 4, 5, 6, 5, 5]
+    cur.env_level[:] = 0
+    cur.update(torch.arange(2), torch.tensor([0.0, 0.0]), torch.tensor([20.0, 20.0]))
+    assert cur.env_level[:2].tolist() == [0, 0]  # no level below 0
+
+
+def test_commanded_distance_is_capped_at_the_lane_length(terrain):
+    cur = LaneCurriculum(terrain, N, seed=0)
+    cur.env_level[:] = 3
+    lane_ahead = terrain.config.lane_course_length_m - 0.5 * terrain.config.spawn_length_m
+    # commanded 7 m/s for 20 s = 140 m, but the lane ends: reaching 85 % of the lane counts as success
+    cur.update(torch.tensor([0]), torch.tensor([0.85 * lane_ahead]), torch.tensor([140.0]))
+    assert cur.env_level[0].item() == 4
+
+
+def test_top_level_wraps_to_random_levels(terrain):
+    cur = LaneCurriculum(terrain, N, seed=0)
+    top = terrain.config.num_levels - 1
+    cur.env_level[:] = top
+    origins = cur.update(torch.arange(N), torch.full((N,), 30.0), torch.full((N,), 30.0))
+    new = cur.env_level
+    assert new.min() >= 0 and new.max() <= top
+    assert len(set(new.tolist())) >= 6  # spread over the levels, not stuck at the top
+    lanes = cur.env_lane
+    assert torch.allclose(origins, torch.as_tensor(terrain.lane_origins)[lanes])
+    assert torch.equal(torch.as_tensor(terrain.lanes.level)[lanes], new)
+
+
+def test_state_round_trip_reproduces_future_updates(terrain):
+    torch.manual_seed(0)
+    a = LaneCurriculum(terrain, N, seed=3)
+    top = terrain.config.num_levels - 1
+
+    def churn(cur, steps):
+        out = []
+        g = torch.Generator().manual_seed(11)
+        for _ in range(steps):
+            ids = torch.randperm(N, generator=g)[:20]
+            cur.env_level[ids[:5]] = top  # force some wraps so the generator state matters
+            d = torch.rand(20, generator=g) * 30.0
+            cur.update(ids, d, torch.full((20,), 25.0))
+            out.append(cur.env_level.clone())
+        return out
+
+    churn(a, 5)
+    state = a.state_dict()
+    future_a = churn(a, 5)
+    b = LaneCurriculum(terrain, N, seed=99)  # different seed and initial levels
+    b.load_state_dict(state)
+    future_b = churn(b, 5)
+    for x, y in zip(future_a, future_b):
+        assert torch.equal(x, y)
+    with pytest.raises(ValueError):
+        LaneCurriculum(terrain, N + 1).load_state_dict(state)
