@@ -31,12 +31,25 @@ def _sync(device):
         torch.cuda.synchronize(device)
 
 
+def _best(args, batch_size: int, device, fn) -> float:
+    """Best samples/s over ``args.repeats`` timed runs of ``fn`` (``args.steps`` steps each)."""
+    best = 0.0
+    for _ in range(args.repeats):
+        _sync(device)
+        t = time.perf_counter()
+        fn()
+        _sync(device)
+        best = max(best, args.steps * batch_size / (time.perf_counter() - t))
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--batch-size", type=int, nargs="+", default=[500])
     ap.add_argument("--steps", type=int, default=40, help="timed optimiser steps per measurement")
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3, help="timed repeats; the best is reported (shared CPUs are noisy)")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     ap.add_argument("--budget-min", type=float, default=8.0, help="wall budget for the epoch estimate [min]")
     ap.add_argument("--label", default=None, help="device label stored in the JSON (e.g. 'CPU, 2 cores')")
@@ -70,11 +83,7 @@ def main(argv=None) -> int:
         model = TVAE(net).to(device)
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         encoder_epoch(model, opt, data, big, replace(cfg, steps_per_epoch=args.warmup), gen)
-        _sync(device)
-        t = time.perf_counter()
-        encoder_epoch(model, opt, data, big, replace(cfg, steps_per_epoch=args.steps), gen)
-        _sync(device)
-        enc_sps = args.steps * bs / (time.perf_counter() - t)
+        enc_sps = _best(args, bs, device, lambda: encoder_epoch(model, opt, data, big, replace(cfg, steps_per_epoch=args.steps), gen))
 
         dec = TorqueDecoder(net).to(device)
         dopt = torch.optim.Adam(dec.parameters(), lr=cfg.lr)
@@ -82,11 +91,7 @@ def main(argv=None) -> int:
         targets = LatentTargets(torch.randn(n, net.latent_dim, device=device), torch.zeros(n, net.latent_dim, device=device) - 2,
                                 data.torques[big.rows[:, 0]])
         decoder_epoch(dec, dopt, targets, replace(cfg, steps_per_epoch=args.warmup), gen)
-        _sync(device)
-        t = time.perf_counter()
-        decoder_epoch(dec, dopt, targets, replace(cfg, steps_per_epoch=args.steps), gen)
-        _sync(device)
-        dec_sps = args.steps * bs / (time.perf_counter() - t)
+        dec_sps = _best(args, bs, device, lambda: decoder_epoch(dec, dopt, targets, replace(cfg, steps_per_epoch=args.steps), gen))
 
         enc_epoch_s = PAPER_WINDOWS / enc_sps
         dec_epoch_s = PAPER_WINDOWS / dec_sps  # both decoders together see every window once
@@ -113,6 +118,7 @@ def main(argv=None) -> int:
     payload = {
         "label": label, "device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads(),
         "machine": platform.processor() or platform.machine(), "steps": args.steps, "warmup": args.warmup,
+        "repeats": args.repeats, "statistic": "best of repeats",
         "net_config": net.__dict__, "paper_windows": PAPER_WINDOWS, "results": results,
     }
     if device.type == "cuda":

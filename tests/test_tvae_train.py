@@ -127,3 +127,17 @@ def test_time_budget_stops_each_stage_after_at_least_one_epoch(tmp_path):
     r = _runner(tmp_path, cfg=cfg)
     s = r.run()
     assert s["progress"]["encoder"] == 1 and s["progress"]["decoders"] == {"trot": 1, "bound": 1}
+
+
+def test_data_fraction_trains_on_a_subset_but_normalises_like_the_full_set(tmp_path):
+    data = to_tensors(make_synthetic_motion(trajectories_per_gait=30, seed=0), "cpu")
+    full = _runner(tmp_path, cfg=replace(CFG, encoder_epochs=0, decoder_epochs=0), name="a", data=data)
+    part = _runner(tmp_path, cfg=replace(CFG, encoder_epochs=0, decoder_epochs=0, data_fraction=0.1), name="b", data=data)
+    full._fit_normalisers()
+    part._fit_normalisers()
+    assert len(part.train_traj) == 2 * 3 and len(full.train_traj) == 2 * 24
+    assert part.val_traj.tolist() == full.val_traj.tolist()
+    assert torch.equal(part.model.encoder.state_norm.mean, full.model.encoder.state_norm.mean)
+    own = _runner(tmp_path, cfg=replace(CFG, data_fraction=0.1, normalise_on_full_train=False), name="c", data=data)
+    own._fit_normalisers()
+    assert not torch.equal(own.model.encoder.state_norm.mean, full.model.encoder.state_norm.mean)

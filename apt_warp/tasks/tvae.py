@@ -79,9 +79,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = make_config(args)
     except (DatasetMissingError, ValueError) as e:
         raise UsageError(str(e)) from None
-    device = torch.device("cuda" if args.device == "cuda" else args.device)
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
+    device = torch.device(args.device)  # "cpu", "cuda" (the current CUDA device) or "cuda:N"
     data = to_tensors(ds, device)
     del ds
     info = file_fingerprint(dataset_path, data)

@@ -43,6 +43,8 @@ class TVAETrainConfig:
     steps_per_epoch: int | None = None  # None: one full pass over the windows; an int caps it
     window_wrap: bool = True  # windows wrap inside a periodic cycle (docs/tvae.md, "windows")
     data_fraction: float = 1.0  # share of the training trajectories used (dataset-size ablation)
+    normalise_on_full_train: bool = True  # normaliser statistics from all training trajectories, whatever
+    # data_fraction is, so losses of the ablation are in the same units (docs/tvae.md)
     val_fraction: float = 0.05  # trajectories held out for validation / reported errors
     val_max_windows: int = 20_000  # cap on the validation windows evaluated per epoch
     pca_points: int = 4000  # windows encoded for the latent PCA plot

@@ -172,6 +172,7 @@ class FrozenDecoders(nn.Module):
         n = torch.export.Dim("num_envs", min=1)
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*axis name.*")  # both inputs share the env axis
+            warnings.filterwarnings("ignore", category=FutureWarning)  # torch-internal deprecations
             torch.onnx.export(
                 self, (z, gait), str(path), input_names=["latent", "gait"], output_names=["torque"],
                 dynamic_shapes=({0: n}, {0: n}), dynamo=True, external_data=False, verbose=False,

@@ -30,7 +30,7 @@ from apt_warp.tvae.trainer import (
 )
 
 # Training settings that change which data a run sees: a resume must not change them.
-_SPLIT_KEYS = ("data_fraction", "val_fraction", "window_wrap")
+_SPLIT_KEYS = ("data_fraction", "val_fraction", "window_wrap", "normalise_on_full_train")
 
 
 class TVAERunner:
@@ -83,10 +83,14 @@ class TVAERunner:
         return windows.select(self.data.gait[windows.traj] == GAIT_ID[gait])
 
     def _fit_normalisers(self) -> None:
-        rows0 = self.train_w.rows[:, 0]  # with wrap every training row exactly once
+        stats_w = self.train_w
+        if self.cfg.normalise_on_full_train and self.cfg.data_fraction < 1.0:
+            pool, _ = split_trajectories(self.data.gait, self.cfg.val_fraction, 1.0, self.seed)
+            stats_w = self._windows(pool)
+        rows0 = stats_w.rows[:, 0]  # with wrap every row of those trajectories exactly once
         self.model.encoder.state_norm.fit(self.data.states[rows0])
         for g, dec in self.decoders.items():
-            dec.torque_norm.fit(self.data.torques[self._gait_windows(self.train_w, g).rows[:, 0]])
+            dec.torque_norm.fit(self.data.torques[self._gait_windows(stats_w, g).rows[:, 0]])
         self.normalisers_fitted = True
 
     # ----------------------------------------------------------------------------- checkpoint
@@ -147,8 +151,11 @@ class TVAERunner:
                 if isinstance(v, (int, float)):
                     self.writer.add_scalar(f"{tag}/{k}", v, step)
 
-    def run(self, artifact_path: str | Path | None = None) -> dict:
-        """Train what is left of both stages, then write the artefact and the report (the summary)."""
+    def run(self, artifact_path: str | Path | None = None, finish: bool = True) -> dict:
+        """Train what is left of both stages, then write the artefact and the report (the summary).
+
+        With ``finish=False`` nothing but the checkpoint is written and the history is returned.
+        """
         from tqdm import tqdm
 
         cfg = self.cfg
@@ -218,7 +225,7 @@ class TVAERunner:
                 self.save_checkpoint()
             self.timings[f"decoder_{g}_s"] = time.perf_counter() - t0
         bar.close()
-        return self.finish(artifact_path)
+        return self.finish(artifact_path) if finish else {"history": self.history}
 
     def _end_epoch(self, stage: str, rec: dict, bar, say) -> None:
         self.history[stage].append(rec)
