@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=40, help="timed optimiser steps per measurement")
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3, help="timed repeats; the best is reported (shared CPUs are noisy)")
+    ap.add_argument("--envs", type=int, nargs="+", default=[64, 1024, 4096], help="env counts for the FrozenDecoders timing")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     ap.add_argument("--budget-min", type=float, default=8.0, help="wall budget for the epoch estimate [min]")
     ap.add_argument("--label", default=None, help="device label stored in the JSON (e.g. 'CPU, 2 cores')")
@@ -104,6 +105,26 @@ def main(argv=None) -> int:
             f"paper_epochs_in_{args.budget_min:g}_min": budget / (enc_epoch_s + dec_epoch_s),
         })
 
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    frozen = FrozenDecoders.random_init(device, seed=0)
+    inference = []
+    for n in args.envs:
+        z = torch.randn(n, net.latent_dim, device=device)
+        gait = torch.randint(0, 2, (n,), device=device)
+        with torch.inference_mode():
+            for _ in range(3):
+                frozen(z, gait)
+            best = float("inf")
+            for _ in range(args.repeats):
+                _sync(device)
+                t = time.perf_counter()
+                for _ in range(20):
+                    frozen(z, gait)
+                _sync(device)
+                best = min(best, (time.perf_counter() - t) / 20)
+        inference.append({"num_envs": n, "ms_per_call": 1e3 * best, "env_steps_per_s": n / best})
+
     label = args.label or str(device)
     print(f"TVAE training throughput on {label} (torch {torch.__version__}, {torch.get_num_threads()} CPU threads)")
     print(f"params: TVAE (encoder + recon head) {num_parameters(TVAE(net))}, decoder {num_parameters(TorqueDecoder(net))}")
@@ -113,6 +134,9 @@ def main(argv=None) -> int:
         print(f"{r['batch_size']:>6} {r['encoder_samples_per_s']:>18.0f} {r['decoder_samples_per_s']:>18.0f} "
               f"{r['paper_epoch_s']['encoder']:>18.1f} {r['paper_epoch_s']['both_decoders']:>19.1f} "
               f"{r[f'paper_epochs_in_{args.budget_min:g}_min']:>15.2f}")
+    print("FrozenDecoders forward (both gaits, one call per policy step):")
+    for r in inference:
+        print(f"  {r['num_envs']:>6} envs: {r['ms_per_call']:8.3f} ms/call, {r['env_steps_per_s']:12.0f} env-steps/s")
     out = Path(args.out or Path(__file__).parent / "results" / f"tvae_throughput_{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -120,6 +144,7 @@ def main(argv=None) -> int:
         "machine": platform.processor() or platform.machine(), "steps": args.steps, "warmup": args.warmup,
         "repeats": args.repeats, "statistic": "best of repeats",
         "net_config": net.__dict__, "paper_windows": PAPER_WINDOWS, "results": results,
+        "frozen_decoders_inference": inference,
     }
     if device.type == "cuda":
         payload["gpu"] = torch.cuda.get_device_name(device)
