@@ -24,15 +24,41 @@ class HeightGrid:
     origin: wp.vec2
     res: float
     max_z: float
+    """Highest vertex [m]."""
+    block: int
+    """Cells per side of a ``block_max`` block."""
+    block_max: wp.array2d(dtype=wp.float32)
+    """Highest vertex of every block of ``block`` x ``block`` cells (rows <-> y), for ray casts."""
 
 
-def height_grid(heights: wp.array, origin_xy, resolution_m: float) -> HeightGrid:
-    """Build the kernel-side grid from a ``wp.array2d`` of heights [m] (rows <-> y, columns <-> x)."""
+@wp.kernel
+def _block_max_kernel(heights: wp.array2d(dtype=wp.float32), block: int, out: wp.array2d(dtype=wp.float32)):
+    bj, bi = wp.tid()
+    r1 = wp.min((bj + 1) * block, heights.shape[0] - 1)
+    c1 = wp.min((bi + 1) * block, heights.shape[1] - 1)
+    m = float(-1.0e30)
+    for r in range(bj * block, r1 + 1):
+        for c in range(bi * block, c1 + 1):
+            m = wp.max(m, heights[r, c])
+    out[bj, bi] = m
+
+
+def height_grid(heights: wp.array, origin_xy, resolution_m: float, block: int = 16) -> HeightGrid:
+    """Build the kernel-side grid from a ``wp.array2d`` of heights [m] (rows <-> y, columns <-> x).
+
+    Launches one small kernel (block maxima) and reads their maximum back: call it once per
+    terrain, not per step, and again if the heights change.
+    """
+    nrow, ncol = heights.shape
+    nb = (-(-(nrow - 1) // block), -(-(ncol - 1) // block))
     g = HeightGrid()
     g.heights = heights
     g.origin = wp.vec2(float(origin_xy[0]), float(origin_xy[1]))
     g.res = float(resolution_m)
-    g.max_z = float(heights.numpy().max())
+    g.block = int(block)
+    g.block_max = wp.zeros(nb, dtype=wp.float32, device=heights.device)
+    wp.launch(_block_max_kernel, dim=nb, inputs=[heights, int(block)], outputs=[g.block_max], device=heights.device)
+    g.max_z = float(g.block_max.numpy().max())
     return g
 
 

@@ -8,7 +8,7 @@ Two modes (:class:`LidarConfig.mode`):
     and intersects the two triangles of each cell -- the same triangulation Newton and MuJoCo
     collide with -- so the first hit is exact and anything behind it is hidden. The ray fan lies
     in the sensor's x-z plane (the robot's sagittal plane) and moves with the body (roll, pitch,
-    yaw). A second kernel, one thread per (world, bin), turns the hits into the profile: a bin
+    yaw). A second kernel, one thread per world, turns the hits into the profile: a bin
     ``[c - 0.05, c + 0.05)`` takes the highest point of the scan inside it, where the scan is the
     hit points joined by straight segments between consecutive rays that are *connected*
     (both hit, height step <= ``max_step_m``, forward gap <= ``max_gap_m``). An occluder always
@@ -95,21 +95,30 @@ def ray_triangle(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> 
 
 
 @wp.func
-def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3) -> float:
-    """First hit of the ray with the two triangles of cell (r, c) (split p00-p11, as Newton/MuJoCo)."""
-    x0 = grid.origin[0] + float(c) * grid.res
-    y0 = grid.origin[1] + float(r) * grid.res
-    p00 = wp.vec3(x0, y0, grid.heights[r, c])
-    p10 = wp.vec3(x0 + grid.res, y0, grid.heights[r, c + 1])
-    p01 = wp.vec3(x0, y0 + grid.res, grid.heights[r + 1, c])
-    p11 = wp.vec3(x0 + grid.res, y0 + grid.res, grid.heights[r + 1, c + 1])
-    t0 = ray_triangle(o, d, p00, p10, p11)
-    t1 = ray_triangle(o, d, p00, p11, p01)
+def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3, z_low: float) -> float:
+    """First hit of the ray with the two triangles of cell (r, c) (split p00-p11, as Newton/MuJoCo).
+
+    ``z_low`` is the lowest height of the ray over the cell: a cell entirely below it is skipped
+    after four loads, which is the common case (most cells a beam crosses lie far below it).
+    """
+    h00 = grid.heights[r, c]
+    h10 = grid.heights[r, c + 1]
+    h01 = grid.heights[r + 1, c]
+    h11 = grid.heights[r + 1, c + 1]
     t = float(-1.0)
-    if t0 >= 0.0:
-        t = t0
-    if t1 >= 0.0 and (t < 0.0 or t1 < t):
-        t = t1
+    if wp.max(wp.max(h00, h10), wp.max(h01, h11)) >= z_low:
+        x0 = grid.origin[0] + float(c) * grid.res
+        y0 = grid.origin[1] + float(r) * grid.res
+        p00 = wp.vec3(x0, y0, h00)
+        p10 = wp.vec3(x0 + grid.res, y0, h10)
+        p01 = wp.vec3(x0, y0 + grid.res, h01)
+        p11 = wp.vec3(x0 + grid.res, y0 + grid.res, h11)
+        t0 = ray_triangle(o, d, p00, p10, p11)
+        t1 = ray_triangle(o, d, p00, p11, p01)
+        if t0 >= 0.0:
+            t = t0
+        if t1 >= 0.0 and (t < 0.0 or t1 < t):
+            t = t1
     return t
 
 
@@ -128,8 +137,60 @@ def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.v
 
 
 @wp.func
+def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float, c_lo: int, c_hi: int,
+               r_lo: int, r_hi: int) -> float:
+    """Amanatides-Woo walk over the cells in [c_lo, c_hi] x [r_lo, r_hi] from ``t`` to ``t_end``."""
+    u = (o[0] + t * d[0] - grid.origin[0]) / grid.res
+    v = (o[1] + t * d[1] - grid.origin[1]) / grid.res
+    c = wp.clamp(int(wp.floor(u)), c_lo, c_hi)
+    r = wp.clamp(int(wp.floor(v)), r_lo, r_hi)
+    du = d[0] / grid.res
+    dv = d[1] / grid.res
+    big = float(1.0e30)
+    step_c = int(0)
+    step_r = int(0)
+    next_u = big
+    next_v = big
+    if du > 1.0e-12:
+        step_c = 1
+        next_u = t + (float(c + 1) - u) / du
+    elif du < -1.0e-12:
+        step_c = -1
+        next_u = t + (float(c) - u) / du
+    if dv > 1.0e-12:
+        step_r = 1
+        next_v = t + (float(r + 1) - v) / dv
+    elif dv < -1.0e-12:
+        step_r = -1
+        next_v = t + (float(r) - v) / dv
+    delta_u = wp.where(step_c != 0, 1.0 / wp.abs(du), big)
+    delta_v = wp.where(step_r != 0, 1.0 / wp.abs(dv), big)
+    t_hit = float(-1.0)
+    inside = bool(True)
+    while t_hit < 0.0 and inside and t <= t_end:
+        t_out = wp.min(wp.min(next_u, next_v), t_end)
+        z_low = o[2] + d[2] * wp.where(d[2] < 0.0, t_out, t) - 1.0e-4
+        t_hit = cell_hit(grid, r, c, o, d, z_low)
+        if next_u < next_v:
+            t = next_u
+            next_u = next_u + delta_u
+            c = c + step_c
+        else:
+            t = next_v
+            next_v = next_v + delta_v
+            r = r + step_r
+        inside = c >= c_lo and c <= c_hi and r >= r_lo and r <= r_hi
+    return t_hit
+
+
+@wp.func
 def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> float:
-    """Distance to the first surface hit along unit ``d`` within ``t_max``, or -1 (exact cell walk)."""
+    """Distance to the first surface hit along unit ``d`` within ``t_max``, or -1.
+
+    Two levels: blocks of ``grid.block`` x ``grid.block`` cells whose maximum height lies below
+    the ray over the block are crossed in one step; the others are walked cell by cell and each
+    cell's two triangles are intersected exactly.
+    """
     nrow = grid.heights.shape[0]
     ncol = grid.heights.shape[1]
     x_hi = grid.origin[0] + float(ncol - 1) * grid.res
@@ -138,50 +199,27 @@ def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> floa
     span = slab(o[1], d[1], grid.origin[1], y_hi, span[0], span[1])
     span = slab(o[2], d[2], -1.0e6, grid.max_z, span[0], span[1])  # nothing to hit above max_z
     t_hit = float(-1.0)
-    if span[0] <= span[1]:
-        t = span[0]
-        u = (o[0] + t * d[0] - grid.origin[0]) / grid.res
-        v = (o[1] + t * d[1] - grid.origin[1]) / grid.res
-        c = wp.clamp(int(wp.floor(u)), 0, ncol - 2)
-        r = wp.clamp(int(wp.floor(v)), 0, nrow - 2)
-        du = d[0] / grid.res
-        dv = d[1] / grid.res
-        big = float(1.0e30)
-        step_c = int(0)
-        step_r = int(0)
-        next_u = big
-        next_v = big
-        if du > 1.0e-12:
-            step_c = 1
-            next_u = t + (float(c + 1) - u) / du
-        elif du < -1.0e-12:
-            step_c = -1
-            next_u = t + (float(c) - u) / du
-        if dv > 1.0e-12:
-            step_r = 1
-            next_v = t + (float(r + 1) - v) / dv
-        elif dv < -1.0e-12:
-            step_r = -1
-            next_v = t + (float(r) - v) / dv
-        delta_u = wp.where(step_c != 0, 1.0 / wp.abs(du), big)
-        delta_v = wp.where(step_r != 0, 1.0 / wp.abs(dv), big)
-        steps = int(0)
-        max_steps = ncol + nrow
-        while t_hit < 0.0 and t <= span[1] and steps < max_steps:
-            h = cell_hit(grid, r, c, o, d)
-            if h >= 0.0 and h <= t_max:
-                t_hit = h
-            if next_u < next_v:
-                t = next_u
-                next_u = next_u + delta_u
-                c = c + step_c
-            else:
-                t = next_v
-                next_v = next_v + delta_v
-                r = r + step_r
-            if c < 0 or c > ncol - 2 or r < 0 or r > nrow - 2:
-                steps = max_steps
-            steps += 1
+    k = grid.block
+    size = float(k) * grid.res
+    t = span[0]
+    guard = int(0)
+    while t_hit < 0.0 and t <= span[1] and guard < 100000:
+        tq = t + 1.0e-6  # the block the ray is entering
+        bi = wp.clamp(int(wp.floor((o[0] + tq * d[0] - grid.origin[0]) / size)), 0, grid.block_max.shape[1] - 1)
+        bj = wp.clamp(int(wp.floor((o[1] + tq * d[1] - grid.origin[1]) / size)), 0, grid.block_max.shape[0] - 1)
+        bx = grid.origin[0] + float(bi) * size
+        by = grid.origin[1] + float(bj) * size
+        box = slab(o[0], d[0], bx, bx + size, t, span[1])
+        box = slab(o[1], d[1], by, by + size, box[0], box[1])
+        t_end = wp.max(box[1], t)
+        z_low = o[2] + d[2] * wp.where(d[2] < 0.0, t_end, t) - 1.0e-4
+        if grid.block_max[bj, bi] >= z_low:
+            t_hit = walk_cells(grid, o, d, t, t_end, bi * k, wp.min(bi * k + k - 1, ncol - 2), bj * k,
+                               wp.min(bj * k + k - 1, nrow - 2))
+        t = t_end + 1.0e-5
+        guard += 1
+    if t_hit > t_max:
+        t_hit = -1.0
     return t_hit
 
 
@@ -232,6 +270,19 @@ def segment_max(sa: float, ha: float, sb: float, hb: float, lo: float, hi: float
     return best
 
 
+@wp.func
+def scatter_segment(out: wp.array2d(dtype=wp.float32), w: int, sa: float, ha: float, sb: float, hb: float,
+                    bin_start: float, bin_step: float):
+    """Raise every bin the segment (or point) reaches to the segment's highest height inside it."""
+    nb = out.shape[1]
+    edge0 = bin_start - 0.5 * bin_step
+    b0 = wp.max(int(wp.floor((wp.min(sa, sb) - edge0) / bin_step)) - 1, 0)
+    b1 = wp.min(int(wp.floor((wp.max(sa, sb) - edge0) / bin_step)) + 1, nb - 1)
+    for b in range(b0, b1 + 1):
+        lo = edge0 + float(b) * bin_step
+        out[w, b] = segment_max(sa, ha, sb, hb, lo, lo + bin_step, out[w, b])
+
+
 @wp.kernel
 def lidar_bins_kernel(
     hits: wp.array2d(dtype=wp.vec3),  # [W, R] from lidar_cast_kernel
@@ -242,21 +293,22 @@ def lidar_bins_kernel(
     no_return: float,
     out: wp.array2d(dtype=wp.float32),  # [W, B] [m]
 ):
-    w, b = wp.tid()
-    center = bin_start + float(b) * bin_step
-    lo = center - 0.5 * bin_step
-    hi = center + 0.5 * bin_step
-    best = float(-1.0e30)
+    """One thread per world: one pass over the beams, each hit and connected pair raises its bins."""
+    w = wp.tid()
+    nb = out.shape[1]
+    for b in range(nb):
+        out[w, b] = -1.0e30
     n = hits.shape[1]
     for k in range(n):
         a = hits[w, k]
         if a[2] > 0.5:
-            best = segment_max(a[0], a[1], a[0], a[1], lo, hi, best)
+            scatter_segment(out, w, a[0], a[1], a[0], a[1], bin_start, bin_step)
             if k + 1 < n:
                 e = hits[w, k + 1]
                 if e[2] > 0.5 and wp.abs(e[1] - a[1]) <= max_step and wp.abs(e[0] - a[0]) <= max_gap:
-                    best = segment_max(a[0], a[1], e[0], e[1], lo, hi, best)
-    out[w, b] = wp.where(best > -1.0e29, best, no_return)
+                    scatter_segment(out, w, a[0], a[1], e[0], e[1], bin_start, bin_step)
+    for b in range(nb):
+        out[w, b] = wp.where(out[w, b] > -1.0e29, out[w, b], no_return)
 
 
 @wp.kernel
@@ -303,7 +355,7 @@ class Lidar2D:
                       c.bin_step_m], outputs=[out], device=out.device)
             return
         self.cast(grid, base_pos, base_quat)
-        wp.launch(lidar_bins_kernel, dim=out.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
+        wp.launch(lidar_bins_kernel, dim=self.num_worlds, inputs=[self.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
                   c.max_gap_m, c.no_return_m], outputs=[out], device=out.device)
 
 

@@ -154,11 +154,13 @@ def _mesh_rays(mesh: wp.uint64, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp
     t[i] = wp.where(q.result, q.t, -1.0)
 
 
-def test_cell_walk_matches_bvh_ray_query_on_random_surface():
+@pytest.mark.parametrize("block", [1, 5, 16])
+def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     rng = np.random.default_rng(1)
     nrow, ncol, res, origin = 40, 60, 0.1, (-2.0, -1.0)
     h = rng.uniform(-0.4, 0.4, (nrow, ncol)).astype(np.float32)
-    grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), origin, res)
+    h[10:20, 30:45] += 1.0  # a raised patch: some blocks are skipped, others walked
+    grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), origin, res, block=block)
     r, c = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
     verts = np.stack([origin[0] + c * res, origin[1] + r * res, h], axis=-1).reshape(-1, 3)
     v = (r * ncol + c)[:-1, :-1].ravel()

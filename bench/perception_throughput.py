@@ -1,0 +1,202 @@
+"""Throughput of the perception kernels: 210 teacher height samples and the 2D LiDAR per world.
+
+    python bench/perception_throughput.py --device cuda     # 4096 worlds on the paper-sized course
+    python bench/perception_throughput.py --device cpu      # 64 worlds on the default course
+
+Worlds stand at random points of random lanes (base 0.48 m above the surface, yaw +-0.3 rad,
+pitch +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (cast + bins launches; the
+cast alone; the bins alone), LiDAR heightmap mode, and, for comparison, the same beams cast with
+``wp.mesh_query_ray`` against a BVH of the same triangles. On CUDA every row is a captured graph.
+If ``bench/results/sim_throughput_<card>.json`` (bench/sim_throughput.py on the same card) has
+the same world count, the table also gives each row's share of one policy step (4 physics steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+
+
+def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    lanes = rng.integers(0, terrain.num_lanes, n)
+    pos = terrain.lane_origins[lanes].astype(np.float64)
+    pos[:, 0] += rng.uniform(0.0, terrain.config.lane_course_length_m - terrain.config.spawn_length_m, n)
+    pos[:, 2] = terrain.height_at(pos[:, 0], pos[:, 1]) + 0.48
+    yaw, pitch = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.1, 0.1, n)
+    cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    quat = np.stack([-sp * sy, sp * cy, cp * sy, cp * cy], axis=1)  # yaw then pitch, xyzw
+    return pos.astype(np.float32), quat.astype(np.float32)
+
+
+def time_it(fn, device, iters: int) -> float:
+    """Seconds per call; on CUDA the call is captured once and replayed as a graph."""
+    import warp as wp
+
+    fn()
+    wp.synchronize_device(device)
+    if wp.get_device(device).is_cuda:
+        with wp.ScopedCapture(device=device) as cap:
+            fn()
+        fn = lambda: wp.capture_launch(cap.graph)  # noqa: E731
+        fn()
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    for _ in range(iters):
+        fn()
+    wp.synchronize_device(device)
+    return (time.perf_counter() - t0) / iters
+
+
+def mesh_of(terrain, device):
+    import warp as wp
+
+    from apt_warp.export.terrain_usd import terrain_mesh
+
+    points, tris, _ = terrain_mesh(terrain)
+    return wp.Mesh(points=wp.array(points, dtype=wp.vec3, device=device),
+                   indices=wp.array(tris.ravel(), dtype=wp.int32, device=device))
+
+
+def build_mesh_kernel():
+    import warp as wp
+
+    @wp.kernel
+    def mesh_cast(mesh: wp.uint64, base_pos: wp.array(dtype=wp.vec3), base_quat: wp.array(dtype=wp.quat),
+                  sensor_b: wp.vec3, dirs_b: wp.array(dtype=wp.vec3), max_range: float,
+                  ranges: wp.array2d(dtype=wp.float32)):
+        w, k = wp.tid()
+        q = base_quat[w]
+        o = base_pos[w] + wp.quat_rotate(q, sensor_b)
+        hit = wp.mesh_query_ray(mesh, o, wp.quat_rotate(q, dirs_b[k]), max_range)
+        ranges[w, k] = wp.where(hit.result, hit.t, -1.0)
+
+    return mesh_cast
+
+
+def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[list[dict], dict]:
+    import warp as wp
+
+    from kernels.height_samples import HeightSampler, grid_from_terrain
+    from kernels.lidar import Lidar2D, LidarConfig, lidar_bins_kernel
+    from terrains import TERRAIN_PRESETS, generate_terrain
+
+    t0 = time.perf_counter()
+    terrain = generate_terrain(TERRAIN_PRESETS[preset](), device=device)
+    wp.synchronize_device(device)
+    gen_s = time.perf_counter() - t0
+    grid = grid_from_terrain(terrain)
+    p, q = random_poses(terrain, n)
+    pos = wp.array(p, dtype=wp.vec3, device=device)
+    quat = wp.array(q, dtype=wp.quat, device=device)
+
+    sampler = HeightSampler(device=device)
+    samples = wp.zeros((n, sampler.num_points), dtype=wp.float32, device=device)
+    lidar = Lidar2D(n, device=device)
+    hmap = Lidar2D(n, device=device, cfg=LidarConfig(mode="heightmap"))
+    c = lidar.cfg
+    bins = wp.zeros((n, c.num_bins), dtype=wp.float32, device=device)
+    rays = n * c.num_rays
+
+    def bins_only():
+        wp.launch(lidar_bins_kernel, dim=n, inputs=[lidar.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
+                  c.max_gap_m, c.no_return_m], outputs=[bins], device=device)
+
+    rows = []
+
+    def row(name, fn, items, unit):
+        s = time_it(fn, device, iters)
+        rows.append({"kernel": name, "worlds": n, "ms": s * 1e3, "items": items, "unit": unit, "per_s": items / s})
+
+    row("height samples (210/world)", lambda: sampler.launch(grid, pos, quat, samples), n * 210, "samples")
+    row(f"lidar raycast: cast + bins ({c.num_rays} beams)", lambda: lidar.launch(grid, pos, quat, bins), rays, "rays")
+    row("lidar raycast: cast only", lambda: lidar.cast(grid, pos, quat), rays, "rays")
+    row("lidar raycast: bins only (45/world)", bins_only, n * c.num_bins, "bins")
+    row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
+    extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol]}
+    if with_mesh:
+        t0 = time.perf_counter()
+        mesh = mesh_of(terrain, device)
+        wp.synchronize_device(device)
+        extra["mesh_bvh_build_s"] = time.perf_counter() - t0
+        kernel = build_mesh_kernel()
+        ranges = wp.zeros((n, c.num_rays), dtype=wp.float32, device=device)
+        sensor = wp.vec3(*c.sensor_pos_b)
+        row("compare: wp.mesh_query_ray cast only",
+            lambda: wp.launch(kernel, dim=ranges.shape, inputs=[mesh.id, pos, quat, sensor, lidar.ray_dirs_b,
+                              c.max_range_m], outputs=[ranges], device=device), rays, "rays")
+        lidar.cast(grid, pos, quat)
+        a, b = lidar.ranges.numpy(), ranges.numpy()
+        extra["mesh_vs_grid_hit_agreement"] = float(np.mean((a > 0) == (b > 0)))
+        both = (a > 0) & (b > 0)
+        extra["mesh_vs_grid_max_range_diff_m"] = float(np.abs(a[both] - b[both]).max()) if both.any() else None
+    return rows, extra
+
+
+def policy_step_ms(device: str, n: int) -> float | None:
+    path = RESULTS_DIR / f"sim_throughput_{card_tag(device)}.json"
+    if not path.is_file():
+        return None
+    for r in json.loads(path.read_text()).get("rows", []):
+        if r.get("variant") == "ours" and r.get("worlds") == n:
+            return 1e3 * n / r["policy_steps_per_s"]
+    return None
+
+
+COLUMNS = [
+    ("kernel", "kernel", "s"),
+    ("worlds", "worlds", "d"),
+    ("ms", "ms/launch", ".3f"),
+    ("per_s", "items/s", ",.0f"),
+    ("unit", "item", "s"),
+    ("share_of_policy_step", "of policy step", ".2%"),
+]
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--worlds", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
+    p.add_argument("--preset", default=None, choices=["default", "paper"], help="course (default: paper on CUDA)")
+    p.add_argument("--iters", type=int, default=None)
+    p.add_argument("--no-mesh", action="store_true", help="skip the wp.mesh_query_ray comparison")
+    p.add_argument("--out", default=None, help="JSON path (default bench/results/perception_<card>.json)")
+    args = p.parse_args()
+
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
+    gpu = args.device.startswith("cuda")
+    n = args.worlds or (4096 if gpu else 64)
+    preset = args.preset or ("paper" if gpu else "default")
+    iters = args.iters or (200 if gpu else 10)
+    rows, extra = run(args.device, n, preset, iters, not args.no_mesh)
+    step_ms = policy_step_ms(args.device, n)
+    for r in rows:
+        r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
+    name = device_name(args.device)
+    print(f"device: {name}; course '{preset}' {extra['grid'][0]} x {extra['grid'][1]} vertices; {iters} timed launches")
+    print_table(rows, COLUMNS)
+    both = rows[0]["ms"] + rows[1]["ms"]
+    line = f"height samples + lidar raycast: {both:.3f} ms per policy step"
+    if step_ms:
+        line += f" = {both / step_ms:.2%} of one policy step ({step_ms:.3f} ms, bench/sim_throughput.py, flat ground)"
+    print(line)
+    print({k: v for k, v in extra.items()})
+    out = Path(args.out) if args.out else RESULTS_DIR / f"perception_{card_tag(args.device)}.json"
+    write_json(out, {"device": name, "preset": preset, "worlds": n, "timed_launches": iters,
+                     "height_samples_plus_lidar_ms": both, "policy_step_ms": step_ms, **extra, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
