@@ -187,7 +187,7 @@ class TVAERunner:
                 break
             ran = True
             epoch = self.done["encoder"] + 1
-            offset = (epoch - 1) * 10**6
+            offset = sum(h["steps"] for h in self.history["encoder"])  # global optimiser step
 
             def on_step(step, s, offset=offset):
                 self._scalars("encoder_step", offset + step, s)
