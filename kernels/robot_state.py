@@ -20,6 +20,8 @@ def base_state_kernel(
     bodies_per_world: int,
     foot_body: wp.array(dtype=wp.int32),  # [4] body index of each foot's link within a world
     foot_offset: wp.vec3,  # foot-sphere centre in that link's frame [m]
+    base_pos_w: wp.array(dtype=wp.vec3),  # [N] [m] (output, contiguous copy for the sensors)
+    base_quat_w: wp.array(dtype=wp.quat),  # [N] xyzw (output)
     base_lin_vel_b: wp.array(dtype=wp.vec3),  # [N] [m/s] (output)
     base_ang_vel_b: wp.array(dtype=wp.vec3),  # [N] [rad/s] (output)
     projected_gravity_b: wp.array(dtype=wp.vec3),  # [N] unit vector (output)
@@ -31,6 +33,8 @@ def base_state_kernel(
     rot = wp.quat(joint_q[c + 3], joint_q[c + 4], joint_q[c + 5], joint_q[c + 6])
     v_w = wp.vec3(joint_qd[d + 0], joint_qd[d + 1], joint_qd[d + 2])
     w_w = wp.vec3(joint_qd[d + 3], joint_qd[d + 4], joint_qd[d + 5])
+    base_pos_w[w] = wp.vec3(joint_q[c + 0], joint_q[c + 1], joint_q[c + 2])
+    base_quat_w[w] = rot
     base_lin_vel_b[w] = wp.quat_rotate_inv(rot, v_w)
     base_ang_vel_b[w] = wp.quat_rotate_inv(rot, w_w)
     projected_gravity_b[w] = wp.quat_rotate_inv(rot, wp.vec3(0.0, 0.0, -1.0))

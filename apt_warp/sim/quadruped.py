@@ -29,6 +29,8 @@ from robots import FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, RobotSpec, load_robot_spe
 
 FREE_COORDS = 7  # position (3) + quaternion xyzw (4)
 FREE_DOFS = 6  # linear (3) + angular (3) velocity, world frame
+# Collision shapes whose contact force is sensed, in this order (MJCF geom names).
+CONTACT_SHAPES = FOOT_SHAPE_NAMES + ("base_collision",) + tuple(f"{leg}_thigh_collision" for leg in LEGS)
 
 
 def _robot_builder(spec: RobotSpec, spawn_height_m: float):
@@ -44,9 +46,12 @@ def _robot_builder(spec: RobotSpec, spawn_height_m: float):
 
 
 class QuadrupedSim:
-    """Batched HOUND simulation. ``terrain_fn(builder)`` adds shared ground; default: a plane."""
+    """Batched HOUND simulation. ``terrain_fn(builder)`` adds shared ground (default: a plane);
+    ``model_fn(model)`` may edit the finalized model (per-world friction, mass) before the solver
+    is built from it."""
 
-    def __init__(self, cfg: SimConfig, terrain_fn: Callable | None = None, spec: RobotSpec | None = None):
+    def __init__(self, cfg: SimConfig, terrain_fn: Callable | None = None, spec: RobotSpec | None = None,
+                 model_fn: Callable | None = None):
         import newton
 
         self.cfg = cfg
@@ -70,6 +75,8 @@ class QuadrupedSim:
             self.model = builder.finalize(device=self.device)
 
         m = self.model
+        if model_fn is not None:
+            model_fn(m)
         self.coord_stride = m.joint_coord_count // n
         self.dof_stride = m.joint_dof_count // n
         self.bodies_per_world = m.body_count // n
@@ -100,6 +107,8 @@ class QuadrupedSim:
         self._tau_dec = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
         self._a_aux = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
         self._tau = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=dev)
+        self.base_pos_wp = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.base_quat_wp = wp.zeros(n, dtype=wp.quat, device=dev)
         self._lin_vel_b = wp.zeros(n, dtype=wp.vec3, device=dev)
         self._ang_vel_b = wp.zeros(n, dtype=wp.vec3, device=dev)
         self._gravity_b = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -131,18 +140,24 @@ class QuadrupedSim:
         return hits[0]
 
     def _setup_contact_sensing(self, newton) -> None:
+        """Total contact force on the feet, the trunk and the thighs, in that order, per world."""
         self.contact_sensor = None
         self.contacts = None
         self.observables = None
+        n = self.cfg.num_worlds
         if not self.cfg.contact_sensing:
-            self._foot_force_w = wp.zeros(self.cfg.num_worlds * len(LEGS), dtype=wp.vec3, device=self.device)
+            self._contact_force_w = wp.zeros(n * len(CONTACT_SHAPES), dtype=wp.vec3, device=self.device)
             return
         from newton.sensors import SensorContact
 
-        patterns = [f"*/{name}" for name in FOOT_SHAPE_NAMES]
-        self.contact_sensor = SensorContact(self.model, sensing_shapes=patterns, request_contact_attributes=False)
-        if len(self.contact_sensor.sensing_indices) != self.cfg.num_worlds * len(LEGS):
-            raise RuntimeError("contact sensor did not find one foot shape per leg and world")
+        labels = self.model.shape_label
+        worlds = self.model.shape_world.numpy()
+        index = {(int(worlds[i]), lbl.rsplit("/", 1)[-1]): i for i, lbl in enumerate(labels)}
+        try:
+            shapes = [index[(w, name)] for w in range(n) for name in CONTACT_SHAPES]
+        except KeyError as e:
+            raise RuntimeError(f"collision shape {e.args[0][1]!r} not found in world {e.args[0][0]}") from None
+        self.contact_sensor = SensorContact(self.model, sensing_shapes=shapes, request_contact_attributes=False)
         pipeline = newton.CollisionPipeline(
             self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
         )
@@ -150,7 +165,7 @@ class QuadrupedSim:
         self.observables = self.solver.observables(
             kinds=self.contact_sensor.solver_observable_kinds, contacts=self.contacts
         )
-        self._foot_force_w = self.contact_sensor.total_force
+        self._contact_force_w = self.contact_sensor.total_force
 
     def _bind_views(self) -> None:
         n = self.cfg.num_worlds
@@ -170,8 +185,13 @@ class QuadrupedSim:
         self.projected_gravity_b = t(self._gravity_b)
         self.foot_pos_w = t(self._foot_pos_w)
         """[N, 4, 3] foot-sphere centres [m]."""
-        self.foot_force_w = t(self._foot_force_w).view(n, len(LEGS), 3)
+        forces = t(self._contact_force_w).view(n, len(CONTACT_SHAPES), 3)
+        self.foot_force_w = forces[:, : len(LEGS)]
         """[N, 4, 3] total contact force on each foot on the last substep [N] (zeros if sensing is off)."""
+        self.base_force_w = forces[:, len(LEGS)]
+        """[N, 3] contact force on the trunk [N]."""
+        self.thigh_force_w = forces[:, len(LEGS) + 1 :]
+        """[N, 4, 3] contact force on each thigh [N]."""
         self.world_mask = t(self._articulation_mask)
 
     # ------------------------------------------------------------------ views
@@ -236,13 +256,18 @@ class QuadrupedSim:
                 self.state_0, self.state_1 = self.state_1, self.state_0
         if self.contact_sensor is not None:
             self.contact_sensor.update(self.state_0, self.contacts, observables=self.observables)
+        self.update_derived()
+
+    def update_derived(self) -> None:
+        """Recompute base-frame velocities, gravity, foot positions from the current state."""
         s0 = self.state_0
         wp.launch(
             base_state_kernel,
-            dim=n,
+            dim=self.cfg.num_worlds,
             inputs=[s0.joint_q, s0.joint_qd, s0.body_q, self.coord_stride, self.dof_stride, self.bodies_per_world,
                     self._foot_links, self._foot_offset],
-            outputs=[self._lin_vel_b, self._ang_vel_b, self._gravity_b, self._foot_pos_w],
+            outputs=[self.base_pos_wp, self.base_quat_wp, self._lin_vel_b, self._ang_vel_b, self._gravity_b,
+                     self._foot_pos_w],
             device=self.device,
         )
 
@@ -272,6 +297,7 @@ class QuadrupedSim:
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
         self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
         self.state_1.assign(self.state_0)
+        self.update_derived()
 
     def reset_all(self) -> None:
         n = self.cfg.num_worlds

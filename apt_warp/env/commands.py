@@ -1,0 +1,56 @@
+"""Velocity commands (SPEC 6): vx, vy, heading with yaw-rate tracking; all on the device, no syncs."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from apt_warp.env.config import CommandConfig
+
+
+def _uniform(lo: float, hi: float, n: int, gen: torch.Generator, device) -> torch.Tensor:
+    return lo + (hi - lo) * torch.rand(n, generator=gen, device=device)
+
+
+class CommandSampler:
+    """Holds per-env (vx, vy, heading) and turns heading into a yaw-rate command every step."""
+
+    def __init__(self, cfg: CommandConfig, num_envs: int, device, generator: torch.Generator):
+        self.cfg = cfg
+        self.device = device
+        self.gen = generator
+        self.vel = torch.zeros(num_envs, 3, device=device)  # (vx, vy, yaw rate) base frame
+        self.heading = torch.zeros(num_envs, device=device)  # [rad], world
+        self.standing = torch.zeros(num_envs, dtype=torch.bool, device=device)
+
+    def resample(self, mask: torch.Tensor, high_stairs: torch.Tensor | None = None) -> None:
+        """New commands where ``mask`` is true; ``high_stairs`` [N] bool limits vx on high stairs."""
+        c, n, dev, g = self.cfg, mask.shape[0], self.device, self.gen
+        vx = _uniform(*c.vx_range_m_s, n, g, dev)
+        if high_stairs is not None:
+            vx = torch.where(high_stairs, _uniform(*c.high_stairs_vx_range_m_s, n, g, dev), vx)
+        vy = _uniform(*c.vy_range_m_s, n, g, dev)
+        heading = _uniform(*c.heading_range_rad, n, g, dev)
+        fast = vx > c.fast_vx_m_s
+        vy = torch.where(fast, torch.zeros_like(vy), vy)
+        heading = torch.where(fast, _uniform(*c.fast_heading_range_rad, n, g, dev), heading)
+        stand = torch.rand(n, generator=g, device=dev) < c.standing_probability
+        vx = torch.where(stand, torch.zeros_like(vx), vx)
+        vy = torch.where(stand, torch.zeros_like(vy), vy)
+        self.vel[:, 0] = torch.where(mask, vx, self.vel[:, 0])
+        self.vel[:, 1] = torch.where(mask, vy, self.vel[:, 1])
+        self.heading.copy_(torch.where(mask, heading, self.heading))
+        self.standing.copy_(torch.where(mask, stand, self.standing))
+
+    def update_yaw_rate(self, base_yaw: torch.Tensor) -> None:
+        """Yaw-rate command that turns the base toward the commanded heading."""
+        c = self.cfg
+        err = torch.remainder(self.heading - base_yaw + math.pi, 2 * math.pi) - math.pi
+        rate = torch.clamp(c.heading_kp * err, -c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s)
+        self.vel[:, 2] = torch.where(self.standing, torch.zeros_like(rate), rate)
+
+    def standing_mode(self) -> torch.Tensor:
+        """[N] bool: small commands (S3 'standing mode')."""
+        small = self.vel[:, :2].norm(dim=1) < self.cfg.standing_speed_m_s
+        return small & (self.vel[:, 2].abs() < self.cfg.standing_speed_m_s)

@@ -1,0 +1,109 @@
+"""Configuration of the APT locomotion environment (SPEC sections 3, 6, 7; tables S1-S3)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from apt_warp.sim.config import SimConfig
+from kernels.rewards import REWARD_TERMS
+
+
+@dataclass
+class CommandConfig:
+    """Velocity commands (paper Methods, SPEC 6). Sampled per episode and every ``resample_s``."""
+
+    vx_range_m_s: tuple[float, float] = (-1.0, 7.0)
+    vy_range_m_s: tuple[float, float] = (-1.0, 1.0)
+    heading_range_rad: tuple[float, float] = (-1.4, 1.4)
+    fast_vx_m_s: float = 2.0  # above it: vy = 0 and heading in fast_heading_range
+    fast_heading_range_rad: tuple[float, float] = (-0.05, 0.05)
+    high_stairs_vx_range_m_s: tuple[float, float] = (-1.0, 1.5)
+    high_stairs_min_level: int = 7  # stairs lanes at this level index or above count as 'high stairs'
+    heading_kp: float = 1.0  # yaw-rate command = kp * heading error [rad/s per rad]
+    max_yaw_rate_rad_s: float = 1.5
+    standing_probability: float = 0.1  # share of commands that are exactly zero (standing mode)
+    standing_speed_m_s: float = 0.2  # |v_cmd_xy| below this (and no yaw) is standing mode
+    resample_s: float = 10.0
+
+
+@dataclass
+class RewardConfig:
+    """Table S3 weights; rewards are per second, i.e. multiplied by the policy dt (legged_gym)."""
+
+    weights: dict[str, float] = field(default_factory=lambda: dict(REWARD_TERMS))
+    gait_schedule_iterations: float = 50000.0  # c_gd = 1 - it/50000; c_gc = (1 - it/50000) + it/(3*50000)
+    motor_phase_resistance_ohm: float = 0.57  # S2
+    motor_torque_constant_Nm_A: float = 0.72  # S2
+    velocity_average_s: float = 0.1  # time constant of the averaged body velocity v-bar (S2)
+
+
+@dataclass
+class TerminationConfig:
+    max_roll_rad: float = 1.2
+    max_pitch_rad: float = 1.2
+    contact_force_N: float = 1.0  # trunk or thigh contact above this terminates
+    joint_limit_margin_rad: float = 0.0  # beyond the MJCF range by more than this terminates
+    min_base_height_m: float = 0.15  # fell through or collapsed
+
+
+@dataclass
+class RandomizationConfig:
+    friction_range: tuple[float, float] = (0.5, 1.25)
+    eval_friction: float = 0.85  # paper: friction 0.85 at evaluation
+    added_mass_range_kg: tuple[float, float] = (-2.0, 5.0)
+    init_joint_noise_rad: float = 0.1
+    init_base_vel_noise_m_s: float = 0.2
+    init_yaw_range_rad: tuple[float, float] = (-0.3, 0.3)
+    randomize_friction: bool = True
+    randomize_mass: bool = True
+
+
+@dataclass
+class EnvConfig:
+    num_envs: int = 16
+    device: str = "cpu"
+    seed: int = 0
+    episode_length_s: float = 20.0
+    gait_switch_period_steps: int = 50  # 2 Hz at 100 Hz policy; the chosen decoder is held 0.5 s
+    terrain: object | None = None  # terrains.TerrainConfig, or None for a flat plane
+    curriculum: bool = True
+    evaluation: bool = False  # fixed friction (eval_friction), no mass randomisation
+    sim: SimConfig = field(default_factory=SimConfig)
+    commands: CommandConfig = field(default_factory=CommandConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+
+    def __post_init__(self) -> None:
+        if self.num_envs <= 0:
+            raise ValueError(f"num_envs must be positive, got {self.num_envs}")
+        unknown = set(self.rewards.weights) - {n for n, _ in REWARD_TERMS}
+        if unknown:
+            raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {[n for n, _ in REWARD_TERMS]}")
+        self.sim = dataclasses.replace(self.sim, num_worlds=self.num_envs, device=self.device)
+
+    @property
+    def policy_dt_s(self) -> float:
+        return self.sim.policy_dt_s
+
+    @property
+    def max_episode_length(self) -> int:
+        return int(round(self.episode_length_s / self.policy_dt_s))
+
+    @classmethod
+    def preset(cls, name: str = "default", num_envs: int | None = None, device: str = "cpu", **changes) -> EnvConfig:
+        """'default': a few flat-plane worlds for CPU; 'obstacles': the small obstacle course;
+        'paper': 4096 worlds on the paper-sized obstacle course (S4)."""
+        from terrains.config import TerrainConfig
+
+        if name == "default":
+            cfg = dict(num_envs=num_envs or 16, terrain=None)
+        elif name == "obstacles":
+            cfg = dict(num_envs=num_envs or 16, terrain=TerrainConfig())
+        elif name == "paper":
+            cfg = dict(num_envs=num_envs or 4096, terrain=TerrainConfig.paper())
+        else:
+            raise ValueError(f"unknown env preset {name!r}; choose from 'default', 'obstacles', 'paper'")
+        cfg.update(changes)
+        return cls(device=device, **cfg)

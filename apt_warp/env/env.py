@@ -1,0 +1,346 @@
+"""The APT locomotion environment: N Newton worlds behind rsl-rl 5.5's ``VecEnv``.
+
+One policy step (:meth:`AptEnv.step`), all on the device, no host synchronisation:
+
+1. split the 29-d action (latent 16, aux 12, gait logit 1); at the 2 Hz switch instants the gait
+   output ``sigmoid(logit)`` selects the decoder (trot < 0.5 <= bound), held for 0.5 s;
+2. the frozen decoder maps the latent to ``tau_dec``; ``QuadrupedSim.step`` applies the PD law
+   at every 400 Hz substep (kernels/pd_torque.py);
+3. height samples, LiDAR and terrain heights (Warp kernels), contact timers and averages (torch);
+4. the fused S3 reward kernel (kernels/rewards.py), terminations, time-outs, the NaN guard;
+5. masked resets (curriculum, commands, pose), then the post-reset observation groups.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+import warp as wp
+from tensordict import TensorDict
+
+from apt_warp.env.buffers import EnvBuffers
+from apt_warp.env.commands import CommandSampler
+from apt_warp.env.config import EnvConfig
+from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_extero, pack_policy, sanitize_
+from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.sim import QuadrupedSim
+from apt_warp.warp_init import init_warp
+from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
+from kernels.lidar import Lidar2D
+from kernels.rewards import NUM_REWARD_TERMS, REWARD_TERMS, TERM_INDEX, reward_terms_kernel
+from kernels.terrain_heights import terrain_heights_kernel
+from robots import load_robot_spec
+
+try:  # rsl-rl is a dependency; the env is usable without it for tests of its own
+    from rsl_rl.env import VecEnv
+except ImportError:  # pragma: no cover
+    VecEnv = object
+
+CONTACT_THRESHOLD_N = 1.0
+
+
+def _quat_roll_pitch_yaw(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Roll, pitch, yaw [rad] of xyzw quaternions [N, 4]."""
+    x, y, z, w = q.unbind(-1)
+    roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = torch.asin(torch.clamp(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class AptEnv(VecEnv):
+    def __init__(self, cfg: EnvConfig, decoders: torch.nn.Module | None = None):
+        init_warp()
+        self.cfg = cfg
+        self.spec = load_robot_spec()
+        self.num_envs = n = cfg.num_envs
+        self.num_actions = ACTION.dim
+        self.max_episode_length = cfg.max_episode_length
+        self.device = torch.device(wp.device_to_torch(wp.get_device(cfg.device)))
+        self.gen = torch.Generator(device=self.device)
+        self.gen.manual_seed(cfg.seed)
+        self.training_iteration = 0
+
+        self._build_world()
+        self.b = EnvBuffers(n, self.device, self.spec)
+        self.b.friction.copy_(self._friction)
+        self.b.added_mass.copy_(self._added_mass)
+        self.commands = CommandSampler(cfg.commands, n, self.device, self.gen)
+        if decoders is None:
+            from apt_warp.tvae.frozen import FrozenDecoders
+
+            decoders = FrozenDecoders.random_init(device=self.device, seed=cfg.seed)
+        self.decoders = decoders.to(self.device)
+        self.height_sampler = HeightSampler(device=self.sim.device)
+        self.lidar = Lidar2D(n, device=self.sim.device)
+        self._weights = torch.tensor([cfg.rewards.weights.get(k, w) for k, w in REWARD_TERMS], device=self.device)
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.obs = {
+            "policy": torch.zeros(n, POLICY.dim, device=self.device),
+            "extero": torch.zeros(n, EXTERO.dim, device=self.device),
+            "critic": torch.zeros(n, CRITIC.dim, device=self.device),
+            "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
+        }
+        self._wp_views()
+        self._reset(torch.ones(n, dtype=torch.bool, device=self.device), first=True)
+        self._compute_observations()
+
+    # ------------------------------------------------------------------ construction
+    def _build_world(self) -> None:
+        cfg, n = self.cfg, self.cfg.num_envs
+        r = cfg.randomization
+        rng = np.random.default_rng(cfg.seed)
+        if cfg.evaluation or not r.randomize_friction:
+            friction = np.full(n, r.eval_friction)
+        else:
+            friction = rng.uniform(*r.friction_range, n)
+        added = rng.uniform(*r.added_mass_range_kg, n) if (r.randomize_mass and not cfg.evaluation) else np.zeros(n)
+        self._friction = torch.as_tensor(friction, dtype=torch.float32)
+        self._added_mass = torch.as_tensor(added, dtype=torch.float32)
+
+        self.terrain = None
+        self.curriculum = None
+        terrain_fn = None
+        if cfg.terrain is not None:
+            from terrains.curriculum import LaneCurriculum
+            from terrains.newton_terrain import add_terrain
+            from terrains.terrain import generate_terrain
+
+            self.terrain = generate_terrain(cfg.terrain, device=cfg.device)
+            self.curriculum = LaneCurriculum(self.terrain, n, device=self.device, seed=cfg.seed)
+            terrain_fn = lambda builder: add_terrain(builder, self.terrain)  # noqa: E731
+            from terrains.newton_terrain import contact_budget
+
+            ncon, nj = contact_budget()
+            cfg.sim = dataclasses.replace(cfg.sim, nconmax=max(cfg.sim.nconmax, ncon), njmax=max(cfg.sim.njmax, nj))
+        self.sim = QuadrupedSim(cfg.sim, terrain_fn=terrain_fn, spec=self.spec, model_fn=self._randomize_model)
+        if self.terrain is not None:
+            self.grid = grid_from_terrain(self.terrain)
+        else:  # a flat plane at z = 0: one 2 x 2 grid spanning everything
+            flat = wp.zeros((2, 2), dtype=wp.float32, device=self.sim.device)
+            self.grid = height_grid(flat, (-1.0e4, -1.0e4), 2.0e4)
+
+    def _randomize_model(self, model) -> None:
+        """Per-world foot friction and trunk mass, written before the solver copies the model."""
+        n = self.cfg.num_envs
+        labels = [lbl.rsplit("/", 1)[-1] for lbl in model.shape_label]
+        worlds = model.shape_world.numpy()
+        mu = model.shape_material_mu.numpy()
+        friction = self._friction.numpy()
+        ground_mu = float(friction.min())
+        for i, name in enumerate(labels):
+            if name.endswith("_foot") and worlds[i] >= 0:
+                mu[i] = friction[worlds[i]]
+            elif worlds[i] < 0:
+                mu[i] = ground_mu  # MuJoCo takes the larger coefficient of a pair: the foot's rules
+        model.shape_material_mu.assign(mu)
+        mass = model.body_mass.numpy()
+        per_world = model.body_count // n
+        base = np.arange(n) * per_world
+        mass[base] += self._added_mass.numpy()
+        model.body_mass.assign(mass)
+        inv = model.body_inv_mass.numpy()
+        inv[base] = 1.0 / mass[base]
+        model.body_inv_mass.assign(inv)
+
+    def _wp_views(self) -> None:
+        """Zero-copy Warp views of the torch buffers the kernels read and write."""
+        b, f = self.b, wp.from_torch
+        self._wp = {
+            "height": f(b.height_samples), "lidar": f(b.lidar), "base_height": f(b.base_height),
+            "foot_height": f(b.foot_height), "cmd": f(self.commands.vel, dtype=wp.vec3),
+            "v_avg": f(b.v_avg, dtype=wp.vec3), "lin_vel_b": self.sim._lin_vel_b, "ang_vel_b": self.sim._ang_vel_b,
+            "latent_hist": f(b.latent_hist), "aux_hist": f(b.aux_hist), "torque": f(b.torque_hist[:, 0]),
+            "qdd": f(b.qdd), "q_rel": f(b.q_rel), "terminated": f(b.terminated_f), "psi_hist": f(b.psi_hist),
+            "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
+            "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
+            "standing": f(b.standing_f), "terms": f(b.terms),
+        }
+
+    # ------------------------------------------------------------------ VecEnv
+    def get_observations(self) -> TensorDict:
+        return TensorDict(dict(self.obs), batch_size=[self.num_envs], device=self.device)
+
+    def set_training_iteration(self, iteration: int) -> None:
+        """The gait-diversity and gait-change coefficients decay with the training iteration (S3)."""
+        self.training_iteration = int(iteration)
+
+    def gait_coefficients(self) -> tuple[float, float]:
+        x = min(self.training_iteration / self.cfg.rewards.gait_schedule_iterations, 1.0)
+        return 1.0 - x, (1.0 - x) + x / 3.0
+
+    def step(self, actions: torch.Tensor):
+        b, cfg = self.b, self.cfg
+        actions = torch.nan_to_num(actions.to(self.device), nan=0.0).clamp(-10.0, 10.0)
+        latent, aux, logit = actions[:, ACTION["latent"]], actions[:, ACTION["aux"]], actions[:, ACTION["gait_logit"]]
+        b.gait_out.copy_(torch.sigmoid(logit).view(-1))
+        b.is_switch.copy_(self.episode_length_buf % cfg.gait_switch_period_steps == 0)
+        b.apply_gait_switch()
+        b.push_actions(latent, aux)
+        with torch.no_grad():
+            self.sim.tau_dec.copy_(self.decoders(latent, b.psi.long()))
+        self.sim.a_aux.copy_(aux)
+
+        self.sim.step()
+        self._read_sensors()
+        self._advance_histories()
+        self.episode_length_buf += 1
+
+        terminated, nonfinite = self._terminations()
+        time_out = self.episode_length_buf >= self.max_episode_length
+        b.terminated_f.copy_((terminated & ~nonfinite).float())
+        rewards = self._rewards(nonfinite)
+        done = terminated | time_out | nonfinite
+        extras = {"time_outs": time_out & ~terminated & ~nonfinite, "log": self._log(done, nonfinite)}
+        self._reset(done)
+        self._compute_observations()
+        return self.get_observations(), rewards, done, extras
+
+    # ------------------------------------------------------------------ per-step physics readout
+    def _read_sensors(self) -> None:
+        """Idempotent readout of the current state (also run right after a reset)."""
+        sim, b, dev = self.sim, self.b, self.sim.device
+        self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
+        self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"])
+        wp.launch(terrain_heights_kernel, dim=self.num_envs,
+                  inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
+                  outputs=[self._wp["base_height"], self._wp["foot_height"]], device=dev)
+        b.lin_vel_b.copy_(sim.base_lin_vel_b)
+        b.ang_vel_b.copy_(sim.base_ang_vel_b)
+        b.gravity_b.copy_(sim.projected_gravity_b)
+        b.q_rel.copy_(sim.q - b.q_default)
+        b.foot_force.copy_(sim.foot_force_w.norm(dim=-1))
+        b.foot_force_z.copy_(sim.foot_force_w[..., 2])
+        roll, pitch, yaw = _quat_roll_pitch_yaw(sim.base_quat_w)
+        b.roll.copy_(roll)
+        b.pitch.copy_(pitch)
+        b.yaw.copy_(yaw)
+        self.commands.update_yaw_rate(yaw)
+        b.command.copy_(self.commands.vel)
+        b.standing_f.copy_(self.commands.standing_mode().float())
+
+    def _advance_histories(self) -> None:
+        """Once per policy step: joint histories, foot timers, the averaged velocity."""
+        sim, b, dt = self.sim, self.b, self.cfg.policy_dt_s
+        b.push_joint_state(sim.q, sim.qd, sim.torque, dt)
+        b.update_feet(sim.foot_pos_w, b.foot_force > CONTACT_THRESHOLD_N, dt)
+        alpha = min(dt / self.cfg.rewards.velocity_average_s, 1.0)
+        now = torch.stack([b.lin_vel_b[:, 0], b.lin_vel_b[:, 1], b.ang_vel_b[:, 2]], dim=1)
+        b.v_avg.lerp_(now, alpha)
+
+    def _terminations(self) -> tuple[torch.Tensor, torch.Tensor]:
+        b, t, sim = self.b, self.cfg.terminations, self.sim
+        thigh = sim.thigh_force_w.norm(dim=-1).max(dim=1).values
+        body_contact = (sim.base_force_w.norm(dim=-1) > t.contact_force_N) | (thigh > t.contact_force_N)
+        tilt = (b.roll.abs() > t.max_roll_rad) | (b.pitch.abs() > t.max_pitch_rad)
+        q = sim.q
+        margin = t.joint_limit_margin_rad
+        limits = ((q < b.q_lower - margin) | (q > b.q_upper + margin)).any(dim=1)
+        low = b.base_height < t.min_base_height_m
+        nonfinite = ~(torch.isfinite(sim.joint_q).all(dim=1) & torch.isfinite(sim.joint_qd).all(dim=1))
+        b.nonfinite_count += nonfinite.sum()
+        return body_contact | tilt | limits | low | nonfinite, nonfinite
+
+    def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
+        b, w = self.b, self._wp
+        r = self.cfg.rewards
+        torque_coef = r.motor_phase_resistance_ohm / r.motor_torque_constant_Nm_A**2
+        wp.launch(
+            reward_terms_kernel, dim=self.num_envs,
+            inputs=[w["cmd"], w["v_avg"], w["lin_vel_b"], w["ang_vel_b"], w["latent_hist"], w["aux_hist"], w["torque"],
+                    w["qdd"], w["q_rel"], w["terminated"], w["psi_hist"], w["contact"], w["foot_height"],
+                    w["foot_vel"], w["foot_force"], w["air"], w["stance"], w["first"], w["roll"], w["standing"],
+                    float(torque_coef)],
+            outputs=[w["terms"]], device=self.sim.device,
+        )
+        c_gd, c_gc = self.gait_coefficients()
+        scale = self._weights.clone()
+        scale[TERM_INDEX["gait_diversity"]] *= c_gd
+        scale[TERM_INDEX["gait_change"]] *= c_gc
+        weighted = torch.nan_to_num(b.terms, nan=0.0) * scale * self.cfg.policy_dt_s
+        weighted = torch.where(nonfinite.view(-1, 1), torch.zeros_like(weighted), weighted)
+        b.episode_sums += weighted
+        return weighted.sum(dim=1)
+
+    # ------------------------------------------------------------------ resets
+    def _reset(self, mask: torch.Tensor, first: bool = False) -> None:
+        b, cfg, n = self.b, self.cfg, self.num_envs
+        r = cfg.randomization
+        if self.curriculum is not None:
+            if not first:
+                travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
+                old = self.curriculum.env_level.clone()
+                self.curriculum.update(torch.arange(n, device=self.device), travelled, b.commanded_distance)
+                self.curriculum.env_level.copy_(torch.where(mask, self.curriculum.env_level, old))
+            origins = self.curriculum.origins()
+        else:
+            origins = torch.zeros(n, 3, device=self.device)
+        high_stairs = None
+        if self.curriculum is not None:
+            from terrains.config import TYPE_ID
+
+            high_stairs = (self.curriculum.env_type == TYPE_ID["stairs"]) & (
+                self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
+        self.commands.resample(mask, high_stairs)
+
+        g = self.gen
+        q = self.sim.default_joint_q.expand(n, -1).clone()
+        q[:, :3] = origins
+        q[:, 2] += self.spec.nominal_base_height_m
+        yaw = r.init_yaw_range_rad[0] + (r.init_yaw_range_rad[1] - r.init_yaw_range_rad[0]) * torch.rand(
+            n, generator=g, device=self.device)
+        q[:, 3:7] = torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2), torch.cos(yaw / 2)], 1)
+        noise = r.init_joint_noise_rad * (2 * torch.rand(n, 12, generator=g, device=self.device) - 1)
+        q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
+        qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
+        qd[:, :2] = r.init_base_vel_noise_m_s * (2 * torch.rand(n, 2, generator=g, device=self.device) - 1)
+        self.sim.reset_worlds(mask, q, qd)
+        b.spawn_xy.copy_(torch.where(mask.view(-1, 1), q[:, :2], b.spawn_xy))
+        self._read_sensors()
+        b.reset(mask, self.sim.q, self.sim.foot_pos_w)
+        self.episode_length_buf.masked_fill_(mask, 0)
+
+    def _log(self, done: torch.Tensor, nonfinite: torch.Tensor) -> dict:
+        """Episode means of every reward term (per second of episode), updated when episodes end."""
+        b = self.b
+        count = done.float().sum()
+        seconds = torch.clamp(self.episode_length_buf.float() * self.cfg.policy_dt_s, min=self.cfg.policy_dt_s)
+        per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
+        b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
+        b.commanded_distance += self.commands.vel[:, :2].norm(dim=1) * self.cfg.policy_dt_s
+        log = {f"/episode/rew_{name}": b.episode_term_means[k] for k, (name, _) in enumerate(REWARD_TERMS)}
+        log["/gait/bound_fraction"] = b.psi.mean()
+        tau_dec = self.sim.tau_dec.abs().sum(dim=1)
+        log["/torque/decoder_share"] = (tau_dec / torch.clamp(self.sim.torque.abs().sum(dim=1) + tau_dec, min=1e-6)).mean()
+        log["/env/nonfinite_resets_total"] = b.nonfinite_count.float()
+        log["/env/terminated_fraction"] = b.terminated_f.mean()
+        if self.curriculum is not None:
+            log["/terrain/mean_level"] = self.curriculum.mean_level()
+        return log
+
+    def _compute_observations(self) -> None:
+        b, o = self.b, self.obs
+        pack_policy(o["policy"], b)
+        pack_estimator_target(o["estimator_target"], b)
+        pack_extero(o["extero"], b)
+        pack_critic(o["critic"], o["policy"], o["estimator_target"], o["extero"], b)
+        for v in o.values():
+            sanitize_(v)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "training_iteration": self.training_iteration,
+            "generator": self.gen.get_state(),
+            "curriculum": None if self.curriculum is None else self.curriculum.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.training_iteration = int(state["training_iteration"])
+        self.gen.set_state(state["generator"])
+        if (state["curriculum"] is None) != (self.curriculum is None):
+            raise ValueError("checkpoint and env disagree on whether a terrain curriculum is used")
+        if self.curriculum is not None:
+            self.curriculum.load_state_dict(state["curriculum"])
