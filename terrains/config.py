@@ -9,7 +9,7 @@ the low end of the paper's range and level 10 the high end.
 
 All lengths are in metres; the generator works in whole grid cells, so every layout length must
 be a multiple of ``resolution_m`` and level-dependent lengths (gap width, stone size) are rounded
-to the nearest cell.
+to the nearest cell inside the paper's range (at 0.05 m, stones are 0.45 m or 0.40 m).
 """
 
 from __future__ import annotations
@@ -143,6 +143,14 @@ def cells(cfg: TerrainConfig, length_m: float, what: str, exact: bool = True) ->
     return r
 
 
+def cells_within(cfg: TerrainConfig, length_m: float, bounds_m: tuple[float, float]) -> int:
+    """Nearest whole number of cells to a length, kept inside the paper's range where possible."""
+    lo = int(np.ceil(min(bounds_m) / cfg.resolution_m - 1e-6))
+    hi = int(np.floor(max(bounds_m) / cfg.resolution_m + 1e-6))
+    n = int(round(length_m / cfg.resolution_m))
+    return int(np.clip(n, lo, hi)) if lo <= hi else n
+
+
 @dataclass
 class LaneTable:
     """Per-lane generator inputs, shared by the Warp kernels and the numpy reference.
@@ -189,7 +197,7 @@ def lane_params(cfg: TerrainConfig, type_id: int, level: int) -> tuple[int, list
         info = {"step_height_m": f[0], "tread_m": i[0] * cfg.resolution_m}
     elif type_id == STEPPING_STONES:
         f[0], f[1] = _lerp(cfg.stone_height_m, d), _lerp(cfg.stone_ground_depth_m, d)
-        size = cells(cfg, _lerp(cfg.stone_size_m, d), "stone size", exact=False)
+        size = cells_within(cfg, _lerp(cfg.stone_size_m, d), cfg.stone_size_m)
         i[:3] = [cells(cfg, cfg.stone_pitch_m, "stone_pitch_m"), size, cfg.stone_rows]
         info = {"stone_size_m": size * cfg.resolution_m, "stone_height_max_m": f[0], "ground_depth_m": f[1]}
     elif type_id == HURDLE:
@@ -208,7 +216,7 @@ def lane_params(cfg: TerrainConfig, type_id: int, level: int) -> tuple[int, list
         info = {"height_m": f[0]}
     elif type_id == GAP:
         f[0] = cfg.gap_depth_m
-        i[0] = max(1, cells(cfg, _lerp(cfg.gap_width_m, d), "gap width", exact=False))
+        i[0] = max(1, cells_within(cfg, _lerp(cfg.gap_width_m, d), cfg.gap_width_m))
         info = {"width_m": i[0] * cfg.resolution_m, "depth_m": f[0]}
     else:
         raise ValueError(f"unknown terrain type id {type_id}")

@@ -5,7 +5,7 @@ with the same course. Why a heightfield and not a mesh: with SolverMuJoCo's own 
 (``use_mujoco_contacts=True``) a Newton heightfield becomes a MuJoCo ``hfield`` and collides
 prism by prism, while a triangle mesh is reduced to its convex hull (SPEC section 11).
 
-Contact budget: MuJoCo returns up to ~3 contacts per geom-hfield pair (4 feet, more when a shank
+Contact budget: MuJoCo-Warp writes up to 4 contacts per geom-hfield pair (4 feet, more when a shank
 or the base touches); ``nconmax``/``njmax`` are per world. :func:`contact_budget` gives a safe size.
 """
 

@@ -125,12 +125,11 @@ def test_stepping_stones_size_height_and_ground(smooth):
         tops = patch[stone]
         assert tops.min() >= -1e-6 and tops.max() <= top_max + 1e-6
         assert tops.max() >= 0.7 * top_max  # heights spread over the range
-        for r in range(patch.shape[0]):  # every stone is a square of the level's size
-            for _, n in runs(stone[r]):
-                assert abs(n * RES - size) <= RES / 2 + 1e-9
-        for c in range(patch.shape[1]):
-            for _, n in runs(stone[:, c]):
-                assert abs(n * RES - size) <= RES / 2 + 1e-9
+        # every stone is a square of the level's size, to the grid's rounding, within the paper's 0.40-0.48 m
+        sides = [n * RES for r in range(patch.shape[0]) for _, n in runs(stone[r])]
+        sides += [n * RES for c in range(patch.shape[1]) for _, n in runs(stone[:, c])]
+        assert len(sides) > 0 and np.ptp(sides) < 1e-9
+        assert abs(sides[0] - size) <= RES / 2 + 1e-9 and 0.40 - 1e-9 <= sides[0] <= 0.48 + 1e-9
         assert len(runs(stone[:, stone.any(axis=0).argmax()])) == 3  # 3 stones across a 2 m lane
 
 
