@@ -1,0 +1,140 @@
+"""The APT env on CPU: observation layout, gait schedule, terminations, time-outs, resets, NaN guard."""
+
+import math
+
+import pytest
+import torch
+
+from apt_warp.env import AptEnv, EnvConfig
+from apt_warp.layouts import ACTION, CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
+
+N = 4
+
+
+def _actions(n=N, gait_logit=0.0, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    a = 0.3 * torch.randn(n, ACTION.dim, generator=g)
+    a[:, ACTION["gait_logit"]] = gait_logit
+    return a
+
+
+@pytest.fixture(scope="module")
+def env():
+    torch.set_num_threads(1)
+    return AptEnv(EnvConfig.preset("default", num_envs=N, seed=1))
+
+
+def test_observation_groups_and_layout(env):
+    obs = env.get_observations()
+    assert obs["policy"].shape == (N, POLICY.dim) == (N, 171)
+    assert obs["extero"].shape == (N, EXTERO.dim) == (N, 255)
+    assert obs["critic"].shape == (N, CRITIC.dim)
+    assert obs["estimator_target"].shape == (N, ESTIMATOR_TARGET.dim)
+    obs, *_ = env.step(_actions())
+    for f in ESTIMATED_FIELDS:  # the policy never sees the truths; the critic does
+        assert torch.all(obs["policy"][:, POLICY[f]] == 0)
+        assert torch.equal(obs["critic"][:, CRITIC[f]], obs["estimator_target"][:, ESTIMATOR_TARGET[f]])
+    # standing on flat ground: every height sample reads about minus the base height
+    hs = obs["extero"][:, EXTERO["height_samples"]]
+    assert torch.allclose(hs, -env.sim.base_pos_w[:, 2:3].expand_as(hs), atol=1e-4)
+    assert torch.allclose(obs["policy"][:, POLICY["projected_gravity"]][:, 2], torch.tensor(-1.0), atol=0.05)
+    assert torch.equal(obs["policy"][:, POLICY["command_vel"]], env.commands.vel)
+
+
+def test_gait_switches_only_on_the_2hz_grid_and_holds(env):
+    env._reset(torch.ones(N, dtype=torch.bool))
+    period = env.cfg.gait_switch_period_steps
+    psi, lengths = [], []
+    for k in range(2 * period + 5):
+        logit = 5.0 if k % 2 else -5.0  # the gait output flips every single step
+        lengths.append(env.episode_length_buf.clone())
+        env.step(_actions(gait_logit=logit, seed=k))
+        psi.append(env.b.psi.clone())
+        assert torch.equal(env.b.is_switch, lengths[-1] % period == 0)
+    psi = torch.stack(psi)
+    lengths = torch.stack(lengths)
+    for k in range(1, psi.shape[0]):
+        changed = psi[k] != psi[k - 1]
+        assert torch.all(~changed | (lengths[k] % period == 0)), "the decoder may change only at switch instants"
+    # k = 0 is a switch with logit -5 (trot); the next switch is at k = period (even: trot again),
+    # the one after at 2 * period (even): every switch here happens on an even k -> trot all along.
+    assert torch.all(psi[: period] == 0)
+
+
+def test_time_out_bootstraps_and_termination_does_not(env):
+    env._reset(torch.ones(N, dtype=torch.bool))
+    env.episode_length_buf[0] = env.max_episode_length - 1
+    q = env.sim.joint_q.clone()
+    q[1, 3:7] = torch.tensor([1.0, 0.0, 0.0, 0.0])  # world 1 upside down (180 deg roll)
+    mask = torch.tensor([False, True, False, False])
+    env.sim.reset_worlds(mask, q, torch.zeros_like(env.sim.joint_qd))
+    _, rew, done, extras = env.step(_actions())
+    assert done[0] and extras["time_outs"][0], "time-out: done and bootstrapped"
+    assert done[1] and not extras["time_outs"][1], "termination: done, not bootstrapped"
+    assert not done[2] and not done[3]
+    assert env.episode_length_buf[0] == 0 and env.episode_length_buf[1] == 0
+    assert env.episode_length_buf[2] > 0
+
+
+def test_nan_guard_resets_and_keeps_nans_from_the_learner(env):
+    env._reset(torch.ones(N, dtype=torch.bool))
+    env.step(_actions())
+    before = int(env.b.nonfinite_count)
+    env.sim.joint_qd[2, 0] = float("nan")
+    obs, rew, done, _ = env.step(_actions())
+    assert done[2] and int(env.b.nonfinite_count) == before + 1
+    assert torch.isfinite(rew).all()
+    assert all(torch.isfinite(v).all() for v in obs.values())
+    assert torch.isfinite(env.sim.joint_q).all(), "the guard must have reset world 2"
+
+
+def test_reset_of_a_subset_leaves_the_others_untouched():
+    a = AptEnv(EnvConfig.preset("default", num_envs=N, seed=2))
+    b = AptEnv(EnvConfig.preset("default", num_envs=N, seed=2))
+    for k in range(5):
+        a.step(_actions(seed=k))
+        b.step(_actions(seed=k))
+    b._reset(torch.tensor([True, False, False, False]))
+    for k in range(5, 10):
+        a.step(_actions(seed=k))
+        b.step(_actions(seed=k))
+    assert torch.equal(a.sim.joint_q[1:], b.sim.joint_q[1:])
+    assert not torch.equal(a.sim.joint_q[0], b.sim.joint_q[0])
+
+
+def test_commands_follow_the_paper_rules():
+    from apt_warp.env.commands import CommandSampler
+    from apt_warp.env.config import CommandConfig
+
+    n = 4000
+    g = torch.Generator().manual_seed(0)
+    s = CommandSampler(CommandConfig(), n, "cpu", g)
+    stairs = torch.zeros(n, dtype=torch.bool)
+    stairs[: n // 4] = True
+    s.resample(torch.ones(n, dtype=torch.bool), high_stairs=stairs)
+    vx, vy = s.vel[:, 0], s.vel[:, 1]
+    assert vx.min() >= -1.0 and vx.max() <= 7.0 and vx.max() > 6.5
+    assert torch.all(vx[stairs] <= 1.5)
+    fast = vx > 2.0
+    assert torch.all(vy[fast] == 0) and torch.all(s.heading[fast].abs() <= 0.05)
+    assert s.heading.abs().max() <= 1.4 and vy.abs().max() <= 1.0
+    assert 0.05 < s.standing.float().mean() < 0.15
+    s.update_yaw_rate(torch.zeros(n))
+    assert torch.all(s.vel[s.standing, 2] == 0)
+    heading_err = s.heading[~s.standing]
+    assert torch.all(torch.sign(s.vel[~s.standing, 2]) == torch.sign(heading_err))
+
+
+def test_random_rollout_on_every_terrain_type_stays_finite():
+    from terrains.config import TERRAIN_TYPES, TerrainConfig
+
+    n = 2 * len(TERRAIN_TYPES)
+    cfg = EnvConfig.preset("obstacles", num_envs=n, seed=3,
+                           terrain=TerrainConfig(num_sections=1, section_length_m=6.0))
+    env = AptEnv(cfg)
+    assert set(env.curriculum.env_type.tolist()) == set(range(len(TERRAIN_TYPES)))
+    for k in range(60):
+        obs, rew, done, extras = env.step(_actions(n=n, seed=k))
+        assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
+    assert int(env.b.nonfinite_count) == 0
+    assert "/terrain/mean_level" in extras["log"]
