@@ -7,6 +7,7 @@ Worlds stand at random points of random lanes (base 0.48 m above the surface, ya
 pitch +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (cast + bins launches; the
 cast alone; the bins alone), LiDAR heightmap mode, and, for comparison, the same beams cast with
 ``wp.mesh_query_ray`` against a BVH of the same triangles. On CUDA every row is a captured graph.
+Each row is the best of 5 timed blocks of ``--iters`` launches.
 If ``bench/results/sim_throughput_<card>.json`` (bench/sim_throughput.py on the same card) has
 the same world count, the table also gives each row's share of one policy step (4 physics steps).
 """
@@ -38,8 +39,9 @@ def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     return pos.astype(np.float32), quat.astype(np.float32)
 
 
-def time_it(fn, device, iters: int) -> float:
-    """Seconds per call; on CUDA the call is captured once and replayed as a graph."""
+def time_it(fn, device, iters: int, repeats: int = 5) -> float:
+    """Seconds per call, best of ``repeats`` timed blocks of ``iters`` calls (robust on a shared
+    machine); on CUDA the call is captured once and replayed as a graph."""
     import warp as wp
 
     fn()
@@ -50,11 +52,14 @@ def time_it(fn, device, iters: int) -> float:
         fn = lambda: wp.capture_launch(cap.graph)  # noqa: E731
         fn()
     wp.synchronize_device(device)
-    t0 = time.perf_counter()
-    for _ in range(iters):
-        fn()
-    wp.synchronize_device(device)
-    return (time.perf_counter() - t0) / iters
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            fn()
+        wp.synchronize_device(device)
+        best = min(best, (time.perf_counter() - t0) / iters)
+    return best
 
 
 def mesh_of(terrain, device):
@@ -178,13 +183,13 @@ def main() -> int:
     gpu = args.device.startswith("cuda")
     n = args.worlds or (4096 if gpu else 64)
     preset = args.preset or ("paper" if gpu else "default")
-    iters = args.iters or (200 if gpu else 10)
+    iters = args.iters or (100 if gpu else 6)
     rows, extra = run(args.device, n, preset, iters, not args.no_mesh)
     step_ms = policy_step_ms(args.device, n)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
     name = device_name(args.device)
-    print(f"device: {name}; course '{preset}' {extra['grid'][0]} x {extra['grid'][1]} vertices; {iters} timed launches")
+    print(f"device: {name}; course '{preset}' {extra['grid'][0]} x {extra['grid'][1]} vertices; best of 5 x {iters} timed launches")
     print_table(rows, COLUMNS)
     both = rows[0]["ms"] + rows[1]["ms"]
     line = f"height samples + lidar raycast: {both:.3f} ms per policy step"
