@@ -59,6 +59,10 @@ class QuadrupedSim:
         init_warp()
         self.device = wp.get_device(cfg.device)
         self.torch_device = wp.device_to_torch(self.device)
+        if self.device.is_cuda:
+            # Warp launches and torch ops on the same buffers must be ordered: torch joins Warp's stream
+            # (not the other way round: graphs cannot be captured on torch's legacy default stream).
+            torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(self.device)))
         n = cfg.num_worlds
         spawn_h = cfg.spawn_height_m if cfg.spawn_height_m is not None else self.spec.nominal_base_height_m
 

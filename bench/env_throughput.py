@@ -1,0 +1,115 @@
+"""Policy steps/s of the full APT env (random actions, obstacle course) beside the bare simulation.
+
+    python bench/env_throughput.py --device cuda     # N = 1024, 4096, 8192 on the paper course
+    python bench/env_throughput.py --device cpu      # N = 16 on the small course
+
+Rows: 'env' = AptEnv.step (decoders, PD law, physics on the heightfield, sensors, rewards, resets,
+observations); 'bare sim, plane' = QuadrupedSim.step on a ground plane (the foundation bench);
+'bare sim, course' = QuadrupedSim.step on the same heightfield, so the terrain's own cost shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+
+
+def _timed(step, sync, steps, warmup):
+    for _ in range(warmup):
+        step()
+    sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    sync()
+    return time.perf_counter() - t0
+
+
+def run_row(n, device, preset, steps, warmup):
+    import torch
+    import warp as wp
+
+    from apt_warp.env import AptEnv, EnvConfig
+    from apt_warp.sim import QuadrupedSim
+    from apt_warp.sim.stance import static_stance_torque
+    from terrains.newton_terrain import add_terrain
+
+    sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
+    t0 = time.perf_counter()
+    env = AptEnv(EnvConfig.preset(preset, num_envs=n, device=device))
+    build_s = time.perf_counter() - t0
+    g = torch.Generator(device=env.device).manual_seed(0)
+    actions = 0.3 * torch.randn(n, 29, device=env.device, generator=g)
+    wall = _timed(lambda: env.step(actions), sync, steps, warmup)
+    rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
+             "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
+    terrain = env.terrain
+    sim_cfg = env.cfg.sim
+    del env
+    for label, fn in (("bare sim, plane", None), ("bare sim, course", lambda b: add_terrain(b, terrain))):
+        if fn is not None and terrain is None:
+            continue
+        sim = QuadrupedSim(sim_cfg, terrain_fn=fn)
+        sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
+        if terrain is not None and fn is not None:  # stand each robot on its lane
+            q = sim.joint_q.clone()
+            origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=q.device)
+            q[:, :3] = origins[torch.arange(n, device=q.device) % origins.shape[0]]
+            q[:, 2] += sim.spec.nominal_base_height_m
+            sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=q.device), q, torch.zeros_like(sim.joint_qd))
+        wall = _timed(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
+        nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
+        rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
+                     "nonfinite_resets": nonfinite})
+        del sim
+    for r in rows:
+        r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
+        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / rows[1]["policy_steps_per_s"]
+    return rows
+
+
+COLUMNS = [("variant", "variant", "s"), ("worlds", "worlds", "d"), ("policy_steps_per_s", "policy steps/s", ",.0f"),
+           ("physics_steps_per_s", "physics steps/s", ",.0f"), ("fraction_of_bare_plane", "of bare plane", ".2f"),
+           ("nonfinite_resets", "NaN worlds", "d")]
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--worlds", type=int, nargs="*", default=None)
+    p.add_argument("--preset", default=None, help="env preset (default: paper on GPU, obstacles on CPU)")
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    import torch
+
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
+    gpu = args.device.startswith("cuda")
+    if not gpu:
+        torch.set_num_threads(1)
+    worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
+    preset = args.preset or ("paper" if gpu else "obstacles")
+    steps = args.steps or (200 if gpu else 100)
+    rows = []
+    for n in worlds:
+        rows += run_row(n, args.device, preset, steps, args.warmup)
+        print_table(rows[-3:], COLUMNS)
+    name = device_name(args.device)
+    print(f"device: {name}; {steps} timed policy steps per row, random actions")
+    print_table(rows, COLUMNS)
+    out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
+    write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
