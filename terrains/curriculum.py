@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from terrains.config import TYPE_ID
 from terrains.terrain import Terrain
 
 
@@ -54,6 +55,7 @@ class LaneCurriculum:
         self.min_command_m = tc.section_length_m if self.cfg.min_command_m is None else self.cfg.min_command_m
         self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
         self.lane_origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=self.device)
+        self.column_type_id = torch.as_tensor([TYPE_ID[t] for t in tc.types], dtype=torch.long, device=self.device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(seed))
 
@@ -80,6 +82,15 @@ class LaneCurriculum:
         """(num_envs,) lane index of every env."""
         return self.lane_of[self.env_type, self.env_level, self.env_replica]
 
+    @property
+    def env_type_id(self) -> torch.Tensor:
+        """(num_envs,) generator id (``terrains.config.TYPE_ID``) of every env's type.
+
+        ``env_type`` is the column in ``terrain.config.types``; the two agree only when the course
+        has all types in the default order.
+        """
+        return self.column_type_id[self.env_type]
+
     def origins(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(n, 3) spawn points on the terrain surface [m] (add the base height yourself)."""
         lanes = self.env_lane if env_ids is None else self.env_lane[env_ids]
@@ -105,6 +116,16 @@ class LaneCurriculum:
         level = torch.where(level >= self.num_levels, wrap, torch.clamp(level, min=0))
         self.env_level[env_ids] = level
         return self.origins(env_ids)
+
+    def update_masked(self, reset: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor) -> None:
+        """The same rule for the envs where the bool ``reset[num_envs]`` is set; inputs are per env.
+
+        No indexing by a variable number of envs: no host synchronisation, CUDA-graph friendly.
+        """
+        all_envs = torch.arange(self.num_envs, device=self.device)
+        old = self.env_level.clone()
+        self.update(all_envs, distance_m, commanded_distance_m)
+        self.env_level.copy_(torch.where(torch.as_tensor(reset, device=self.device), self.env_level, old))
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:

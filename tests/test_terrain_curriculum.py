@@ -44,6 +44,31 @@ def test_promote_demote_stay_and_clamp(terrain):
     assert cur.env_level[:2].tolist() == [0, 0]  # no level below 0
 
 
+def test_masked_update_touches_only_reset_envs(terrain):
+    a = LaneCurriculum(terrain, N, seed=5)
+    b = LaneCurriculum(terrain, N, seed=5)
+    a.env_level[:] = 4
+    b.env_level[:] = 4
+    reset = torch.zeros(N, dtype=torch.bool)
+    reset[::3] = True
+    d = torch.linspace(0.0, 20.0, N)
+    c = torch.full((N,), 20.0)
+    a.update_masked(reset, d, c)
+    ids = torch.nonzero(reset).squeeze(1)
+    b.update(ids, d[ids], c[ids])
+    assert torch.equal(a.env_level, b.env_level)
+    assert torch.all(a.env_level[~reset] == 4) and len(set(a.env_level[reset].tolist())) == 3  # 3, 4 and 5
+
+
+def test_type_ids_follow_the_course_types(terrain):
+    from terrains.config import TYPE_ID
+
+    cur = LaneCurriculum(terrain, N)
+    expected = torch.as_tensor([TYPE_ID[t] for t in ("flat", "gap", "hurdle")])[cur.env_type]
+    assert torch.equal(cur.env_type_id, expected)
+    assert torch.equal(torch.as_tensor(terrain.lanes.type_id)[cur.env_lane], cur.env_type_id)
+
+
 def test_commanded_distance_is_capped_at_the_lane_length(terrain):
     cur = LaneCurriculum(terrain, N, seed=0)
     cur.env_level[:] = 3
