@@ -106,14 +106,15 @@ def test_numerical_integration_reproduces_analytic_trajectory_and_is_periodic(ga
         t = np.tile(t_num[sel], (len(CASES), 1))
         mo = evaluate(body, sol.u, np.minimum(t, body.period[:, None]), robot.leg, m.swing_height_m,
                       m.swing_profile_c, m.swing_lift_power)
-        np.testing.assert_allclose(mo.base_pos[i], y[sel, :3], atol=2e-7)
-        np.testing.assert_allclose(mo.base_vel[i], y[sel, 3:], atol=2e-6)
+        np.testing.assert_allclose(mo.com_pos[i], y[sel, :3], atol=2e-7)
+        np.testing.assert_allclose(mo.com_vel[i], y[sel, 3:], atol=2e-6)
         # periodic: z, theta, thetadot, and the velocities return; x advances one stride
         end, start = y[-1], y[0]
         np.testing.assert_allclose(end[1:], start[1:], atol=2e-6)
         assert end[0] - start[0] == pytest.approx(body.speed[i] * body.period[i], abs=1e-6)
-        # the mean body height over the cycle is the grid height
-        assert np.trapezoid(y[:, 1], t_num) / t_num[-1] == pytest.approx(body.height[i], abs=1e-7)
+        # the mean COM height over the cycle is the grid (base) height plus the COM offset
+        mean_z = np.trapezoid(y[:, 1], t_num) / t_num[-1]
+        assert mean_z == pytest.approx(body.height[i] + robot.body.com_b_m[1], abs=1e-7)
 
 
 @pytest.mark.parametrize("gait", ["trot", "bound", "pace", "pronk"])

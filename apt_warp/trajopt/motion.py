@@ -21,9 +21,11 @@ class Motion:
     """Everything at times t [N, K]; legs on axis 2 (FL, FR, HL, HR), (x, z) or (HFE, KFE) last."""
 
     t: np.ndarray
-    base_pos: np.ndarray  # [N, K, 3] x [m], z [m], theta [rad]
-    base_vel: np.ndarray  # [N, K, 3] world xd, zd [m/s], thd [rad/s]
-    base_acc: np.ndarray  # [N, K, 3]
+    com_pos: np.ndarray  # [N, K, 3] COM x [m], z [m], pitch theta [rad]
+    com_vel: np.ndarray  # [N, K, 3] world xd, zd [m/s], thd [rad/s]
+    com_acc: np.ndarray  # [N, K, 3]
+    base_pos: np.ndarray  # [N, K, 3] base origin x, z [m] and theta [rad]
+    base_vel: np.ndarray  # [N, K, 3] base origin world velocity [m/s] and thd [rad/s]
     contact: np.ndarray  # [N, K, 4] bool
     grf: np.ndarray  # [N, K, 4, 2] ground reaction force on the foot, world (Fx, Fz) [N]
     foot_pos: np.ndarray  # [N, K, 4, 2] foot-sphere centre, world [m]
@@ -96,21 +98,29 @@ def evaluate(body: BodyBatch, u: np.ndarray, t: np.ndarray, leg: LegParams, swin
     com_a = np.stack([xdd, zdd], -1)[:, :, None, :]
     th, thd, thdd = theta[..., None], theta_d[..., None], theta_dd[..., None]
     w, wd, wdd = foot - com, foot_v - com_v, foot_a - com_a
-    hip_b = np.stack([leg.hip_x_b_m, np.zeros(4)], -1)  # [4, 2]
+    bp = body.params
+    hip_b = np.stack([bp.hip_x_b_m, bp.hip_z_b_m], -1)  # [4, 2] relative to the COM
     bw, bwd, bwdd = _rot_t(th, w), _rot_t(th, wd), _rot_t(th, wdd)
     rel = bw - hip_b
     rel_d = bwd + thd[..., None] * _j2(bw)
     rel_dd = bwdd + 2.0 * thd[..., None] * _j2(bwd) + thdd[..., None] * _j2(bw) - (thd**2)[..., None] * bw
     q, qd, qdd, J = joint_motion(rel, rel_d, rel_dd, leg.thigh_m, leg.shank_m)
-    # hip world acceleration: p_h = p_c + L (cos th, -sin th)
-    L = leg.hip_x_b_m[None, None, :]
+    # hip world acceleration: p_h = p_c + R(th) (Lx, Lz), R(th) (a, b) = (c a + s b, -s a + c b)
+    lx, lz = bp.hip_x_b_m[None, None, :], bp.hip_z_b_m[None, None, :]
     c, s = np.cos(th), np.sin(th)
-    hip_acc = com_a + np.stack([L * (-s * thdd - c * thd**2), L * (-c * thdd + s * thd**2)], -1)
+    d1 = np.stack([-s * lx + c * lz, -c * lx - s * lz], -1)  # dR/dth (L)
+    hip_acc = com_a + thdd[..., None] * d1 - (thd**2)[..., None] * np.stack([c * lx + s * lz, -s * lx + c * lz], -1)
     tau_air = swing_torque(leg, th, thd, thdd, hip_acc, q, qd, qdd, g)
     tau_st = stance_torque(J, _rot_t(th, grf))
     tau = np.where(contact[..., None], tau_st, tau_air)
+    # base origin = COM - R(th) com_b; its velocity adds - thd dR/dth com_b
+    cbx, cbz = bp.com_b_m
+    ct, st = np.cos(theta), np.sin(theta)
+    bx, bz = x - (ct * cbx + st * cbz), z - (-st * cbx + ct * cbz)
+    bxd, bzd = xd - theta_d * (-st * cbx + ct * cbz), zd - theta_d * (-ct * cbx - st * cbz)
     return Motion(
-        t=t, base_pos=np.stack([x, z, theta], -1), base_vel=np.stack([xd, zd, theta_d], -1),
-        base_acc=np.stack([xdd, zdd, theta_dd], -1), contact=contact, grf=grf, foot_pos=foot, foot_vel=foot_v,
+        t=t, com_pos=np.stack([x, z, theta], -1), com_vel=np.stack([xd, zd, theta_d], -1),
+        com_acc=np.stack([xdd, zdd, theta_dd], -1), base_pos=np.stack([bx, bz, theta], -1),
+        base_vel=np.stack([bxd, bzd, theta_d], -1), contact=contact, grf=grf, foot_pos=foot, foot_vel=foot_v,
         foot_rel_b=rel, foot_rel_b_vel=rel_d, q=q, qd=qd, qdd=qdd, tau=tau,
     )

@@ -2,7 +2,9 @@
 
 Coordinates (world): x forward [m], z up [m], pitch theta about +y [rad] (MuJoCo's sign: theta > 0
 is nose down). The body is the whole robot (mass m, pitch inertia I about the COM, legs massless),
-its COM at the base origin, the hips (HFE axes) at (L_i, 0) in the body frame.
+its COM at ``com_b`` in the base frame (from the MJCF, standing pose), the hips (HFE axes) at
+``hfe_b - com_b``. The mean COM height over a cycle is the grid's body height plus com_b_z (the
+base would be at the grid height if level).
 
 Forces. Leg i has one stance of duration ``d`` per cycle ``T = stance + swing``, touching down at
 ``phase_i * T``. Its vertical GRF is ``Fz = s B(u)``, ``u = (t - t_td)/d``, a Bezier curve whose
@@ -35,12 +37,17 @@ from apt_warp.trajopt.bezier import PulseShape, bernstein_to_power, poly_integra
 class BodyParams:
     mass_kg: float
     pitch_inertia_kgm2: float
-    hip_x_b_m: np.ndarray  # (4,) HFE x in the body frame [m], leg order FL, FR, HL, HR
+    hip_x_b_m: np.ndarray  # (4,) HFE x relative to the COM, body frame [m], leg order FL, FR, HL, HR
+    hip_z_b_m: np.ndarray  # (4,) HFE z relative to the COM, body frame [m]
+    com_b_m: np.ndarray  # (2,) COM (x, z) in the base frame [m]
     gravity_mps2: float = 9.81
 
     @classmethod
     def from_robot(cls, spec, gravity_mps2: float = 9.81) -> "BodyParams":
-        return cls(spec.total_mass_kg, spec.body_pitch_inertia_kgm2, np.asarray(spec.hfe_pos_b_m)[:, 0].copy(), gravity_mps2)
+        com = np.asarray(getattr(spec, "com_b_m", np.zeros(3)), dtype=np.float64)[[0, 2]]
+        hfe = np.asarray(spec.hfe_pos_b_m, dtype=np.float64)
+        return cls(spec.total_mass_kg, spec.body_pitch_inertia_kgm2, hfe[:, 0] - com[0], hfe[:, 2] - com[1], com,
+                   gravity_mps2)
 
 
 class ForceShapes:
@@ -121,7 +128,7 @@ class BodyBatch:
         # Vertical: z(t) = z_a(t) + zd0 (t - T/2), the cycle mean of z equal to the grid height.
         zT = self._z_forced(T[:, None])[:, 0]
         zbar = (self._sum(self.shapes.fz, self.sz, T[:, None], 3)[:, 0] / m - g * T**3 / 6.0) / T
-        self.z_offset = self.height - zbar
+        self.z_offset = self.height + self.params.com_b_m[1] - zbar
         self.zd0_periodic = -zT / T
         self.zT_forced = zT
         # Foot contact points under the hip at the force centroid (periodic extension of x).
@@ -155,7 +162,7 @@ class BodyBatch:
         return self.xd0[:, None] + self._sum(self.shapes.fx, self.sx, t, 1) / self.params.mass_kg
 
     def z_a(self, t):
-        """Height without the zd0 term [m]; z = z_a + zd0 (t - T/2)."""
+        """COM height without the zd0 term [m]; z = z_a + zd0 (t - T/2)."""
         return self.z_offset[:, None] + self._z_forced(t)
 
     def zd_a(self, t):
