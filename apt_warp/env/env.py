@@ -271,9 +271,7 @@ class AptEnv(VecEnv):
         if self.curriculum is not None:
             if not first:
                 travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
-                old = self.curriculum.env_level.clone()
-                self.curriculum.update(torch.arange(n, device=self.device), travelled, b.commanded_distance)
-                self.curriculum.env_level.copy_(torch.where(mask, self.curriculum.env_level, old))
+                self.curriculum.update_masked(mask, travelled, b.commanded_distance)
             origins = self.curriculum.origins()
         else:
             origins = torch.zeros(n, 3, device=self.device)
@@ -281,7 +279,7 @@ class AptEnv(VecEnv):
         if self.curriculum is not None:
             from terrains.config import TYPE_ID
 
-            high_stairs = (self.curriculum.env_type == TYPE_ID["stairs"]) & (
+            high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (
                 self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
         self.commands.resample(mask, high_stairs)
 
