@@ -1,0 +1,139 @@
+"""Teacher checkpoint file: format tag, safe reading with clear errors, RNG capture and restore.
+
+A checkpoint is one ``torch.save`` dict (plain data and tensors, read with ``weights_only=True``)::
+
+    format                         "apt_warp.teacher/1"
+    iteration                      completed PPO iterations (= the env's reward-schedule iteration)
+    actor_state_dict, critic_state_dict         models incl. the empirical normalisers
+    optimizer_state_dict, estimator_optimizer_state_dict
+    learning_rate                  the adaptive learning rate at save time
+    env_state                      env.state_dict() (curriculum, command RNG, ...), numpy made tensors
+    rng                            torch (+ CUDA), numpy and python RNG states
+    signature                      layout dims and num_envs, checked before anything is loaded
+    train_cfg, teacher_cfg         the rsl-rl dict and the TeacherConfig (plain data)
+    infos                          free-form
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import random
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+
+FORMAT = "apt_warp.teacher/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, unreadable, of another kind, or does not match this run."""
+
+
+def resolve_checkpoint_path(path: str | Path) -> Path:
+    """A file, or a run directory (then its ``model_<it>.pt`` with the highest ``<it>``)."""
+    p = Path(path)
+    if p.is_dir():
+        found = [(int(m.group(1)), f) for f in p.glob("model_*.pt") if (m := re.fullmatch(r"model_(\d+)\.pt", f.name))]
+        if not found:
+            raise CheckpointError(f"{p}: no model_<iteration>.pt checkpoint in this directory")
+        return max(found)[1]
+    if not p.is_file():
+        raise CheckpointError(f"checkpoint not found: {p}")
+    return p
+
+
+def read_checkpoint(path: str | Path, map_location: str | torch.device | None = "cpu") -> dict:
+    """Load and check the format tag; any failure is a :class:`CheckpointError` naming the file."""
+    p = resolve_checkpoint_path(path)
+    try:
+        payload = torch.load(p, map_location=map_location, weights_only=True)
+    except Exception as e:  # truncated zip, garbage bytes, pickled objects that are not plain data, ...
+        raise CheckpointError(f"{p}: cannot be read as a teacher checkpoint ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else ''}). The file is corrupt or truncated "
+                              f"(an interrupted copy?); resume from an earlier model_<it>.pt") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f"{p}: not a teacher checkpoint (format {got!r}, expected {FORMAT!r})")
+    return payload
+
+
+def save_atomic(payload: dict, path: str | Path) -> Path:
+    """Write to a temporary name and rename: an interrupted save never leaves a broken checkpoint."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, p)
+    return p
+
+
+# ---------------------------------------------------------------------- plain data
+def to_plain(obj):
+    """Make a state tree ``weights_only``-loadable: numpy -> tensors (tagged), classes -> "module:Name"."""
+    if isinstance(obj, np.ndarray):
+        return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(obj))}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, type) or inspect.isfunction(obj):
+        return f"{obj.__module__}:{obj.__qualname__}"
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_plain(v) for v in obj)
+    return obj
+
+
+def from_plain(obj):
+    """Inverse of :func:`to_plain` for the numpy parts."""
+    if isinstance(obj, dict):
+        if set(obj) == {"__ndarray__"}:
+            return obj["__ndarray__"].numpy()
+        return {k: from_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(from_plain(v) for v in obj)
+    return obj
+
+
+# ---------------------------------------------------------------------- RNG
+def capture_rng(device: str | torch.device = "cpu") -> dict:
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    version, internal, gauss_next = random.getstate()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+        "python": {"version": version, "internal": list(internal), "gauss_next": gauss_next},
+    }
+    if torch.device(device).type == "cuda" and torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: dict) -> None:
+    torch.set_rng_state(state["torch"].cpu())
+    n = state["numpy"]
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
+    py = state["python"]
+    random.setstate((py["version"], tuple(py["internal"]), py["gauss_next"]))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+
+
+# ---------------------------------------------------------------------- compatibility
+def state_dict_mismatches(name: str, saved: dict, current: dict) -> list[str]:
+    """Human-readable differences between a saved and a current state_dict (keys and shapes)."""
+    out = []
+    missing = [k for k in current if k not in saved]
+    unexpected = [k for k in saved if k not in current]
+    if missing:
+        out.append(f"{name}: missing {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+    if unexpected:
+        out.append(f"{name}: unexpected {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
+    for k in current:
+        if k in saved and tuple(saved[k].shape) != tuple(current[k].shape):
+            out.append(f"{name}.{k}: checkpoint {list(saved[k].shape)}, this model {list(current[k].shape)}")
+    return out

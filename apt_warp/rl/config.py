@@ -1,0 +1,142 @@
+"""Configuration of the teacher stage (``train.py --task teacher``): one dataclass, table S4 defaults.
+
+:func:`teacher_config` gives the named presets ("paper": table S4 at 4096 envs; "default": a small
+CPU run); :meth:`TeacherConfig.train_cfg` turns a config into the dict rsl-rl's runner reads
+(class names as ``"module:Class"`` strings, so the dict is plain data and goes into checkpoints).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+CURRICULA = ("staged", "full", "flat")
+"""staged: the two flat levels only for ``flat_iterations``, then the full curriculum (one command);
+full: the env's curriculum from the start; flat: the two flat levels for the whole run."""
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    # rollout / batch (S4)
+    num_envs: int = 4096  # S4: batch 204,800 = 4096 envs x 50
+    num_steps_per_env: int = 50  # S4: horizon length (dt 0.01)
+    max_iterations: int = 10_000  # not in the paper; our choice (docs/teacher.md)
+    # PPO (S4)
+    learning_rate: float = 3e-4  # S4
+    schedule: str = "adaptive"  # S4: adaptive lr with a KL threshold
+    desired_kl: float = 0.008  # S4: kl threshold
+    gamma: float = 0.99  # S4: discount factor
+    lam: float = 0.95  # GAE lambda; not in S4 (legged_gym / rsl-rl convention)
+    clip_param: float = 0.2  # S4: clip ratio
+    num_mini_batches: int = 5  # S4: minibatch 40,960 = 204,800 / 5
+    num_learning_epochs: int = 5  # not in S4 (legged_gym / rsl-rl convention)
+    value_loss_coef: float = 1.0  # rsl-rl default
+    max_grad_norm: float = 1.0  # rsl-rl default
+    use_clipped_value_loss: bool = True  # rsl-rl default
+    # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
+    entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
+    entropy_coef_aux: float = 1e-3  # S4 entropy coef, aux
+    entropy_coef_gait: float = 0.0  # paper: zero for the gait logit
+    mean_reg_coef_aux: float = 1e-5  # paper
+    mean_reg_coef_gait: float = 5e-4  # paper
+    latent_kl_coef: float = 2.5e-6  # paper
+    init_var_latent: float = 1.0  # paper: log-variance 0
+    init_var_aux: float = 1.0
+    init_var_gait: float = 2.0  # paper: log-variance log 2
+    # networks
+    actor_hidden_dims: tuple[int, ...] = (512, 256, 128)  # paper
+    critic_hidden_dims: tuple[int, ...] = (512, 256, 128)  # paper
+    activation: str = "relu"  # paper
+    extero_hidden_dims: tuple[int, ...] = (128, 64)  # paper: 128-64-32 with tanh out
+    estimator_hidden_dims: tuple[int, ...] = (256, 128)  # our choice (Ji et al. 2022 use an MLP of this size)
+    estimator_learning_rate: float = 1e-3  # our choice
+    obs_normalization: bool = True  # rsl-rl EmpiricalNormalization on actor, estimator and critic inputs
+    # curriculum schedule (docs/teacher.md, "Flat first, then obstacles")
+    curriculum: str = "staged"
+    flat_iterations: int = 500  # our choice: iterations on the two flat levels before the obstacles
+    num_flat_levels: int = 2  # paper: two flat levels before the 10 curriculum levels
+    # bookkeeping
+    save_interval: int = 100
+    init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends
+
+    def __post_init__(self) -> None:
+        if self.curriculum not in CURRICULA:
+            raise ValueError(f"curriculum must be one of {CURRICULA}, got {self.curriculum!r}")
+        if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
+            raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
+        if self.flat_iterations < 0 or self.num_flat_levels < 1:
+            raise ValueError("flat_iterations must be >= 0 and num_flat_levels >= 1")
+
+    def train_cfg(self, run_name: str | None = None) -> dict:
+        """The rsl-rl ``OnPolicyRunner`` configuration dict."""
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.save_interval,
+            "run_name": run_name,
+            "logger": "tensorboard",
+            "check_for_nan": True,
+            "obs_groups": {"actor": ["policy", "extero"], "critic": ["critic"]},
+            "algorithm": {
+                "class_name": "apt_warp.rl.ppo:AptPPO",
+                "learning_rate": self.learning_rate,
+                "schedule": self.schedule,
+                "desired_kl": self.desired_kl,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "clip_param": self.clip_param,
+                "num_mini_batches": self.num_mini_batches,
+                "num_learning_epochs": self.num_learning_epochs,
+                "value_loss_coef": self.value_loss_coef,
+                "max_grad_norm": self.max_grad_norm,
+                "use_clipped_value_loss": self.use_clipped_value_loss,
+                "estimator_learning_rate": self.estimator_learning_rate,
+            },
+            "actor": {
+                "class_name": "apt_warp.rl.models:AptActor",
+                "hidden_dims": list(self.actor_hidden_dims),
+                "activation": self.activation,
+                "obs_normalization": self.obs_normalization,
+                "extero_hidden_dims": list(self.extero_hidden_dims),
+                "estimator_hidden_dims": list(self.estimator_hidden_dims),
+                "distribution_cfg": {
+                    "class_name": "apt_warp.rl.distribution:AptGaussianDistribution",
+                    "init_var_latent": self.init_var_latent,
+                    "init_var_aux": self.init_var_aux,
+                    "init_var_gait": self.init_var_gait,
+                    "entropy_coef_latent": self.entropy_coef_latent,
+                    "entropy_coef_aux": self.entropy_coef_aux,
+                    "entropy_coef_gait": self.entropy_coef_gait,
+                    "mean_reg_coef_aux": self.mean_reg_coef_aux,
+                    "mean_reg_coef_gait": self.mean_reg_coef_gait,
+                    "latent_kl_coef": self.latent_kl_coef,
+                },
+            },
+            "critic": {
+                "class_name": "rsl_rl.models:MLPModel",
+                "hidden_dims": list(self.critic_hidden_dims),
+                "activation": self.activation,
+                "obs_normalization": self.obs_normalization,
+            },
+        }
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TeacherConfig":
+        names = {f.name for f in fields(cls)}
+        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
+        return cls(**kw)
+
+
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    # A CPU laptop run in minutes: 16 envs, horizon 24, a few iterations, paper-sized networks.
+    "default": {"num_envs": 16, "num_steps_per_env": 24, "max_iterations": 4, "num_mini_batches": 4,
+                "flat_iterations": 2, "save_interval": 2},
+}
+
+
+def teacher_config(preset: str = "default", **overrides) -> TeacherConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown teacher preset {preset!r}; choose from {tuple(PRESETS)}")
+    return replace(TeacherConfig(**PRESETS[preset]), **{k: v for k, v in overrides.items() if v is not None})

@@ -1,0 +1,120 @@
+"""PPO with the APT extra loss terms and the concurrent estimator, on rsl-rl 5.5's ``PPO``.
+
+Nothing of rsl-rl's update loop is copied. The subclass changes three things:
+
+1. ``entropy_coef`` is fixed to 1: the actor's :class:`~apt_warp.rl.distribution.AptGaussianDistribution`
+   returns, as its ``entropy``, the per-sample objective "weighted entropies minus the paper's
+   regularisers", so ``- entropy_coef * entropy.mean()`` in rsl-rl's loss is exactly the extra terms.
+2. The estimator is excluded from the PPO optimiser and trained by its own Adam on the same rollout
+   (``storage.observations``: the "policy" and "estimator_target" groups), after the PPO epochs, with
+   the same number of epochs and mini-batches. After the PPO epochs, so that the policy's input
+   function does not change between the rollout and the PPO update (the first ratio is exactly 1).
+3. ``update()`` returns every term separately (``entropy`` is the plain entropy; ``entropy_latent``,
+   ``mean_reg_aux``, ``latent_kl``, ``estimator``, ... unweighted), and then calls the registered
+   ``post_update_hooks`` (the runner uses one to advance the env's reward-schedule iteration).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from itertools import chain
+
+import torch
+import torch.nn as nn
+from rsl_rl.algorithms import PPO
+from rsl_rl.utils import resolve_optimizer
+
+from apt_warp.rl.distribution import AptGaussianDistribution
+from apt_warp.rl.models import AptActor
+
+
+class AptPPO(PPO):
+    """rsl-rl ``PPO`` + APT regularisers (through the distribution) + concurrent estimator training."""
+
+    def __init__(
+        self,
+        actor: AptActor,
+        critic: nn.Module,
+        storage,
+        *,
+        entropy_coef: float = 1.0,
+        learning_rate: float = 3e-4,
+        optimizer: str = "adam",
+        estimator_learning_rate: float = 1e-3,
+        estimator_max_grad_norm: float | None = 1.0,
+        **kwargs,
+    ) -> None:
+        if not isinstance(actor, AptActor):
+            raise TypeError(f"AptPPO needs an AptActor, got {type(actor).__name__}")
+        if not isinstance(actor.distribution, AptGaussianDistribution):
+            raise TypeError("AptPPO needs the actor's distribution_cfg to be AptGaussianDistribution")
+        if entropy_coef != 1.0:
+            raise ValueError("AptPPO: entropy_coef must stay 1.0; the per-component entropy coefficients and the "
+                             "regulariser weights are arguments of AptGaussianDistribution (docs/teacher.md)")
+        super().__init__(actor, critic, storage, entropy_coef=1.0, learning_rate=learning_rate,
+                         optimizer=optimizer, **kwargs)
+        est = {id(p) for p in actor.estimator_parameters()}
+        ppo_params = [p for p in chain(self.actor.parameters(), self.critic.parameters()) if id(p) not in est]
+        self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate)  # type: ignore[call-arg]
+        self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate)
+        self.estimator_max_grad_norm = estimator_max_grad_norm
+        self.post_update_hooks: list[Callable[[dict[str, float]], None]] = []
+
+    @property
+    def distribution(self) -> AptGaussianDistribution:
+        return self._raw_actor.distribution  # type: ignore[return-value]
+
+    def update(self) -> dict[str, float]:
+        dist = self.distribution
+        self.estimator_optimizer.zero_grad(set_to_none=True)
+        dist.start_recording()
+        try:
+            loss_dict = super().update()  # ends with storage.clear(): resets the cursor, keeps the data
+        finally:
+            terms = dist.stop_recording()
+        loss_dict["apt_objective"] = loss_dict.pop("entropy")  # mean of the distribution's "entropy"
+        loss_dict["entropy"] = terms["entropy_latent"] + terms["entropy_aux"] + terms["entropy_gait"]
+        loss_dict.update(terms)
+        loss_dict.update(self.update_estimator())
+        for hook in self.post_update_hooks:
+            hook(loss_dict)
+        return loss_dict
+
+    def update_estimator(self) -> dict[str, float]:
+        """Supervised estimator epochs on the last rollout; returns the mean of every loss part."""
+        actor: AptActor = self._raw_actor  # type: ignore[assignment]
+        obs = self.storage.observations.flatten(0, 1)
+        policy, target = obs[actor.policy_group], obs[actor.estimator_target_group]
+        n = policy.shape[0]
+        size = n // self.num_mini_batches
+        if size == 0:
+            raise ValueError(f"{n} samples cannot make {self.num_mini_batches} mini-batches")
+        sums: dict[str, torch.Tensor] = {}
+        for _ in range(self.num_learning_epochs):
+            perm = torch.randperm(n, device=policy.device)
+            for i in range(self.num_mini_batches):
+                idx = perm[i * size : (i + 1) * size]
+                parts = actor.estimator_loss(policy[idx], target[idx])
+                self.estimator_optimizer.zero_grad()
+                parts["estimator"].backward()
+                if self.estimator_max_grad_norm is not None:
+                    nn.utils.clip_grad_norm_(actor.estimator_parameters(), self.estimator_max_grad_norm)
+                self.estimator_optimizer.step()
+                for k, v in parts.items():
+                    sums[k] = sums[k] + v.detach() if k in sums else v.detach()
+        # Leave no gradient behind: rsl-rl clips the norm over all actor parameters, and a stale
+        # estimator gradient would change the PPO step (and make resumed runs differ).
+        self.estimator_optimizer.zero_grad(set_to_none=True)
+        steps = self.num_learning_epochs * self.num_mini_batches
+        return {k: v.item() / steps for k, v in sums.items()}  # one host sync per term
+
+    def save(self) -> dict:
+        saved = super().save()
+        saved["estimator_optimizer_state_dict"] = self.estimator_optimizer.state_dict()
+        return saved
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        load_iteration = super().load(loaded_dict, load_cfg, strict)
+        if load_cfg is None or load_cfg.get("optimizer"):
+            self.estimator_optimizer.load_state_dict(loaded_dict["estimator_optimizer_state_dict"])
+        return load_iteration

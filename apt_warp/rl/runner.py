@@ -1,0 +1,182 @@
+"""The teacher runner: rsl-rl's ``OnPolicyRunner`` plus what the APT env and exact resumes need.
+
+Over the stock runner (its loop, logging and save cadence are unchanged):
+
+* every iteration, the env learns the training iteration its reward schedules use
+  (``env.set_training_iteration(it)``, before the iteration's rollout), and the curriculum
+  schedule is applied (:class:`CurriculumSchedule`); both through ``AptPPO.post_update_hooks``;
+* iterations are counted as *completed* iterations, so a resumed run continues with the next
+  index (the stock runner repeats the last one);
+* checkpoints (:mod:`apt_warp.rl.checkpoint`) also hold the env's state, the RNG states and the
+  iteration; :meth:`load` checks compatibility before it changes anything and raises
+  :class:`~apt_warp.rl.checkpoint.CheckpointError` with the reason;
+* the env's ``extras["log"]`` is logged next to ``extras["episode"]`` (the stock logger logs one
+  or the other).
+"""
+
+from __future__ import annotations
+
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
+
+from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.rl.checkpoint import (
+    FORMAT,
+    CheckpointError,
+    capture_rng,
+    from_plain,
+    read_checkpoint,
+    restore_rng,
+    save_atomic,
+    state_dict_mismatches,
+    to_plain,
+)
+from apt_warp.rl.ppo import AptPPO
+
+
+class CurriculumSchedule:
+    """Terrain-level cap per iteration: "staged" = flat levels for ``flat_iterations``, then none.
+
+    The cap is the highest level index an env may hold (levels ``0 .. num_flat_levels-1`` are the
+    flat ones); ``None`` is the env's full curriculum. It reaches the env through
+    ``env.set_curriculum_max_level(level | None)``, called whenever the cap changes.
+    """
+
+    def __init__(self, mode: str = "staged", flat_iterations: int = 500, num_flat_levels: int = 2) -> None:
+        if mode not in ("staged", "full", "flat"):
+            raise ValueError(f"curriculum mode must be staged, full or flat, got {mode!r}")
+        self.mode, self.flat_iterations, self.num_flat_levels = mode, int(flat_iterations), int(num_flat_levels)
+        self._applied: object = object()  # sentinel: nothing applied yet
+
+    def max_level(self, iteration: int) -> int | None:
+        if self.mode == "full" or (self.mode == "staged" and iteration >= self.flat_iterations):
+            return None
+        return self.num_flat_levels - 1
+
+    def stage(self, iteration: int) -> str:
+        return "flat" if self.max_level(iteration) is not None else "full"
+
+    def apply(self, env, iteration: int) -> None:
+        level = self.max_level(iteration)
+        if level == self._applied:
+            return
+        setter = getattr(env, "set_curriculum_max_level", None)
+        if setter is None:
+            if self.mode == "full":
+                self._applied = level
+                return
+            raise RuntimeError(f"--curriculum {self.mode} needs env.set_curriculum_max_level(level: int | None); "
+                               f"{type(env).__name__} has none (use --curriculum full)")
+        setter(level)
+        self._applied = level
+
+    def reset(self) -> None:
+        self._applied = object()
+
+
+class AptLogger(Logger):
+    """rsl-rl ``Logger`` that also logs ``extras["log"]`` on steps that carry ``extras["episode"]``."""
+
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        if "episode" in extras and "log" in extras:
+            extras = {**extras, "episode": {**extras["episode"], **extras["log"]}}
+        super().process_env_step(rewards, dones, extras, intrinsic_rewards)
+
+
+def layout_signature(num_envs: int) -> dict:
+    return {"policy": POLICY.dim, "extero": EXTERO.dim, "critic": CRITIC.dim,
+            "estimator_target": ESTIMATOR_TARGET.dim, "action": ACTION.dim, "num_envs": int(num_envs)}
+
+
+class AptRunner(OnPolicyRunner):
+    """``OnPolicyRunner`` for :class:`AptPPO`; see the module doc."""
+
+    alg: AptPPO
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None = None, device: str = "cpu",
+                 curriculum: CurriculumSchedule | None = None, teacher_cfg: dict | None = None) -> None:
+        super().__init__(env, train_cfg, log_dir, device)
+        if not isinstance(self.alg, AptPPO):
+            raise TypeError(f"AptRunner needs algorithm AptPPO, got {type(self.alg).__name__}")
+        self.logger = AptLogger(log_dir=log_dir, cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
+                                is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
+                                gpu_global_rank=self.gpu_global_rank, device=self.device)
+        self.curriculum = curriculum or CurriculumSchedule("full")
+        self.teacher_cfg = teacher_cfg
+        self.completed_iterations = 0
+        self.alg.post_update_hooks.append(self._after_update)
+
+    # ------------------------------------------------------------------ the loop
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        """Run ``num_learning_iterations`` more iterations, continuing the iteration count."""
+        self.current_learning_iteration = self.completed_iterations
+        self._apply_iteration()
+        # randomising episode lengths only makes sense (and keeps resumes exact) at the very start
+        super().learn(num_learning_iterations, init_at_random_ep_len and self.completed_iterations == 0)
+
+    def _after_update(self, loss_dict: dict) -> None:
+        self.completed_iterations += 1
+        self._apply_iteration()
+
+    def _apply_iteration(self) -> None:
+        it = self.completed_iterations
+        setter = getattr(self.env, "set_training_iteration", None)
+        if setter is not None:
+            setter(it)
+        self.curriculum.apply(self.env, it)
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path: str, infos: dict | None = None) -> None:
+        env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
+        payload = {
+            "format": FORMAT,
+            "iteration": self.completed_iterations,
+            **self.alg.save(),
+            "learning_rate": float(self.alg.learning_rate),
+            "env_state": to_plain(env_state),
+            "rng": capture_rng(self.device),
+            "signature": layout_signature(self.env.num_envs),
+            "train_cfg": to_plain(self.cfg),
+            "teacher_cfg": to_plain(self.teacher_cfg),
+            "infos": to_plain(infos),
+        }
+        save_atomic(payload, path)
+        self.logger.save_model(path, self.current_learning_iteration)
+
+    def check_compatible(self, payload: dict, path: str = "checkpoint") -> None:
+        """Raise :class:`CheckpointError` listing every way ``payload`` does not fit this run."""
+        problems = []
+        sig, want = payload.get("signature", {}), layout_signature(self.env.num_envs)
+        for k, v in want.items():
+            if sig.get(k) != v:
+                problems.append(f"{k}: checkpoint {sig.get(k)}, this run {v}")
+        for name, model in (("actor", self.alg._raw_actor), ("critic", self.alg._raw_critic)):
+            saved = payload.get(f"{name}_state_dict")
+            if not isinstance(saved, dict):
+                problems.append(f"{name}_state_dict missing")
+                continue
+            problems += state_dict_mismatches(name, saved, model.state_dict())
+        for k in ("optimizer_state_dict", "estimator_optimizer_state_dict", "rng", "iteration"):
+            if k not in payload:
+                problems.append(f"{k} missing")
+        if hasattr(self.env, "load_state_dict") and payload.get("env_state") is None:
+            problems.append("env_state missing (the env has a state_dict)")
+        if problems:
+            raise CheckpointError(f"{path} does not match this run (other preset, --num-envs or code version?):\n  "
+                                  + "\n  ".join(problems))
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        """Restore models, optimisers, iteration, env state and RNG; returns the saved ``infos``."""
+        payload = read_checkpoint(path, map_location=map_location or self.device)
+        self.check_compatible(payload, str(path))
+        try:
+            self.alg.load(payload, load_cfg, strict)
+            if hasattr(self.env, "load_state_dict"):
+                self.env.load_state_dict(from_plain(payload["env_state"]))
+        except (RuntimeError, KeyError, ValueError, TypeError) as e:
+            raise CheckpointError(f"{path}: could not be loaded into this run ({type(e).__name__}: {e})") from None
+        restore_rng(payload["rng"])
+        self.completed_iterations = int(payload["iteration"])
+        self.current_learning_iteration = self.completed_iterations
+        self.curriculum.reset()
+        return payload.get("infos")

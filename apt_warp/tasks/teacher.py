@@ -1,0 +1,133 @@
+"""``train.py --task teacher``: PPO with the APT action head on the env (SPEC 7, docs/teacher.md).
+
+Reads the frozen decoders of ``--task tvae`` (``artifacts/tvae/apt_module.pt``; ``--decoders``
+another file, ``--stub-decoders`` random ones for smoke tests) and writes under ``--out`` (default
+``artifacts/teacher``): ``model_<it>.pt`` checkpoints (``--resume`` a file or the directory),
+tensorboard events, ``teacher_config.json``. ``--max-iterations`` is the total iteration count of
+the run, so resuming with the same command finishes the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from apt_warp.tasks.registry import register_task
+
+DEFAULT_OUT = Path("artifacts/teacher")
+DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--decoders", default=None, help=f"TVAE artefact with the frozen decoders (default {DEFAULT_DECODERS})")
+    parser.add_argument("--stub-decoders", action="store_true", help="random frozen decoders (smoke tests only)")
+    parser.add_argument("--curriculum", choices=("staged", "full", "flat"), default=None,
+                        help="staged (default): the 2 flat levels for --flat-iterations, then the full curriculum; "
+                             "full: the env's curriculum from the start; flat: flat levels only")
+    parser.add_argument("--flat-iterations", type=int, default=None, help="iterations on flat terrain for --curriculum staged")
+    parser.add_argument("--save-interval", type=int, default=None, help="checkpoint every N iterations")
+    parser.add_argument("--fake-env", action="store_true", help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
+
+
+def make_config(args: argparse.Namespace):
+    from apt_warp.rl.config import teacher_config
+
+    return teacher_config(
+        getattr(args, "preset", "default"),
+        num_envs=getattr(args, "num_envs", None),
+        max_iterations=getattr(args, "max_iterations", None),
+        curriculum=getattr(args, "curriculum", None),
+        flat_iterations=getattr(args, "flat_iterations", None),
+        save_interval=getattr(args, "save_interval", None),
+    )
+
+
+def load_decoders(args: argparse.Namespace, device: str):
+    from apt_warp.cli import UsageError
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    if getattr(args, "stub_decoders", False):
+        print("[teacher] --stub-decoders: random frozen decoders (a smoke test, not a policy worth keeping)")
+        return FrozenDecoders.random_init(device=device, seed=args.seed)
+    path = Path(args.decoders) if getattr(args, "decoders", None) else DEFAULT_DECODERS
+    if not path.is_file():
+        raise UsageError(f"frozen decoders not found: {path}. Make them with `python train.py --task tvae`, "
+                         f"pass --decoders PATH, or --stub-decoders for a smoke test")
+    try:
+        return FrozenDecoders.from_artifact(path, device=device)
+    except (ValueError, KeyError, RuntimeError) as e:
+        raise UsageError(f"{path}: cannot load the frozen decoders ({e}); re-run `python train.py --task tvae`") from None
+
+
+def make_env(args: argparse.Namespace, cfg, decoders, device: str):
+    from apt_warp.cli import UsageError
+
+    if getattr(args, "fake_env", False):
+        from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
+
+        return FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs, seed=args.seed, device=device), decoders=decoders)
+    try:
+        from apt_warp.env import AptEnv, EnvConfig
+    except ImportError as e:
+        raise UsageError(f"the environment apt_warp.env is not available ({e}); use --fake-env for a smoke run "
+                         f"of the learning side") from None
+    env_cfg = EnvConfig.preset(args.preset, num_envs=cfg.num_envs, device=device)
+    if hasattr(env_cfg, "seed"):
+        import dataclasses
+
+        env_cfg = dataclasses.replace(env_cfg, seed=args.seed)
+    return AptEnv(env_cfg, decoders=decoders)
+
+
+@register_task(
+    "teacher",
+    "PPO teacher with the APT action head and privileged exteroception -> artifacts/teacher/model_<it>.pt",
+    add_arguments=add_arguments,
+    presets=("default", "paper"),
+    order=30,
+)
+def run(args: argparse.Namespace) -> int:
+    import random
+
+    import numpy as np
+    import torch
+
+    from apt_warp.cli import UsageError
+    from apt_warp.rl.checkpoint import CheckpointError
+    from apt_warp.rl.runner import AptRunner, CurriculumSchedule
+
+    try:
+        cfg = make_config(args)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    device = args.device
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    random.seed(args.seed)
+    decoders = load_decoders(args, device)
+    env = make_env(args, cfg, decoders, device)
+    out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
+    runner = AptRunner(env, cfg.train_cfg(run_name=out.name), log_dir=str(out), device=device,
+                       curriculum=schedule, teacher_cfg=cfg.to_dict())
+    runner.add_git_repo_to_log(str(Path(__file__).resolve()))
+    if getattr(args, "resume", None):
+        try:
+            runner.load(args.resume)
+        except CheckpointError as e:
+            raise UsageError(str(e)) from None
+        print(f"[teacher] resumed {args.resume} after {runner.completed_iterations} iterations")
+    (out / "teacher_config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    todo = cfg.max_iterations - runner.completed_iterations
+    print(f"[teacher] preset {args.preset}: {cfg.num_envs} envs x {cfg.num_steps_per_env} steps, curriculum "
+          f"{cfg.curriculum} (flat for {cfg.flat_iterations} it), {todo} of {cfg.max_iterations} iterations to go, "
+          f"device {device}, out {out}")
+    if todo <= 0:
+        print("[teacher] nothing to do: the run already reached --max-iterations")
+        return 0
+    runner.learn(todo, init_at_random_ep_len=cfg.init_at_random_ep_len)
+    print(f"[teacher] done: {runner.completed_iterations} iterations; last checkpoint "
+          f"{out / f'model_{runner.completed_iterations - 1}.pt'}")
+    return 0

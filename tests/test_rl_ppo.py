@@ -1,0 +1,162 @@
+"""AptPPO on rsl-rl 5.5's PPO: the extra terms reach the PPO gradient exactly (a pin on rsl-rl's
+``loss -= entropy_coef * actor.output_entropy.mean()``), the estimator learns from the rollout
+storage, every term is logged."""
+
+import math
+
+import pytest
+import torch
+
+from apt_warp.layouts import ACTION
+from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig, tiny_teacher_config
+from apt_warp.rl.ppo import AptPPO
+
+torch.set_num_threads(1)
+LAT, AUX, GAIT = ACTION["latent"], ACTION["aux"], ACTION["gait_logit"]
+BIG = dict(entropy_coef_latent=0.05, entropy_coef_aux=0.08, entropy_coef_gait=0.0,
+           mean_reg_coef_aux=0.3, mean_reg_coef_gait=0.6, latent_kl_coef=0.2)
+ZERO = {k: 0.0 for k in BIG}
+
+
+def _alg(cfg, seed=0):
+    env = FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs, seed=seed))
+    train_cfg = cfg.train_cfg()
+    torch.manual_seed(seed)
+    alg = AptPPO.construct_algorithm(env.get_observations(), env, {**train_cfg, "multi_gpu": None}, "cpu")
+    return env, alg
+
+
+def _rollout(env, alg, steps):
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(steps):
+            obs, rew, done, extras = env.step(alg.act(obs))
+            alg.process_env_step(obs, rew, done, extras)
+        alg.compute_returns(obs)
+
+
+def _set_coefs(dist, c):
+    dist.entropy_coefs = {"latent": c["entropy_coef_latent"], "aux": c["entropy_coef_aux"], "gait": c["entropy_coef_gait"]}
+    dist.mean_reg_coefs = {"aux": c["mean_reg_coef_aux"], "gait": c["mean_reg_coef_gait"]}
+    dist.latent_kl_coef = c["latent_kl_coef"]
+
+
+@pytest.fixture
+def float64():
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)
+
+
+def test_extra_terms_reach_the_ppo_gradient_exactly(float64):
+    """One SGD step (1 epoch, 1 mini-batch, lr 1, no clipping): the parameter change with the APT
+    terms minus the change without them is -grad of the independently written extra loss."""
+    cfg = tiny_teacher_config(num_learning_epochs=1, num_mini_batches=1, schedule="fixed", max_grad_norm=1e12)
+    cfg_dict = cfg.train_cfg()
+    cfg_dict["algorithm"]["optimizer"] = "sgd"
+    cfg_dict["algorithm"]["learning_rate"] = 1.0
+    env = FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs))
+    torch.manual_seed(0)
+    alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg_dict, "multi_gpu": None}, "cpu")
+    _rollout(env, alg, cfg.num_steps_per_env)
+    actor, critic = alg._raw_actor, alg._raw_critic
+    start = {"a": {k: v.clone() for k, v in actor.state_dict().items()},
+             "c": {k: v.clone() for k, v in critic.state_dict().items()}}
+
+    def step(coefs):
+        actor.load_state_dict(start["a"])
+        critic.load_state_dict(start["c"])
+        _set_coefs(alg.distribution, coefs)
+        torch.manual_seed(1)
+        alg.update()
+        return ({n: p.detach().clone() for n, p in actor.named_parameters()},
+                {n: p.detach().clone() for n, p in critic.named_parameters()})
+
+    with_a, with_c = step(BIG)
+    without_a, without_c = step(ZERO)
+
+    # independent extra loss on the whole batch, at the starting parameters
+    actor.load_state_dict(start["a"])
+    obs = alg.storage.observations.flatten(0, 1)
+    mu = actor(obs)  # deterministic output = the Gaussian mean
+    s = actor.distribution.log_std_param
+    half = 0.5 * math.log(2 * math.pi * math.e)
+    lat_var = torch.exp(2 * s[LAT])
+    extra = (-(BIG["entropy_coef_latent"] * (half + s[LAT]).sum() + BIG["entropy_coef_aux"] * (half + s[AUX]).sum())
+             + BIG["mean_reg_coef_aux"] * (mu[:, AUX] ** 2).sum(1).mean()
+             + BIG["mean_reg_coef_gait"] * (mu[:, GAIT] ** 2).sum(1).mean()
+             + BIG["latent_kl_coef"] * (0.5 * (mu[:, LAT] ** 2 + lat_var - torch.log(lat_var) - 1)).sum(1).mean())
+    names = [n for n, _ in actor.named_parameters() if not n.startswith("estimator.")]
+    grads = torch.autograd.grad(extra, [dict(actor.named_parameters())[n] for n in names], allow_unused=True)
+    checked = 0
+    for n, g in zip(names, grads):
+        delta = with_a[n] - without_a[n]
+        expect = torch.zeros_like(delta) if g is None else -g
+        assert torch.allclose(delta, expect, rtol=1e-6, atol=1e-10), n
+        checked += int(g is not None and g.abs().max() > 1e-6)
+    assert checked >= 5  # mlp layers and the log-std really carried extra gradient
+    assert (with_a["distribution.log_std_param"] - without_a["distribution.log_std_param"])[GAIT].abs().max() == 0
+    for n in with_c:  # the critic never sees the extra terms
+        assert torch.allclose(with_c[n], without_c[n], rtol=0, atol=1e-12), n
+
+
+def test_update_logs_each_term_and_the_plain_entropy():
+    cfg = tiny_teacher_config(num_learning_epochs=1, num_mini_batches=1)
+    env, alg = _alg(cfg)
+    _rollout(env, alg, cfg.num_steps_per_env)
+    obs = alg.storage.observations.flatten(0, 1)
+    with torch.no_grad():
+        mu = alg._raw_actor(obs)
+        s = alg.distribution.log_std_param.clone()
+    out = alg.update()
+    for k in ("value", "surrogate", "entropy", "apt_objective", "entropy_latent", "entropy_aux", "entropy_gait",
+              "mean_reg_aux", "mean_reg_gait", "latent_kl", "estimator", "estimator_base_lin_vel_b_mse",
+              "estimator_base_height_mse", "estimator_foot_height_mse", "estimator_foot_contact_bce"):
+        assert k in out, k
+    half = 0.5 * math.log(2 * math.pi * math.e)
+    assert out["entropy"] == pytest.approx((half + s).sum().item(), rel=1e-5)  # 29 dims, before the step
+    assert out["entropy_gait"] == pytest.approx(half + 0.5 * math.log(2.0), rel=1e-5)
+    assert out["mean_reg_aux"] == pytest.approx((mu[:, AUX] ** 2).sum(1).mean().item(), rel=1e-4)
+    assert out["mean_reg_gait"] == pytest.approx((mu[:, GAIT] ** 2).sum(1).mean().item(), rel=1e-4)
+    kl = 0.5 * (mu[:, LAT] ** 2 + torch.exp(2 * s[LAT]) - 2 * s[LAT] - 1).sum(1).mean().item()
+    assert out["latent_kl"] == pytest.approx(kl, rel=1e-4)
+    objective = (1e-3 * (out["entropy_latent"] + out["entropy_aux"]) - 1e-5 * out["mean_reg_aux"]
+                 - 5e-4 * out["mean_reg_gait"] - 2.5e-6 * out["latent_kl"])
+    assert out["apt_objective"] == pytest.approx(objective, rel=1e-4)
+
+
+def test_estimator_is_trained_from_the_rollout_storage_by_its_own_optimiser():
+    cfg = tiny_teacher_config()
+    env, alg = _alg(cfg)
+    actor = alg._raw_actor
+    est_ids = {id(p) for p in actor.estimator_parameters()}
+    ppo_ids = {id(p) for g in alg.optimizer.param_groups for p in g["params"]}
+    assert not est_ids & ppo_ids and est_ids == {id(p) for g in alg.estimator_optimizer.param_groups for p in g["params"]}
+    assert id(actor.distribution.log_std_param) in ppo_ids
+
+    _rollout(env, alg, cfg.num_steps_per_env)
+    stored = alg.storage.observations.clone()
+    before = [p.detach().clone() for p in actor.estimator_parameters()]
+    alg.update()
+    # rsl-rl's storage.clear() only rewinds the cursor: the rollout AptPPO trains the estimator on is intact
+    assert alg.storage.step == 0
+    for k in stored.keys():
+        assert torch.equal(alg.storage.observations[k], stored[k]), k
+    assert any(not torch.equal(a, b) for a, b in zip(before, actor.estimator_parameters()))
+    # no stale estimator gradient is left for rsl-rl's clip_grad_norm_ over the actor's parameters
+    assert all(p.grad is None for p in actor.estimator_parameters())
+    # more supervised passes over the same rollout drive its loss down
+    first = alg.update_estimator()["estimator"]
+    for _ in range(30):
+        last = alg.update_estimator()["estimator"]
+    assert last < 0.5 * first
+
+
+def test_entropy_coef_other_than_one_is_refused():
+    cfg = tiny_teacher_config()
+    d = cfg.train_cfg()
+    d["algorithm"]["entropy_coef"] = 0.001
+    env = FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs))
+    with pytest.raises(ValueError, match="entropy_coef must stay 1.0"):
+        AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")

@@ -1,0 +1,77 @@
+"""``train.py --task teacher``: registration, table S4 preset, decoder errors, a fake-env run and resume."""
+
+import argparse
+
+import pytest
+import torch
+
+from apt_warp.cli import main
+from apt_warp.rl.checkpoint import read_checkpoint
+from apt_warp.tasks.registry import get_task
+
+torch.set_num_threads(1)
+
+
+def test_task_is_registered_as_the_third_stage():
+    task = get_task("teacher")
+    assert task.order == 30 and set(task.presets) == {"default", "paper"}
+
+
+def test_paper_preset_is_table_s4():
+    from apt_warp.rl.config import teacher_config
+
+    p = teacher_config("paper")
+    assert p.num_envs * p.num_steps_per_env == 204_800  # S4 batch size
+    assert p.num_envs * p.num_steps_per_env // p.num_mini_batches == 40_960  # S4 mini-batch size
+    assert (p.num_steps_per_env, p.learning_rate, p.schedule, p.desired_kl, p.gamma, p.lam, p.clip_param,
+            p.num_learning_epochs) == (50, 3e-4, "adaptive", 0.008, 0.99, 0.95, 0.2, 5)
+    assert (p.entropy_coef_latent, p.entropy_coef_aux, p.entropy_coef_gait) == (1e-3, 1e-3, 0.0)
+    assert (p.mean_reg_coef_aux, p.mean_reg_coef_gait, p.latent_kl_coef) == (1e-5, 5e-4, 2.5e-6)
+    alg = p.train_cfg()["algorithm"]
+    assert (alg["learning_rate"], alg["desired_kl"], alg["num_mini_batches"], alg["clip_param"]) == (3e-4, 0.008, 5, 0.2)
+    d = teacher_config("default")
+    assert (d.num_envs, d.num_steps_per_env) == (16, 24) and d.max_iterations <= 5
+
+
+def test_flags_reach_the_config():
+    from apt_warp.tasks.teacher import make_config
+
+    args = argparse.Namespace(preset="paper", num_envs=64, max_iterations=7, curriculum="full", flat_iterations=3,
+                              save_interval=9)
+    cfg = make_config(args)
+    assert (cfg.num_envs, cfg.max_iterations, cfg.curriculum, cfg.flat_iterations, cfg.save_interval) == (64, 7, "full", 3, 9)
+
+
+def test_missing_decoders_name_the_task_that_makes_them(tmp_path, capsys):
+    rc = main(["--task", "teacher", "--fake-env", "--decoders", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--task tvae" in err and "nope.pt" in err and "--stub-decoders" in err
+
+
+def test_fake_env_run_writes_checkpoints_and_resumes(tmp_path, capsys):
+    out = tmp_path / "teacher"
+    common = ["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out)]
+    assert main([*common, "--max-iterations", "1"]) == 0
+    assert (out / "model_0.pt").is_file() and (out / "teacher_config.json").is_file()
+    assert read_checkpoint(out / "model_0.pt")["iteration"] == 1
+    capsys.readouterr()
+    assert main([*common, "--max-iterations", "2", "--resume", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "resumed" in text and "1 of 2 iterations to go" in text
+    ck = read_checkpoint(out / "model_1.pt")
+    assert ck["iteration"] == 2 and ck["env_state"]["training_iteration"] == 2
+
+
+def test_corrupt_resume_is_a_usage_error(tmp_path, capsys):
+    bad = tmp_path / "model_3.pt"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    rc = main(["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(tmp_path / "o"),
+               "--resume", str(bad)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "model_3.pt" in err and "corrupt or truncated" in err
+
+
+@pytest.mark.parametrize("preset", ["nope"])
+def test_unknown_preset_is_refused(preset, capsys):
+    assert main(["--task", "teacher", "--fake-env", "--preset", preset]) == 2
+    assert "not known to task 'teacher'" in capsys.readouterr().err
