@@ -194,6 +194,9 @@ def build_dataset(cfg: DatasetConfig, threads: int = 2, progress: bool = True):
     for gait in cfg.grid.gaits:
         get_schedule(gait)
         sample = sample_grid(cfg.grid, robot, gait, rng, cfg.model.swing_profile_c)
+        # Chunks of similar cycle length pad less (frames are evaluated up to the chunk's longest).
+        order = np.argsort(sample["stance"] + sample["swing"], kind="stable")
+        sample = {k: v[order] for k, v in sample.items()}
         n = sample["speed"].shape[0]
         for a in range(0, n, cfg.chunk_size):
             jobs.append((gait, {k: v[a:a + cfg.chunk_size] for k, v in sample.items()}))

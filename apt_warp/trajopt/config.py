@@ -23,7 +23,7 @@ class GridConfig:
     height_range_m: tuple[float, float] = (0.45, 0.50)
     stance_range_s: tuple[float, float] = (0.13, 0.20)
     swing_range_s: tuple[float, float] = (0.15, 0.21)
-    max_stance_stroke_frac: float = 0.8
+    max_stance_stroke_frac: float = 0.75
     """The stance foot stays on the ground while the hip moves speed * stance; beyond about 3 m/s
     the paper's 0.13-0.2 s stance would need a stroke longer than the leg can reach. The sampled
     stance is then shrunk by one factor per sample so that the stroke is at most this fraction of
@@ -45,9 +45,10 @@ class ModelConfig:
     gravity_mps2: float = 9.81
     dt_s: float = 0.01  # 100 Hz output (SPEC 4)
     hist_steps: int = 2  # joint history "t-2" (MOTION_STATE)
-    swing_height_m: float = 0.10
-    """Peak foot-sphere lift of the swing clearance curve above the ground [m]. At 0.08 m twice as
-    many bounds fail the reach check (the pitching body lifts the hip away from the swing foot)."""
+    swing_height_m: float = 0.09
+    """Peak foot-sphere lift of the swing clearance curve above the ground [m]. Lower fails more
+    bounds on reach (the pitching body lifts the hip away from a low swing foot), higher fails more
+    fast trots on joint speed; docs/dataset.md has the sweep."""
     swing_profile_c: float = 30.0
     """Shape of the forward swing (see :func:`apt_warp.trajopt.legs.swing_profile`): 0 is minimum
     jerk; 30 lets the foot lag the hip less after lift-off (3.0 vs 5.6 % of a stride)."""

@@ -54,6 +54,7 @@ class PeriodicityProblem:
             [body.zT_forced, body.Th_T[:, 0] + d * body.Th_T[:, 2], body.Thd_T[:, 0] + d * body.Thd_T[:, 2]], axis=1
         )
         self.w = np.array([1.0, 1.0, lambda1])
+        self.hess_resid = 2.0 * np.einsum("nki,k,nkj->nij", self.A, self.w, self.A)  # constant: e is affine
         # Pitch samples: the Chebyshev nodes of every contact segment, weighted by Fejer's rule,
         # so the power mean is the L_p norm of theta over the cycle, (1/T int |th|^p dt)^(1/p).
         tk = body.node_t.reshape(n, -1)
@@ -83,7 +84,7 @@ class PeriodicityProblem:
         e = self.errors(u)
         resid = (self.w * e**2).sum(1)
         grad = 2.0 * np.einsum("nji,nj->ni", self.A, self.w * e)
-        hess = 2.0 * np.einsum("nki,k,nkj->nij", self.A, self.w, self.A)
+        hess = self.hess_resid.copy()
         l2 = self.lambda2
         if not np.any(l2 > 0):  # trot: the cost is the quadratic periodicity part only
             return resid, grad, hess, resid, e, np.abs(self.theta_samples(u)).max(1)
@@ -93,11 +94,12 @@ class PeriodicityProblem:
         s = np.maximum(np.abs(th).max(1), 1e-300)
         r = th / s[:, None]
         wk = self.sample_w
-        S = (wk * r**p).sum(1)  # [N], > 0 unless theta is identically zero
+        S = (wk * (r**p if p != 4 else (r * r) ** 2)).sum(1)  # [N], > 0 unless theta is identically zero
         S = np.where(S > 0, S, 1.0)
         M = s * S ** (1.0 / p)
         # dS/d(th/s) . d th/du and the second derivative; d th_k/du = (gb_k, 1, gt_k)
-        r1, r2 = r ** (p - 1), r ** (p - 2)
+        r2 = r ** (p - 2) if p != 4 else r * r
+        r1 = r2 * r
         dS = np.zeros_like(u)
         d2S = np.zeros_like(hess)
         r1, r2 = wk * r1, wk * r2
