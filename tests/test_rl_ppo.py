@@ -160,3 +160,23 @@ def test_entropy_coef_other_than_one_is_refused():
     env = FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs))
     with pytest.raises(ValueError, match="entropy_coef must stay 1.0"):
         AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
+
+
+def test_rollout_stores_the_observation_each_action_was_computed_from():
+    """AptEnv (and the fake env) pack observations into buffers that step() overwrites; rsl-rl keeps
+    only a reference until process_env_step, so AptPPO.act must store a copy."""
+    cfg = tiny_teacher_config()
+    env, alg = _alg(cfg)
+    obs = env.get_observations()
+    seen = []
+    with torch.inference_mode():
+        for _ in range(cfg.num_steps_per_env):
+            seen.append(obs.clone())
+            returned = obs
+            obs, rew, done, extras = env.step(alg.act(obs))
+            alg.process_env_step(obs, rew, done, extras)
+    assert torch.equal(returned["policy"], obs["policy"])  # the env did overwrite the previous step's tensors
+    assert not torch.equal(seen[-1]["policy"], obs["policy"])
+    for t, o in enumerate(seen):
+        for k in o.keys():
+            assert torch.equal(alg.storage.observations[k][t], o[k]), (t, k)

@@ -86,13 +86,19 @@ def test_training_iteration_and_curriculum_reach_the_env_every_iteration(tmp_pat
     assert [sched.max_level(i) for i in (0, 10)] == [1, 1] and CurriculumSchedule("full").max_level(0) is None
 
 
-def test_staged_curriculum_needs_the_env_knob():
+def test_curriculum_without_the_env_knob():
     class NoKnob:
-        pass
+        curriculum = object()  # a terrain curriculum the runner cannot cap
+
+    class FlatPlane:
+        curriculum = None
 
     CurriculumSchedule("full").apply(NoKnob(), 0)  # nothing to do
-    with pytest.raises(RuntimeError, match="set_curriculum_max_level"):
+    CurriculumSchedule("flat", 3).apply(FlatPlane(), 0)  # a plane is flat already
+    with pytest.warns(RuntimeWarning, match="set_curriculum_max_level.*falls back"):
         CurriculumSchedule("staged", 3).apply(NoKnob(), 0)
+    with pytest.raises(RuntimeError, match="set_curriculum_max_level"):
+        CurriculumSchedule("flat", 3).apply(NoKnob(), 0)
 
 
 def test_resume_continues_exactly_like_an_uninterrupted_run(tmp_path):

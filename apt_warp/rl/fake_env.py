@@ -56,23 +56,30 @@ class FakeAptEnv(VecEnv):
         self.iteration_calls: list[int] = []
         self.curriculum_max_level: int | None = None
         self.curriculum_calls: list[int | None] = []
+        # like AptEnv, the groups are packed into persistent buffers that every step overwrites
+        self.obs = {"policy": torch.zeros(n, POLICY.dim, device=dev), "extero": torch.zeros(n, EXTERO.dim, device=dev),
+                    "critic": torch.zeros(n, CRITIC.dim, device=dev),
+                    "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=dev)}
         self._reset(torch.arange(n, device=dev))
 
     # ------------------------------------------------------------------ VecEnv
     def get_observations(self) -> TensorDict:
-        truth = self.truth
-        feats = torch.tanh(torch.cat([truth, self.command], dim=-1) @ self.projection)
-        policy = feats.clone()
+        """The groups, packed into the env's persistent buffers (overwritten by the next step, as in AptEnv)."""
+        o, truth = self.obs, self.truth
+        policy = o["policy"]
+        policy.copy_(torch.tanh(torch.cat([truth, self.command], dim=-1) @ self.projection))
         for f in ESTIMATED_FIELDS:
             policy[:, POLICY[f]] = 0.0
         policy[:, POLICY["command_vel"]] = self.command
-        critic_policy = policy.clone()
+        critic = o["critic"]
+        critic[:, : POLICY.dim] = policy
         for f in ESTIMATED_FIELDS:
-            critic_policy[:, POLICY[f]] = truth[:, ESTIMATOR_TARGET[f]]
-        critic = torch.cat([critic_policy, self.extero, self.privileged], dim=-1)
-        assert critic.shape[-1] == CRITIC.dim
-        return TensorDict({"policy": policy, "extero": self.extero.clone(), "critic": critic,
-                           "estimator_target": truth.clone()}, batch_size=[self.num_envs], device=self.device)
+            critic[:, CRITIC[f]] = truth[:, ESTIMATOR_TARGET[f]]
+        critic[:, POLICY.dim : POLICY.dim + EXTERO.dim] = self.extero
+        critic[:, POLICY.dim + EXTERO.dim :] = self.privileged
+        o["extero"].copy_(self.extero)
+        o["estimator_target"].copy_(truth)
+        return TensorDict(dict(o), batch_size=[self.num_envs], device=self.device)
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         a = actions.to(self.device).clamp(-10.0, 10.0)

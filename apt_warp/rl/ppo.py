@@ -1,6 +1,6 @@
 """PPO with the APT extra loss terms and the concurrent estimator, on rsl-rl 5.5's ``PPO``.
 
-Nothing of rsl-rl's update loop is copied. The subclass changes three things:
+Nothing of rsl-rl's update loop is copied. The subclass changes four things:
 
 1. ``entropy_coef`` is fixed to 1: the actor's :class:`~apt_warp.rl.distribution.AptGaussianDistribution`
    returns, as its ``entropy``, the per-sample objective "weighted entropies minus the paper's
@@ -9,7 +9,8 @@ Nothing of rsl-rl's update loop is copied. The subclass changes three things:
    (``storage.observations``: the "policy" and "estimator_target" groups), after the PPO epochs, with
    the same number of epochs and mini-batches. After the PPO epochs, so that the policy's input
    function does not change between the rollout and the PPO update (the first ratio is exactly 1).
-3. ``update()`` returns every term separately (``entropy`` is the plain entropy; ``entropy_latent``,
+3. ``act()`` stores a copy of the observations (the env may overwrite its buffers in ``step()``).
+4. ``update()`` returns every term separately (``entropy`` is the plain entropy; ``entropy_latent``,
    ``mean_reg_aux``, ``latent_kl``, ``estimator``, ... unweighted), and then calls the registered
    ``post_update_hooks`` (the runner uses one to advance the env's reward-schedule iteration).
 """
@@ -59,6 +60,14 @@ class AptPPO(PPO):
         self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate)
         self.estimator_max_grad_norm = estimator_max_grad_norm
         self.post_update_hooks: list[Callable[[dict[str, float]], None]] = []
+
+    def act(self, obs):
+        """rsl-rl's ``act`` keeps a *reference* to ``obs`` until ``process_env_step``; an env that packs its
+        observation groups into persistent buffers (``AptEnv`` does) overwrites them in ``step()``, and
+        the rollout would store s_{t+1} in place of s_t. Keep a copy instead."""
+        actions = super().act(obs)
+        self.transition.observations = obs.clone()
+        return actions
 
     @property
     def distribution(self) -> AptGaussianDistribution:

@@ -16,6 +16,8 @@ Over the stock runner (its loop, logging and save cadence are unchanged):
 
 from __future__ import annotations
 
+import warnings
+
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
@@ -60,15 +62,19 @@ class CurriculumSchedule:
         level = self.max_level(iteration)
         if level == self._applied:
             return
-        setter = getattr(env, "set_curriculum_max_level", None)
-        if setter is None:
-            if self.mode == "full":
-                self._applied = level
-                return
-            raise RuntimeError(f"--curriculum {self.mode} needs env.set_curriculum_max_level(level: int | None); "
-                               f"{type(env).__name__} has none (use --curriculum full)")
-        setter(level)
         self._applied = level
+        setter = getattr(env, "set_curriculum_max_level", None)
+        if setter is not None:
+            setter(level)
+            return
+        if level is None or getattr(env, "curriculum", "unknown") is None:
+            return  # nothing to cap, or a flat plane without a terrain curriculum
+        msg = (f"--curriculum {self.mode} needs env.set_curriculum_max_level(level: int | None); "
+               f"{type(env).__name__} has none")
+        if self.mode == "flat":
+            raise RuntimeError(msg + " (use --curriculum full, or an env preset without obstacles)")
+        warnings.warn(msg + ": the flat stage falls back to the env's own curriculum, whose envs start on the "
+                      f"{self.num_flat_levels} flat levels and are promoted by distance", RuntimeWarning, stacklevel=2)
 
     def reset(self) -> None:
         self._applied = object()

@@ -72,11 +72,7 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     except ImportError as e:
         raise UsageError(f"the environment apt_warp.env is not available ({e}); use --fake-env for a smoke run "
                          f"of the learning side") from None
-    env_cfg = EnvConfig.preset(args.preset, num_envs=cfg.num_envs, device=device)
-    if hasattr(env_cfg, "seed"):
-        import dataclasses
-
-        env_cfg = dataclasses.replace(env_cfg, seed=args.seed)
+    env_cfg = EnvConfig.preset(args.preset, num_envs=cfg.num_envs, device=device, seed=args.seed)
     return AptEnv(env_cfg, decoders=decoders)
 
 
