@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "full: the env's curriculum from the start; flat: flat levels only")
     parser.add_argument("--flat-iterations", type=int, default=None, help="iterations on flat terrain for --curriculum staged")
     parser.add_argument("--save-interval", type=int, default=None, help="checkpoint every N iterations")
+    parser.add_argument("--env-preset", default=None,
+                        help="EnvConfig preset (default: the --preset name; 'obstacles' is the small obstacle course)")
     parser.add_argument("--fake-env", action="store_true", help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
 
 
@@ -72,7 +74,11 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     except ImportError as e:
         raise UsageError(f"the environment apt_warp.env is not available ({e}); use --fake-env for a smoke run "
                          f"of the learning side") from None
-    env_cfg = EnvConfig.preset(args.preset, num_envs=cfg.num_envs, device=device, seed=args.seed)
+    env_preset = getattr(args, "env_preset", None) or args.preset
+    try:
+        env_cfg = EnvConfig.preset(env_preset, num_envs=cfg.num_envs, device=device, seed=args.seed)
+    except ValueError as e:
+        raise UsageError(f"--env-preset: {e}") from None
     return AptEnv(env_cfg, decoders=decoders)
 
 
