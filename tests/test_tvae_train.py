@@ -118,6 +118,16 @@ def test_artifact_reproduces_the_torques_and_carries_normalisers(tmp_path):
         te = disk["torque_error"][name]["mean_z"]
         assert te["rmse_Nm"] > 0 and len(te["rmse_per_joint_Nm"]) == 12
     assert disk["final"]["encoder"]["epoch"] == 2 == summary["progress"]["encoder"]
+    # the reported trot RMSE (z = mu, held-out windows) equals a direct computation
+    val = r._gait_windows(r.val_w, "trot")
+    with torch.no_grad():
+        mu, _ = model.encoder(r.data.states[val.rows])
+        pred = decs["trot"](mu)
+    pred[:, [0, 3, 6, 9]] = 0
+    want = (pred - r.data.torques[val.rows[:, 0]]).double().square().mean(0).sqrt()
+    got = torch.tensor(disk["torque_error"]["trot"]["mean_z"]["rmse_per_joint_Nm"], dtype=torch.float64)
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)
+    assert disk["torque_error"]["trot"]["split"] == "val"
     assert (tmp_path / "run" / "latent_pca.png").stat().st_size > 10_000
     assert any((tmp_path / "run" / "tb").iterdir())
 

@@ -9,8 +9,8 @@ import torch
 
 from apt_warp.layouts import GAIT_ID
 from apt_warp.tvae.data import MotionTensors
-from apt_warp.tvae.model import TVAE, TorqueDecoder
-from apt_warp.tvae.trainer import LatentTargets, Windows, decoder_eval, encode
+from apt_warp.tvae.model import TVAE, reparameterize
+from apt_warp.tvae.trainer import LatentTargets, Windows, encode
 
 
 def _torque_limits() -> np.ndarray | None:
@@ -22,34 +22,43 @@ def _torque_limits() -> np.ndarray | None:
         return None
 
 
-def torque_report(decoder: TorqueDecoder, targets: LatentTargets, min_scale_Nm: float = 1e-3) -> dict:
-    """RMSE [N m] of one gait's decoder on ``targets``, absolute and relative to the torque scale.
+@torch.no_grad()
+def _rmse_per_joint(frozen, gait_id: int, targets: LatentTargets, sample: bool, chunk: int = 16384) -> np.ndarray:
+    g = torch.Generator(device=targets.mu.device).manual_seed(12345)
+    sq = torch.zeros(targets.torque.shape[1], dtype=torch.float64, device=targets.mu.device)
+    for i in range(0, len(targets), chunk):
+        mu, lv = targets.mu[i : i + chunk], targets.logvar[i : i + chunk]
+        z = reparameterize(mu, lv, g) if sample else mu
+        gait = torch.full((z.shape[0],), gait_id, dtype=torch.long, device=z.device)
+        sq += (frozen(z, gait) - targets.torque[i : i + chunk]).double().square().sum(0)
+    return (sq / max(len(targets), 1)).sqrt().cpu().numpy()
 
-    The per-joint scale is the standard deviation of that gait's torques in ``targets``; joints with
-    (near) constant torque (the HAA joints of the 2D data) have no scale and report ``None``.
+
+def torque_report(frozen, gait: str, targets: LatentTargets, min_scale_Nm: float = 1e-3) -> dict:
+    """RMSE [N m] of the torques RL will get (``FrozenDecoders``, HAA masked) for one gait.
+
+    Measured with z = mu and with z ~ q(z|s) (fixed noise), absolute and relative to the per-joint
+    standard deviation of that gait's torques in ``targets``; joints with (near) constant torque (the
+    HAA joints of the 2D data) have no scale and report ``None``.
     """
-    sampled = decoder_eval(decoder, targets, sample=True)
-    mean = decoder_eval(decoder, targets, sample=False)
     scale = targets.torque.double().std(0, unbiased=False).cpu().numpy()
     active = scale > min_scale_Nm
     out = {"windows": len(targets), "torque_std_per_joint_Nm": scale.tolist()}
-    for name, ev in (("sampled_z", sampled), ("mean_z", mean)):
-        per = np.asarray(ev["rmse_per_joint_Nm"])
+    limits = _torque_limits()
+    for name, sample in (("sampled_z", True), ("mean_z", False)):
+        per = _rmse_per_joint(frozen, GAIT_ID[gait], targets, sample)
         rel = np.where(active, per / np.where(active, scale, 1.0), np.nan)
         out[name] = {
-            "rmse_Nm": ev["rmse_Nm"],
+            "rmse_Nm": float(np.sqrt(np.mean(per**2))),
             "rmse_active_joints_Nm": float(np.sqrt(np.mean(per[active] ** 2))) if active.any() else None,
             "rmse_per_joint_Nm": per.tolist(),
             "rmse_over_std_per_joint": [None if np.isnan(r) else float(r) for r in rel],
             "rmse_over_std": float(np.sqrt(np.mean(per[active] ** 2) / np.mean(scale[active] ** 2)))
             if active.any()
             else None,
-            "loss_normalised": ev["loss"],
         }
-    limits = _torque_limits()
-    if limits is not None:
-        per = np.asarray(mean["rmse_per_joint_Nm"])
-        out["mean_z"]["rmse_over_limit_per_joint"] = (per / limits).tolist()
+        if limits is not None:
+            out[name]["rmse_over_limit_per_joint"] = (per / limits).tolist()
     return out
 
 

@@ -70,5 +70,5 @@ def train_config(preset: str = "default") -> TVAETrainConfig:
         return paper
     if preset == "default":
         # A CPU run of well under a minute on the default (small) dataset.
-        return replace(paper, encoder_epochs=8, decoder_epochs=8, steps_per_epoch=40, pca_points=2000)
+        return replace(paper, encoder_epochs=15, decoder_epochs=30, steps_per_epoch=40, pca_points=2000)
     raise ValueError(f"unknown tvae preset {preset!r}; choose from {PRESETS}")

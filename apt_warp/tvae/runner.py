@@ -19,6 +19,7 @@ from apt_warp.tvae import analysis
 from apt_warp.tvae.artifact import FORMAT, build_payload, load_payload, save_atomic
 from apt_warp.tvae.config import TVAENetConfig, TVAETrainConfig
 from apt_warp.tvae.data import MotionTensors, split_trajectories, window_rows
+from apt_warp.tvae.frozen import FrozenDecoders
 from apt_warp.tvae.model import TVAE, TorqueDecoder
 from apt_warp.tvae.trainer import (
     Windows,
@@ -244,10 +245,12 @@ class TVAERunner:
             if hist:
                 report["final"][stage] = hist[-1]
         report["torque_error"] = {}
-        for g, dec in self.decoders.items():
-            w = self._gait_windows(self.val_w if len(self._gait_windows(self.val_w, g)) else self.train_w, g)
-            report["torque_error"][g] = analysis.torque_report(dec, latent_targets(self.model, self.data, w))
-            report["torque_error"][g]["split"] = "val" if len(self._gait_windows(self.val_w, g)) else "train"
+        frozen = FrozenDecoders([self.decoders[g] for g in DECODER_GAITS]).to(self.device)
+        for g in DECODER_GAITS:
+            split = "val" if len(self._gait_windows(self.val_w, g)) else "train"
+            w = self._gait_windows(self.val_w if split == "val" else self.train_w, g)
+            report["torque_error"][g] = analysis.torque_report(frozen, g, latent_targets(self.model, self.data, w))
+            report["torque_error"][g]["split"] = split
         pca_w = self.train_w.head(self.cfg.pca_points)
         pca = analysis.latent_pca(self.model, self.data, pca_w)
         png = analysis.plot_latent_pca(pca, artifact_path.with_name("latent_pca.png"),
