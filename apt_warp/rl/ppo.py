@@ -23,7 +23,7 @@ from itertools import chain
 import torch
 import torch.nn as nn
 from rsl_rl.algorithms import PPO
-from rsl_rl.utils import resolve_optimizer
+from rsl_rl.utils import reduce_gradients_in_buckets, resolve_optimizer
 
 from apt_warp.rl.distribution import AptGaussianDistribution
 from apt_warp.rl.models import AptActor
@@ -106,6 +106,9 @@ class AptPPO(PPO):
                 parts = actor.estimator_loss(policy[idx], target[idx])
                 self.estimator_optimizer.zero_grad()
                 parts["estimator"].backward()
+                if self.is_multi_gpu:  # average over ranks, as PPO does for the policy (untested: no multi-GPU here)
+                    reduce_gradients_in_buckets(actor.estimator_parameters(), self.gpu_world_size,
+                                                self.grad_reduce_bucket_mb)
                 if self.estimator_max_grad_norm is not None:
                     nn.utils.clip_grad_norm_(actor.estimator_parameters(), self.estimator_max_grad_norm)
                 self.estimator_optimizer.step()

@@ -1,0 +1,97 @@
+#!/usr/bin/env python3
+"""Cost of the learning side of one teacher iteration (paper networks), without the simulator.
+
+On the fake env (``apt_warp.rl.fake_env``) with table S4's PPO settings: times the policy side of
+the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtracted) and the update
+(5 epochs x 5 mini-batches of PPO, then the same for the estimator). Prints a table, writes JSON.
+
+    python bench/teacher_update.py --device cpu --num-envs 256
+    python bench/teacher_update.py --device cuda --num-envs 4096
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+
+
+def _sync(device: str) -> None:
+    import torch
+
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def measure(device: str, num_envs: int, horizon: int, repeats: int) -> dict:
+    import torch
+
+    from apt_warp.rl.config import teacher_config
+    from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
+    from apt_warp.rl.ppo import AptPPO
+
+    cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon)
+    env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
+    torch.manual_seed(0)
+    alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
+    best = {"rollout_s": float("inf"), "env_s": float("inf"), "update_s": float("inf")}
+    for _ in range(repeats):
+        obs = env.get_observations()
+        _sync(device)
+        t0 = time.perf_counter()
+        env_s = 0.0
+        with torch.inference_mode():
+            for _ in range(horizon):
+                actions = alg.act(obs)
+                _sync(device)
+                te = time.perf_counter()
+                obs, rew, done, extras = env.step(actions)
+                _sync(device)
+                env_s += time.perf_counter() - te
+                alg.process_env_step(obs, rew, done, extras)
+            alg.compute_returns(obs)
+        _sync(device)
+        rollout = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        alg.update()
+        _sync(device)
+        update = time.perf_counter() - t1
+        best = {"rollout_s": min(best["rollout_s"], rollout - env_s), "env_s": min(best["env_s"], env_s),
+                "update_s": min(best["update_s"], update)}
+    samples = num_envs * horizon
+    return {"num_envs": num_envs, "horizon": horizon, "samples": samples,
+            "policy_rollout_s": best["rollout_s"], "fake_env_s": best["env_s"], "update_s": best["update_s"],
+            "update_samples_per_s": samples / best["update_s"],
+            "policy_steps_per_s": samples / best["rollout_s"]}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[256])
+    p.add_argument("--horizon", type=int, default=50)  # S4
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    import torch
+
+    if args.device == "cpu":
+        torch.set_num_threads(max(1, torch.get_num_threads()))
+    rows = [measure(args.device, n, args.horizon, args.repeats) for n in args.num_envs]
+    print(f"teacher learning side on {device_name(args.device)} (paper networks, S4: 5 epochs x 5 mini-batches)")
+    print_table(rows, [("num_envs", "envs", "d"), ("samples", "samples/it", "d"),
+                       ("policy_rollout_s", "policy rollout [s]", ".3f"), ("update_s", "update [s]", ".3f"),
+                       ("update_samples_per_s", "update samples/s", ".0f"),
+                       ("policy_steps_per_s", "act steps/s", ".0f")])
+    out = Path(args.out) if args.out else RESULTS_DIR / f"teacher_update_{card_tag(args.device)}.json"
+    write_json(out, {"device": device_name(args.device), "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
