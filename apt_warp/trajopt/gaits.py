@@ -48,9 +48,3 @@ def get_schedule(name: str) -> GaitSchedule:
     except KeyError:
         raise KeyError(f"unknown gait {name!r}; known gaits: {list(SCHEDULES)}") from None
 
-
-def in_stance(schedule: GaitSchedule, t_s: np.ndarray, stance_s: np.ndarray, period_s: np.ndarray) -> np.ndarray:
-    """Boolean contact flags [N, K, 4] at times ``t_s`` [N, K] of trajectories with [N] stance/period."""
-    td = schedule.touchdown_s(period_s)[:, None, :]
-    since = np.mod(t_s[..., None] - td, period_s[:, None, None])
-    return since < stance_s[:, None, None]
