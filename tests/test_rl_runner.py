@@ -173,3 +173,27 @@ def test_logger_logs_env_log_next_to_episode_sums():
 
     Probe().process_env_step(torch.zeros(2), torch.zeros(2), {"episode": {"rew_a": 1.0}, "log": {"gait/x": 2.0}})
     assert seen == [{"rew_a": 1.0, "gait/x": 2.0}]
+
+
+def test_rng_states_and_numpy_env_state_survive_a_checkpoint(tmp_path):
+    import random
+
+    import numpy as np
+
+    from apt_warp.rl.checkpoint import capture_rng, from_plain, restore_rng, save_atomic, to_plain
+
+    torch.manual_seed(3)
+    np.random.seed(3)
+    random.seed(3)
+    state = {"rng": capture_rng("cpu"), "env": to_plain({"levels": np.arange(5), "n": np.int64(7), "cls": AptRunner})}
+    save_atomic(state, tmp_path / "s.pt")
+    expect = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)])
+    torch.manual_seed(99)
+    np.random.seed(99)
+    random.seed(99)
+    loaded = torch.load(tmp_path / "s.pt", weights_only=True)
+    restore_rng(loaded["rng"])
+    got = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)])
+    assert torch.equal(expect[0], got[0]) and np.array_equal(expect[1], got[1]) and expect[2] == got[2]
+    env = from_plain(loaded["env"])
+    assert np.array_equal(env["levels"], np.arange(5)) and env["n"] == 7 and env["cls"] == "apt_warp.rl.runner:AptRunner"

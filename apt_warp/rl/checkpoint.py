@@ -90,7 +90,7 @@ def from_plain(obj):
     """Inverse of :func:`to_plain` for the numpy parts."""
     if isinstance(obj, dict):
         if set(obj) == {"__ndarray__"}:
-            return obj["__ndarray__"].numpy()
+            return obj["__ndarray__"].cpu().numpy()
         return {k: from_plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return type(obj)(from_plain(v) for v in obj)
@@ -115,7 +115,7 @@ def capture_rng(device: str | torch.device = "cpu") -> dict:
 def restore_rng(state: dict) -> None:
     torch.set_rng_state(state["torch"].cpu())
     n = state["numpy"]
-    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+    np.random.set_state((n["kind"], n["keys"].cpu().numpy().astype(np.uint32), n["pos"], n["has_gauss"],
                          n["cached_gaussian"]))
     py = state["python"]
     random.setstate((py["version"], tuple(py["internal"]), py["gauss_next"]))

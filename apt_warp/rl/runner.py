@@ -173,7 +173,8 @@ class AptRunner(OnPolicyRunner):
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
         """Restore models, optimisers, iteration, env state and RNG; returns the saved ``infos``."""
-        payload = read_checkpoint(path, map_location=map_location or self.device)
+        # CPU first: RNG and generator states must be CPU tensors; load_state_dict moves the rest
+        payload = read_checkpoint(path, map_location=map_location or "cpu")
         self.check_compatible(payload, str(path))
         try:
             self.alg.load(payload, load_cfg, strict)
