@@ -20,16 +20,19 @@ DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--decoders", default=None, help=f"TVAE artefact with the frozen decoders (default {DEFAULT_DECODERS})")
+    parser.add_argument("--decoders", default=None,
+                        help=f"TVAE artefact with the frozen decoders (default {DEFAULT_DECODERS})")
     parser.add_argument("--stub-decoders", action="store_true", help="random frozen decoders (smoke tests only)")
     parser.add_argument("--curriculum", choices=("staged", "full", "flat"), default=None,
                         help="staged (default): the 2 flat levels for --flat-iterations, then the full curriculum; "
                              "full: the env's curriculum from the start; flat: flat levels only")
-    parser.add_argument("--flat-iterations", type=int, default=None, help="iterations on flat terrain for --curriculum staged")
+    parser.add_argument("--flat-iterations", type=int, default=None,
+                        help="iterations on flat terrain for --curriculum staged")
     parser.add_argument("--save-interval", type=int, default=None, help="checkpoint every N iterations")
     parser.add_argument("--env-preset", default=None,
                         help="EnvConfig preset (default: the --preset name; 'obstacles' is the small obstacle course)")
-    parser.add_argument("--fake-env", action="store_true", help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
+    parser.add_argument("--fake-env", action="store_true",
+                        help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
 
 
 def make_config(args: argparse.Namespace):
