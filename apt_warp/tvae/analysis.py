@@ -62,54 +62,58 @@ def torque_report(frozen, gait: str, targets: LatentTargets, min_scale_Nm: float
     return out
 
 
-@torch.no_grad()
-def latent_pca(model: TVAE, data: MotionTensors, windows: Windows) -> dict:
-    """Project the encoder means of ``windows`` on their first two principal components."""
-    mu, _ = encode(model, data, windows)
-    mu = mu.double().cpu()
-    centred = mu - mu.mean(0)
+def _pca2(x: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """First two principal-component scores of x [n, d] and the explained variance ratios."""
+    centred = x.double() - x.double().mean(0)
     _, s, vh = torch.linalg.svd(centred, full_matrices=False)
     var = s.square()
-    pcs = centred @ vh[:2].T
+    return (centred @ vh[:2].T).numpy(), (var / var.sum()).numpy()
+
+
+@torch.no_grad()
+def latent_pca(model: TVAE, data: MotionTensors, windows: Windows, cycles: Windows | None = None) -> dict:
+    """PCA of the encoder means of ``windows``; with ``cycles`` (every window of some trajectories)
+    also the PCA of the per-trajectory cycle average of mu, which removes the gait phase."""
+    mu, _ = encode(model, data, windows)
+    pcs, explained = _pca2(mu.cpu())
     traj = windows.traj.cpu()
-    return {
-        "pcs": pcs.numpy(),
-        "explained": (var / var.sum()).numpy(),
-        "gait": data.gait.cpu()[traj].numpy(),
-        "speed": data.speed.cpu()[traj].numpy(),
-    }
+    out = {"pcs": pcs, "explained": explained, "gait": data.gait.cpu()[traj].numpy(),
+           "speed": data.speed.cpu()[traj].numpy()}
+    if cycles is not None and len(cycles):
+        mu_c, _ = encode(model, data, cycles)
+        ids, inv = torch.unique(cycles.traj.cpu(), return_inverse=True)
+        mean = torch.zeros(len(ids), mu_c.shape[1], dtype=torch.float64).index_add_(0, inv, mu_c.cpu().double())
+        mean /= torch.bincount(inv, minlength=len(ids)).double()[:, None]
+        cpcs, cexp = _pca2(mean)
+        out["cycle"] = {"pcs": cpcs, "explained": cexp, "gait": data.gait.cpu()[ids].numpy(),
+                        "speed": data.speed.cpu()[ids].numpy()}
+    return out
 
 
 def plot_latent_pca(pca: dict, path: str | Path, title: str = "") -> Path:
-    """Two panels: PC1/PC2 of the encoder means coloured by gait, and by commanded speed."""
+    """PC1/PC2 of the encoder means by gait and by commanded speed, and (when computed) of the
+    cycle-averaged means per trajectory by speed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pcs, gait, speed, ev = pca["pcs"], pca["gait"], pca["speed"], pca["explained"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
+    panels = 3 if "cycle" in pca else 2
+    fig, axes = plt.subplots(1, panels, figsize=(5.4 * panels + 0.6, 4.6), constrained_layout=True)
     colours = {"trot": "tab:blue", "bound": "tab:orange"}
     markers = {"trot": "o", "bound": "^"}
+    pcs, gait, ev = pca["pcs"], pca["gait"], pca["explained"]
     for name in colours:
         sel = gait == GAIT_ID[name]
         axes[0].scatter(pcs[sel, 0], pcs[sel, 1], s=4, alpha=0.5, c=colours[name], label=f"{name} ({sel.sum()})")
     axes[0].legend(markerscale=3)
-    axes[0].set_title("encoder mean, by gait")
-    sc = None
-    for name in markers:
-        sel = gait == GAIT_ID[name]
-        sc = axes[1].scatter(
-            pcs[sel, 0], pcs[sel, 1], s=4, alpha=0.6, c=speed[sel], cmap="viridis", marker=markers[name],
-            vmin=float(speed.min()), vmax=float(speed.max()), label=name,
-        )
-    if sc is not None:
-        fig.colorbar(sc, ax=axes[1], label="commanded speed [m/s]")
-    axes[1].legend(markerscale=3)
-    axes[1].set_title("encoder mean, by speed (o trot, ^ bound)")
-    for ax in axes:
-        ax.set_xlabel(f"PC1 ({100 * ev[0]:.1f}% var)")
-        ax.set_ylabel(f"PC2 ({100 * ev[1]:.1f}% var)" if len(ev) > 1 else "PC2")
+    axes[0].set_title("encoder mean per window, by gait")
+    _speed_panel(fig, axes[1], pca, "encoder mean per window, by speed", markers, s=4)
+    if panels == 3:
+        _speed_panel(fig, axes[2], pca["cycle"], "cycle-averaged mean per trajectory", markers, s=12)
+    for ax, e in zip(axes, (ev, ev, pca.get("cycle", {}).get("explained"))):
+        ax.set_xlabel(f"PC1 ({100 * e[0]:.1f}% var)")
+        ax.set_ylabel(f"PC2 ({100 * e[1]:.1f}% var)" if len(e) > 1 else "PC2")
     if title:
         fig.suptitle(title)
     path = Path(path)
@@ -118,3 +122,15 @@ def plot_latent_pca(pca: dict, path: str | Path, title: str = "") -> Path:
     plt.close(fig)
     return path
 
+
+def _speed_panel(fig, ax, pca: dict, title: str, markers: dict, s: float) -> None:
+    pcs, gait, speed = pca["pcs"], pca["gait"], pca["speed"]
+    sc = None
+    for name, marker in markers.items():
+        sel = gait == GAIT_ID[name]
+        sc = ax.scatter(pcs[sel, 0], pcs[sel, 1], s=s, alpha=0.7, c=speed[sel], cmap="viridis", marker=marker,
+                        vmin=float(speed.min()), vmax=float(speed.max()), label=name)
+    if sc is not None:
+        fig.colorbar(sc, ax=ax, label="commanded speed [m/s]")
+    ax.legend(markerscale=2)
+    ax.set_title(f"{title} (o trot, ^ bound)", fontsize=10)

@@ -252,10 +252,13 @@ class TVAERunner:
             report["torque_error"][g] = analysis.torque_report(frozen, g, latent_targets(self.model, self.data, w))
             report["torque_error"][g]["split"] = split
         pca_w = self.train_w.head(self.cfg.pca_points)
-        pca = analysis.latent_pca(self.model, self.data, pca_w)
+        g = torch.Generator().manual_seed(self.seed)
+        some = self.train_traj[torch.randperm(len(self.train_traj), generator=g)[: self.cfg.pca_points // 4].to(self.device)]
+        pca = analysis.latent_pca(self.model, self.data, pca_w, cycles=self._windows(some))
         png = analysis.plot_latent_pca(pca, artifact_path.with_name("latent_pca.png"),
-                                       title=f"TVAE latent (encoder mean), {len(pca_w)} windows")
+                                       title=f"TVAE latent: {len(pca_w)} windows, {len(some)} trajectories")
         report["pca_explained_variance"] = pca["explained"][:4].tolist()
+        report["pca_cycle_mean_explained_variance"] = pca["cycle"]["explained"][:4].tolist()
         payload = self.payload(with_optim=False)
         payload["metrics"] = report
         save_atomic(payload, artifact_path)
