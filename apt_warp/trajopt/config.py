@@ -95,8 +95,10 @@ class DatasetConfig:
     grid: GridConfig = field(default_factory=GridConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
-    chunk_size: int = 8192
-    """Trajectories solved together as one batch of numpy arrays."""
+    chunk_size: int = 512
+    """Trajectories solved together as one batch of numpy arrays. Small batches keep the working
+    arrays in cache: CPU time per trajectory measured 363 us at 8192, 275 at 2048, 238 at 1024,
+    226 at 512 (36,000 trajectories, one thread)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
