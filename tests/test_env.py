@@ -138,3 +138,34 @@ def test_random_rollout_on_every_terrain_type_stays_finite():
         assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
     assert int(env.b.nonfinite_count) == 0
     assert "/terrain/mean_level" in extras["log"]
+
+
+def test_state_dict_round_trip_continues_the_same_episodes():
+    a = AptEnv(EnvConfig.preset("default", num_envs=N, seed=4))
+    for k in range(3):
+        a.step(_actions(seed=k))
+    state = a.state_dict()
+    b = AptEnv(EnvConfig.preset("default", num_envs=N, seed=4))  # same model (friction, mass draws)
+    for k in range(7):
+        b.step(_actions(seed=50 + k))  # ... but elsewhere in its episodes
+    b.load_state_dict(state)
+    assert torch.equal(a.episode_length_buf, b.episode_length_buf)
+    assert torch.equal(a.get_observations()["policy"], b.get_observations()["policy"])
+    oa, ra, *_ = a.step(_actions(seed=10))
+    ob, rb, *_ = b.step(_actions(seed=10))
+    # MuJoCo's warm start is not part of the state: the next step agrees closely, not bit for bit.
+    assert torch.allclose(a.sim.joint_q, b.sim.joint_q, atol=1e-3)
+    assert torch.allclose(ra, rb, atol=1e-2)
+
+
+def test_curriculum_cap_holds_envs_on_the_flat_levels():
+    from terrains.config import TerrainConfig
+
+    env = AptEnv(EnvConfig.preset("obstacles", num_envs=8, seed=5,
+                                  terrain=TerrainConfig(num_sections=1, section_length_m=6.0)))
+    env.curriculum.env_level.fill_(5)
+    env.set_curriculum_max_level(1)
+    assert int(env.curriculum.env_level.max()) == 1
+    env.b.commanded_distance.fill_(100.0)  # everyone 'should have' gone far: demotions, never promotions
+    env._reset(torch.ones(8, dtype=torch.bool))
+    assert int(env.curriculum.env_level.max()) <= 1

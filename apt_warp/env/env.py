@@ -62,6 +62,7 @@ class AptEnv(VecEnv):
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(cfg.seed)
         self.training_iteration = 0
+        self.curriculum_max_level: int | None = None
 
         self._build_world()
         self.b = EnvBuffers(n, self.device, self.spec)
@@ -272,6 +273,8 @@ class AptEnv(VecEnv):
             if not first:
                 travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
                 self.curriculum.update_masked(mask, travelled, b.commanded_distance)
+                if self.curriculum_max_level is not None:
+                    self.curriculum.env_level.clamp_(max=self.curriculum_max_level)
             origins = self.curriculum.origins()
         else:
             origins = torch.zeros(n, 3, device=self.device)
@@ -327,18 +330,52 @@ class AptEnv(VecEnv):
         for v in o.values():
             sanitize_(v)
 
-    # ------------------------------------------------------------------ checkpoints
+    # ------------------------------------------------------------------ curriculum stages and checkpoints
+    def set_curriculum_max_level(self, level: int | None) -> None:
+        """Cap the terrain level an env may hold (the staged schedule's flat stage); None lifts the cap."""
+        self.curriculum_max_level = None if level is None else int(level)
+        if self.curriculum is not None and level is not None:
+            self.curriculum.env_level.clamp_(max=int(level))
+
     def state_dict(self) -> dict:
+        """Everything a resumed run needs to continue the same episodes: robots, buffers, commands,
+        episode counters, RNG, curriculum. (MuJoCo's solver warm start is not included.)"""
+        tensors = {k: v.clone() for k, v in vars(self.b).items() if isinstance(v, torch.Tensor)}
         return {
             "training_iteration": self.training_iteration,
             "generator": self.gen.get_state(),
             "curriculum": None if self.curriculum is None else self.curriculum.state_dict(),
+            "curriculum_max_level": self.curriculum_max_level,
+            "joint_q": self.sim.joint_q.clone(),
+            "joint_qd": self.sim.joint_qd.clone(),
+            "tau_dec": self.sim.tau_dec.clone(),
+            "a_aux": self.sim.a_aux.clone(),
+            "buffers": tensors,
+            "commands": {"vel": self.commands.vel.clone(), "heading": self.commands.heading.clone(),
+                         "standing": self.commands.standing.clone()},
+            "episode_length_buf": self.episode_length_buf.clone(),
+            "obs": {k: v.clone() for k, v in self.obs.items()},
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.training_iteration = int(state["training_iteration"])
-        self.gen.set_state(state["generator"])
         if (state["curriculum"] is None) != (self.curriculum is None):
             raise ValueError("checkpoint and env disagree on whether a terrain curriculum is used")
+        if state["joint_q"].shape != self.sim.joint_q.shape:
+            raise ValueError(f"checkpoint env state is for {state['joint_q'].shape[0]} envs, not {self.num_envs}")
+        self.training_iteration = int(state["training_iteration"])
+        self.gen.set_state(state["generator"])
         if self.curriculum is not None:
             self.curriculum.load_state_dict(state["curriculum"])
+        self.curriculum_max_level = state["curriculum_max_level"]
+        dev = self.device
+        everyone = torch.ones(self.num_envs, dtype=torch.bool, device=dev)
+        self.sim.reset_worlds(everyone, state["joint_q"].to(dev), state["joint_qd"].to(dev))
+        self.sim.tau_dec.copy_(state["tau_dec"])
+        self.sim.a_aux.copy_(state["a_aux"])
+        for k, v in state["buffers"].items():
+            getattr(self.b, k).copy_(v)
+        for k, v in state["commands"].items():
+            getattr(self.commands, k).copy_(v)
+        self.episode_length_buf.copy_(state["episode_length_buf"])
+        for k, v in state["obs"].items():
+            self.obs[k].copy_(v)
