@@ -7,7 +7,9 @@
 The solver is batched numpy on the CPU (no torch / warp path), so there is no --device flag.
 Columns: solve = body model + Newton per trajectory and thread (the paper's "optimization
 solving time"); all stages adds joint-space conversion, checks and 69-d packing; build = wall
-time of the batched solve with the thread pool; save = writing the .npz; total = build + save.
+time of the batched solve with the thread pool (build CPU: process CPU time, all threads);
+save = writing the .npz; total = build + save. The machine is shared: the JSON records the load
+average, and wall times on a loaded machine are upper bounds.
 """
 
 from __future__ import annotations
@@ -32,9 +34,9 @@ def run_once(preset: str, samples_per_bin: int | None, threads: int, save: bool)
     from apt_warp.trajopt.io import save_motion_dataset
 
     cfg = dataset_preset(preset) if samples_per_bin is None else dataset_preset(preset, samples_per_bin=samples_per_bin)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     arrays, s = build_dataset(cfg, threads=threads, progress=False)
-    t_build = time.perf_counter() - t0
+    t_build, cpu_build = time.perf_counter() - t0, time.process_time() - c0
     t_save = None
     if save:
         arrays.pop("bin")
@@ -47,7 +49,7 @@ def run_once(preset: str, samples_per_bin: int | None, threads: int, save: bool)
         "rejected_by_reason": s["rejected_by_reason"], "steps": s["steps"], "hours": s["hours"],
         "mean_duration_s": s["mean_duration_s"], "solve_us": s["mean_solve_us"], "all_stages_us": s["mean_total_us_per_traj"],
         "newton_iterations": s["mean_newton_iterations"], "build_s": t_build, "save_s": t_save,
-        "total_s": t_build + (t_save or 0.0),
+        "total_s": t_build + (t_save or 0.0), "build_cpu_s": cpu_build,
     }
 
 
@@ -68,7 +70,8 @@ def main() -> int:
         ("source", "source", "s"), ("threads", "threads", "d"), ("trajectories", "tried", ",d"), ("kept", "kept", ",d"),
         ("steps", "steps", ",d"), ("hours", "hours", ".2f"), ("mean_duration_s", "mean dur [s]", ".3f"),
         ("solve_us", "solve [us/traj]", ".1f"), ("all_stages_us", "all stages [us/traj]", ".1f"),
-        ("build_s", "build [s]", ".1f"), ("save_s", "save [s]", ".1f"), ("total_s", "total [s]", ".1f"),
+        ("build_s", "build [s]", ".1f"), ("build_cpu_s", "build CPU [s]", ".1f"), ("save_s", "save [s]", ".1f"),
+        ("total_s", "total [s]", ".1f"),
     ])
     import os
 
