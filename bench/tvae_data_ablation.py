@@ -69,7 +69,9 @@ def main(argv=None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     if Path(args.dataset).is_file():
-        ds, source = load_motion_file(args.dataset), str(args.dataset)
+        ds = load_motion_file(args.dataset)
+        grid = ds.meta.get("config", {}).get("grid", {})
+        source = f"trajopt dataset ({ds.meta.get('preset', '?')} preset, {grid.get('samples_per_bin', '?')} per bin and gait)"
     else:
         ds, source = make_synthetic_motion(trajectories_per_gait=args.synthetic, seed=args.seed), "synthetic"
         print(f"{args.dataset} not found: using a synthetic dataset ({args.synthetic} trajectories per gait)")
@@ -100,7 +102,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {"label": args.label or args.device, "device": args.device, "threads": torch.get_num_threads(),
-               "dataset": source, "trajectories": int(data.num_trajectories), "rows": int(data.length.sum()),
+               "dataset": source, "dataset_path": str(args.dataset), "trajectories": int(data.num_trajectories), "rows": int(data.length.sum()),
                "epochs": args.epochs, "train_config": asdict(base), "net_config": asdict(net), "seed": args.seed,
                "final_val_loss_decreases_with_data": monotone, "runs": runs}
     out.with_suffix(".json").write_text(json.dumps(payload, indent=2))
