@@ -1,0 +1,143 @@
+"""``train.py --task export``: the deployable ONNX policy and a USD rollout of a teacher checkpoint.
+
+    python train.py --task export --checkpoint artifacts/teacher --what all --out artifacts/export
+    python train.py --task export --stub-policy --what all --out /tmp/export      # smoke test
+
+Writes under ``--out`` (default ``artifacts/export``): ``policy.onnx`` (see
+:mod:`apt_warp.export.onnx_policy`), ``rollout.usdc`` (or ``.usda``; see
+:mod:`apt_warp.export.rollout_usd`) and ``export_summary.json`` (onnxruntime-vs-torch errors,
+rollout statistics). Recording runs here, on demand, never inside training. ``docs/export.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from apt_warp.tasks.registry import register_task
+
+DEFAULT_OUT = Path("artifacts/export")
+DEFAULT_CHECKPOINT = Path("artifacts/teacher")
+DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
+WHAT = ("usd", "onnx", "all")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", default=None,
+                   help=f"teacher checkpoint file or run directory (its newest model_<it>.pt; default {DEFAULT_CHECKPOINT})")
+    p.add_argument("--what", choices=WHAT, default="all", help="what to export (default: all)")
+    p.add_argument("--stub-policy", action="store_true",
+                   help="a freshly initialised actor (from --seed) and random decoders: a smoke test, no checkpoint needed")
+    p.add_argument("--decoders", default=None, help=f"TVAE artefact with the frozen decoders (default {DEFAULT_DECODERS})")
+    p.add_argument("--stub-decoders", action="store_true",
+                   help="random frozen decoders from --seed (for a teacher trained with --stub-decoders)")
+    p.add_argument("--seconds", type=float, default=5.0, help="USD rollout length [s] (default 5)")
+    p.add_argument("--env-preset", default="obstacles",
+                   help="EnvConfig preset of the rollout: obstacles (default), default (flat plane), paper")
+    p.add_argument("--usd-format", choices=("usdc", "usda"), default="usdc",
+                   help="usdc binary (default, small) or usda text")
+    p.add_argument("--terrain-stride", type=int, default=None,
+                   help="keep every N-th heightfield grid line in the course mesh (default: auto, <= 250k vertices)")
+    p.add_argument("--student", default=None, help="student checkpoint for the second ONNX graph (not available yet)")
+
+
+def _fail(msg: str):
+    from apt_warp.cli import UsageError
+
+    return UsageError(msg)
+
+
+def _decoders(args: argparse.Namespace):
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    if args.stub_policy or args.stub_decoders:
+        return FrozenDecoders.random_init(device="cpu", seed=args.seed), "random (seed %d)" % args.seed
+    path = Path(args.decoders) if args.decoders else DEFAULT_DECODERS
+    if not path.is_file():
+        raise _fail(f"frozen decoders not found: {path}. Make them with `python train.py --task tvae`, pass "
+                    f"--decoders PATH, or --stub-decoders if the teacher was trained with random decoders")
+    try:
+        return FrozenDecoders.from_artifact(path, device="cpu"), str(path)
+    except (ValueError, KeyError, RuntimeError, OSError) as e:
+        raise _fail(f"{path}: cannot load the frozen decoders ({e}); re-run `python train.py --task tvae`") from None
+
+
+def _actor(args: argparse.Namespace):
+    from apt_warp.export.onnx_policy import file_sha256
+    from apt_warp.export.policy_io import load_actor, stub_actor
+    from apt_warp.rl.checkpoint import CheckpointError
+
+    if args.stub_policy:
+        if args.checkpoint:
+            raise _fail("--stub-policy and --checkpoint exclude each other")
+        return stub_actor(args.seed), {"checkpoint": None, "stub_policy_seed": args.seed}
+    path = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT
+    if not path.exists():
+        raise _fail(f"teacher checkpoint not found: {path}. Train one with `python train.py --task teacher`, pass "
+                    f"--checkpoint FILE_OR_RUN_DIR, or --stub-policy for a smoke test")
+    try:
+        actor, info = load_actor(path)
+    except CheckpointError as e:
+        raise _fail(str(e)) from None
+    info["checkpoint_sha256"] = file_sha256(info["checkpoint"])
+    return actor, info
+
+
+def _export_onnx(args, actor, decoders, info, out: Path) -> dict:
+    from apt_warp.export.onnx_policy import compare_with_torch, export_policy_onnx, make_deployable, policy_metadata
+
+    module = make_deployable(actor, decoders)
+    source = info.get("checkpoint_sha256") or f"stub policy, seed {args.seed}"
+    path = export_policy_onnx(module, out / "policy.onnx", policy_metadata(f"{source}; decoders: {info['decoders']}"))
+    errors = compare_with_torch(module, path)
+    print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB); onnxruntime vs torch, max |diff| on 64 random "
+          f"observations: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
+    return {"path": str(path), "max_abs_error_vs_torch": errors}
+
+
+def _export_usd(args, actor, decoders, out: Path) -> dict:
+    import torch
+
+    from apt_warp.env import AptEnv, EnvConfig
+    from apt_warp.export.rollout_usd import record_rollout
+
+    if args.seconds <= 0:
+        raise _fail(f"--seconds must be positive, got {args.seconds}")
+    if args.terrain_stride is not None and args.terrain_stride < 1:
+        raise _fail("--terrain-stride must be >= 1")
+    num_envs = args.num_envs or 4
+    try:
+        cfg = EnvConfig.preset(args.env_preset, num_envs=num_envs, device=args.device, seed=args.seed, evaluation=True)
+    except ValueError as e:
+        raise _fail(f"--env-preset: {e}") from None
+    env = AptEnv(cfg, decoders=decoders)
+    actor = actor.to(env.device)
+    path = out / f"rollout.{args.usd_format}"
+    torch.manual_seed(args.seed)
+    summary = record_rollout(env, actor, args.seconds, path, terrain_stride=args.terrain_stride)
+    print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB): {num_envs} robots x {summary['frames']} frames at "
+          f"{summary['fps']:.0f} Hz on '{args.env_preset}', {summary['resets']} resets, bound "
+          f"{100 * summary['bound_fraction']:.0f} % of robot-steps, terrain stride {summary['terrain_stride']}")
+    return summary
+
+
+@register_task("export", "ONNX policy (actor + estimator + decoders + PD target) and a USD rollout -> artifacts/export",
+               add_arguments=add_arguments, presets=("default", "paper"), order=60)
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    if args.student:
+        raise _fail("--student: the student encoder graph needs `train.py --task student`, which does not exist yet")
+    torch.manual_seed(args.seed)
+    actor, info = _actor(args)
+    decoders, info["decoders"] = _decoders(args)
+    out = Path(args.out) if args.out else DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"what": args.what, "seed": args.seed, "policy": info}
+    if args.what in ("onnx", "all"):
+        summary["onnx"] = _export_onnx(args, actor, decoders, info, out)
+    if args.what in ("usd", "all"):
+        summary["usd"] = _export_usd(args, actor, decoders, out)
+    (out / "export_summary.json").write_text(json.dumps(summary, indent=2))
+    return 0
