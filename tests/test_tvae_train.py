@@ -132,11 +132,16 @@ def test_artifact_reproduces_the_torques_and_carries_normalisers(tmp_path):
     assert any((tmp_path / "run" / "tb").iterdir())
 
 
-def test_time_budget_stops_each_stage_after_at_least_one_epoch(tmp_path):
-    cfg = replace(CFG, encoder_epochs=50, decoder_epochs=50, time_budget_s=1e-3)
+def test_time_budget_cuts_each_stage_but_every_network_gets_a_step(tmp_path):
+    cfg = replace(CFG, encoder_epochs=50, decoder_epochs=50, steps_per_epoch=None, time_budget_s=1e-3)
     r = _runner(tmp_path, cfg=cfg)
     s = r.run()
     assert s["progress"]["encoder"] == 1 and s["progress"]["decoders"] == {"trot": 1, "bound": 1}
+    for stage in ("encoder", "decoder_trot", "decoder_bound"):
+        assert r.history[stage][-1]["steps"] == 1 and r.history[stage][-1]["partial"]
+    unlimited = _runner(tmp_path, cfg=replace(cfg, encoder_epochs=1, decoder_epochs=1, time_budget_s=None), name="u")
+    unlimited.run(finish=False)
+    assert unlimited.history["encoder"][-1]["steps"] > 1 and not unlimited.history["encoder"][-1]["partial"]
 
 
 def test_data_fraction_trains_on_a_subset_but_normalises_like_the_full_set(tmp_path):

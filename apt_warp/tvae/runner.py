@@ -181,12 +181,7 @@ class TVAERunner:
         t_run = t0 = time.perf_counter()
         budget = _Budget(cfg.time_budget_s, t_run)
         deadline = budget.deadline(cfg.encoder_time_share)
-        ran = False
         while self.done["encoder"] < cfg.encoder_epochs:
-            if budget.stop(deadline, self.history["encoder"], ran):
-                say(f"[tvae] time budget: encoder stops after {self.done['encoder']} epochs")
-                break
-            ran = True
             epoch = self.done["encoder"] + 1
             offset = sum(h["steps"] for h in self.history["encoder"])  # global optimiser step
 
@@ -194,13 +189,16 @@ class TVAERunner:
                 self._scalars("encoder_step", offset + step, s)
 
             t_epoch = time.perf_counter()
-            tr = encoder_epoch(self.model, self.enc_optim, self.data, self.train_w, cfg, self.generator, on_step)
+            tr = encoder_epoch(self.model, self.enc_optim, self.data, self.train_w, cfg, self.generator, on_step, deadline)
             va = encoder_eval(self.model, self.data, val_enc, cfg) if len(val_enc) else {}
             rec = {"epoch": epoch, **tr, **{f"val_{k}": v for k, v in va.items()}}
             rec["wall_s"] = time.perf_counter() - t_epoch
             self._end_epoch("encoder", rec, bar, say)
             self.done["encoder"] = epoch
             self.save_checkpoint()
+            if tr["partial"]:
+                say(f"[tvae] time budget: encoder stops in epoch {epoch} after {tr['steps']} steps")
+                break
         self.timings["encoder_s"] = time.perf_counter() - t0
 
         todo = [g for g in DECODER_GAITS if self.done["decoders"][g] < cfg.decoder_epochs]
@@ -209,21 +207,19 @@ class TVAERunner:
             deadline = budget.deadline(1.0 / (len(todo) - i), reserve=0.03)
             train_t = latent_targets(self.model, self.data, self._gait_windows(self.train_w, g))
             val_t = latent_targets(self.model, self.data, self._gait_windows(self.val_w, g).head(cfg.val_max_windows))
-            ran = False
             while self.done["decoders"][g] < cfg.decoder_epochs:
-                if budget.stop(deadline, self.history[f"decoder_{g}"], ran):
-                    say(f"[tvae] time budget: {g} decoder stops after {self.done['decoders'][g]} epochs")
-                    break
-                ran = True
                 epoch = self.done["decoders"][g] + 1
                 t_epoch = time.perf_counter()
-                tr = decoder_epoch(self.decoders[g], self.dec_optim[g], train_t, cfg, self.generator)
+                tr = decoder_epoch(self.decoders[g], self.dec_optim[g], train_t, cfg, self.generator, deadline=deadline)
                 va = decoder_eval(self.decoders[g], val_t) if len(val_t) else {}
                 rec = {"epoch": epoch, **tr, **{f"val_{k}": v for k, v in va.items() if k != "rmse_per_joint_Nm"}}
                 rec["wall_s"] = time.perf_counter() - t_epoch
                 self._end_epoch(f"decoder_{g}", rec, bar, say)
                 self.done["decoders"][g] = epoch
                 self.save_checkpoint()
+                if tr["partial"]:
+                    say(f"[tvae] time budget: {g} decoder stops in epoch {epoch} after {tr['steps']} steps")
+                    break
             self.timings[f"decoder_{g}_s"] = time.perf_counter() - t0
         bar.close()
         return self.finish(artifact_path) if finish else {"history": self.history}
@@ -293,7 +289,8 @@ class TVAERunner:
 
 
 class _Budget:
-    """Wall-time budget of one ``run``: stages stop at an epoch end when the next would not fit."""
+    """Wall-time budget of one ``run``: a stage's epochs end at its deadline, mid-epoch if need be
+    (every stage makes at least one optimiser step, so no network is left untrained)."""
 
     def __init__(self, total_s: float | None, t_start: float):
         self.total_s, self.t_start = total_s, t_start
@@ -305,11 +302,3 @@ class _Budget:
         end = self.t_start + self.total_s * (1.0 - reserve)
         now = time.perf_counter()
         return now + max(0.0, end - now) * share_of_rest
-
-    @staticmethod
-    def stop(deadline: float | None, history: list[dict], ran_this_run: bool) -> bool:
-        """Stop when the last epoch's wall time would overrun ``deadline``; a stage with no epoch
-        yet always runs one, so no network is left untrained."""
-        if deadline is None or not history or not ran_this_run:
-            return False
-        return time.perf_counter() + history[-1].get("wall_s", 0.0) > deadline

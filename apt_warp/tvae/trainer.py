@@ -10,6 +10,7 @@ running the encoder inside the loop, at a fraction of the cost.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -66,12 +67,20 @@ def encoder_epoch(
     cfg: TVAETrainConfig,
     generator: torch.Generator,
     on_step: Callable[[int, dict], None] | None = None,
+    deadline: float | None = None,
 ) -> dict:
-    """One pass (or ``cfg.steps_per_epoch`` steps) of encoder training; mean losses of the epoch."""
+    """One pass (or ``cfg.steps_per_epoch`` steps) of encoder training; mean losses of the epoch.
+
+    With ``deadline`` (a ``time.perf_counter()`` value) the epoch ends early once it has passed;
+    the result then has ``partial=True``.
+    """
     model.train()
     total = torch.zeros(3, device=data.device)
-    steps = 0
+    steps, partial = 0, False
     for idx in _batches(len(windows), cfg.batch_size, cfg.steps_per_epoch, generator, data.device):
+        if deadline is not None and steps and time.perf_counter() > deadline:
+            partial = True
+            break
         states = data.states[windows.rows[idx]]
         recon, target, mu, logvar = model(states, generator)
         loss, rec, kl = encoder_loss(recon, target, mu, logvar, cfg.kl_weight)
@@ -85,7 +94,7 @@ def encoder_epoch(
         if on_step is not None and steps % cfg.log_every_steps == 0:
             on_step(steps, {"loss": loss.item(), "recon": rec.item(), "kl": kl.item()})
     loss, rec, kl = (total / max(steps, 1)).tolist()
-    return {"loss": loss, "recon": rec, "kl": kl, "steps": steps}
+    return {"loss": loss, "recon": rec, "kl": kl, "steps": steps, "partial": partial}
 
 
 @torch.no_grad()
@@ -143,13 +152,18 @@ def decoder_epoch(
     cfg: TVAETrainConfig,
     generator: torch.Generator,
     on_step: Callable[[int, dict], None] | None = None,
+    deadline: float | None = None,
 ) -> dict:
-    """One epoch of one gait's torque decoder on latents sampled from the frozen encoder."""
+    """One epoch of one gait's torque decoder on latents sampled from the frozen encoder
+    (``deadline`` as in :func:`encoder_epoch`)."""
     decoder.train()
     device = targets.mu.device
     total = torch.zeros((), device=device)
-    steps = 0
+    steps, partial = 0, False
     for idx in _batches(len(targets), cfg.batch_size, cfg.steps_per_epoch, generator, device):
+        if deadline is not None and steps and time.perf_counter() > deadline:
+            partial = True
+            break
         z = reparameterize(targets.mu[idx], targets.logvar[idx], generator)
         target = decoder.torque_norm.normalize(targets.torque[idx])
         loss = decoder_loss(decoder.forward_normalized(z), target)
@@ -162,7 +176,7 @@ def decoder_epoch(
         steps += 1
         if on_step is not None and steps % cfg.log_every_steps == 0:
             on_step(steps, {"loss": loss.item()})
-    return {"loss": (total / max(steps, 1)).item(), "steps": steps}
+    return {"loss": (total / max(steps, 1)).item(), "steps": steps, "partial": partial}
 
 
 @torch.no_grad()
