@@ -48,6 +48,9 @@ def test_frozen_equals_the_trained_decoders_per_env(cfg):
     # a batch of one gait is the same as that gait's rows in the mixed batch
     only_bound = frozen(z, torch.ones_like(gait))
     assert torch.equal(out[gait == 1], only_bound[gait == 1])
+    both = frozen.all_gaits(z)  # [N, 2, 12]
+    assert both.shape == (257, 2, 12)
+    assert torch.equal(both[torch.arange(257), gait], out)
 
 
 def test_frozen_has_no_trainable_state_and_builds_no_graph():

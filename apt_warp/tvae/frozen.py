@@ -125,15 +125,26 @@ class FrozenDecoders(nn.Module):
         ff = torch.nn.functional.gelu(self._lin(f"l{layer}_ff1", _unit_ln(x)))
         return x + self._lin(f"l{layer}_ff2", ff)
 
+    def _all_gaits(self, latent: torch.Tensor) -> torch.Tensor:
+        """[G, N, 12] N m, HAA exactly 0."""
+        x = (latent @ self.w_in).unsqueeze(2) + self.b_tok  # [G, N, K, d]
+        for layer in range(self.num_layers):
+            x = self._block(layer, x, last=layer == self.num_layers - 1)
+        tau = self._lin("head", _unit_ln(x[:, :, 0:1])).squeeze(2)  # [G, N, 12]
+        return torch.where(self.mask, tau, torch.zeros_like(tau))
+
     def forward(self, latent: torch.Tensor, gait: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            x = (latent @ self.w_in).unsqueeze(2) + self.b_tok  # [G, N, K, d]
-            for layer in range(self.num_layers):
-                x = self._block(layer, x, last=layer == self.num_layers - 1)
-            tau = self._lin("head", _unit_ln(x[:, :, 0:1])).squeeze(2)  # [G, N, 12] N m
+            tau = self._all_gaits(latent)
             idx = gait.long().clamp(0, len(self.gaits) - 1).view(1, -1, 1).expand(1, -1, tau.shape[-1])
-            tau = torch.gather(tau, 0, idx).squeeze(0)
-            return torch.where(self.mask, tau, torch.zeros_like(tau))
+            return torch.gather(tau, 0, idx).squeeze(0)
+
+    def all_gaits(self, latent: torch.Tensor) -> torch.Tensor:
+        """Every decoder's torque for every env: latent [N, 16] -> [N, G, 12] N m (G = 2: trot, bound).
+
+        Same cost as :meth:`forward` (which computes these and picks one per env)."""
+        with torch.no_grad():
+            return self._all_gaits(latent).transpose(0, 1)
 
     # ------------------------------------------------------------------------- constructors
     @classmethod
