@@ -8,8 +8,8 @@ out="${OUT:-/tmp/out}"; mkdir -p "$out"
 for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case "$stage" in
-    sim) timeout 400 python bench/sim_throughput.py --device cuda 2>&1 | grep -v '^Module' | tee "$out/sim.log" ;;
-    env) timeout 400 python bench/env_throughput.py --device cuda 2>&1 | grep -v '^Module' | tee "$out/env.log" ;;
+    sim) timeout 420 python bench/sim_throughput.py --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$out/sim.log" ;;
+    env) timeout 420 python bench/env_throughput.py --device cuda --worlds ${ENV_WORLDS:-4096} --steps 100 2>&1 | grep -v '^Module' | tee "$out/env.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$out/perception.log" ;;
     tvae-bench) timeout 300 python bench/tvae_throughput.py --device cuda 2>&1 | tee "$out/tvae_bench.log" ;;
     *) echo "unknown stage $stage" ;;
