@@ -121,3 +121,15 @@ def robot_spec_path():
     from robots import MJCF_PATH
 
     return MJCF_PATH
+
+
+def test_swing_overshoot_is_the_largest_lag_behind_a_constant_speed_hip():
+    from apt_warp.trajopt.legs import swing_overshoot
+
+    rng = np.random.default_rng(2)
+    period = rng.uniform(0.16, 0.41, 200)
+    swing = np.minimum(rng.uniform(0.15, 0.21, 200), period - 1e-3)
+    s = np.linspace(0.0, 1.0, 100001)
+    f = swing_profile(s)[0]
+    lag = np.max(swing[:, None] * s[None, :] - period[:, None] * f[None, :], axis=1)  # dense search
+    np.testing.assert_allclose(swing_overshoot(period, swing), lag, atol=1e-9)

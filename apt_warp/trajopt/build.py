@@ -70,7 +70,7 @@ def stance_factor(speed, height, stance, swing, grid: GridConfig, robot: Robot, 
 
     lo, hi = np.zeros_like(stance), np.ones_like(stance)
     fits = excursion(stance) <= limit
-    for _ in range(40):
+    for _ in range(30):  # factor to 1e-9
         mid = 0.5 * (lo + hi)
         ok = excursion(mid * stance) <= limit
         lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)

@@ -166,13 +166,19 @@ def swing_profile(s, c: float = 30.0):
     return f, fd, fdd
 
 
-def swing_overshoot(period_s, swing_s, c: float = 30.0, samples: int = 257):
+def swing_overshoot(period_s, swing_s, c: float = 30.0, iterations: int = 6):
     """How far [s of hip travel] the swing foot falls behind its lift-off point relative to a hip
-    moving at constant speed: max over s of (swing s - period f(s)); times the speed it is [m]."""
-    s = np.linspace(0.0, 0.5, samples)
+    moving at constant speed: max over s of (swing s - period f(s)); times the speed it is [m].
+
+    The maximum is where the foot first moves as fast as the hip, f'(s) = swing / period; Newton's
+    method from below on that equation (f' is convex there) finds it in a few steps."""
+    rho = np.asarray(swing_s, dtype=np.float64) / np.asarray(period_s, dtype=np.float64)
+    s = np.sqrt(rho / (30.0 + 3.0 * c)) * 0.5  # below the root: f'(s) ~ (30 + 3c) s^2 near 0
+    for _ in range(iterations):
+        _, fd, fdd = swing_profile(s, c)
+        s = np.clip(s - (fd - rho) / np.where(fdd > 0, fdd, 1.0), 0.0, 0.5)
     f = swing_profile(s, c)[0]
-    p, w = np.asarray(period_s)[..., None], np.asarray(swing_s)[..., None]
-    return np.max(w * s - p * f, axis=-1)
+    return np.maximum(swing_s * s - period_s * f, 0.0)
 
 
 def clearance(s, power: int = 3):
