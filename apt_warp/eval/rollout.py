@@ -1,0 +1,144 @@
+"""One evaluation run: a fixed command and a tau_dec scale, the deterministic teacher, flat ground.
+
+:func:`make_eval_env` builds a fresh :class:`~apt_warp.env.AptEnv` per run (``evaluation=True``:
+friction 0.85, no added mass; a flat plane; episodes longer than the run, so no time-out ends
+one), whose command sampler can only draw the run's command; :func:`rollout` steps it for a fixed
+number of policy steps and accumulates, per agent and on the device, what the metrics need
+(:mod:`apt_warp.eval.metrics`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+from torch import nn
+
+from apt_warp.eval.metrics import command_direction_w, positive_power_W
+
+EPISODE_MARGIN_S = 1.0  # the env's episodes outlast the run by this much: no time-out inside a run
+
+
+@dataclass(frozen=True)
+class EvalCase:
+    """One run: command (vx, vy) [m/s] in the base frame, heading [rad] in the world frame."""
+
+    vx_m_s: float
+    tau_dec_scale: float
+    vy_m_s: float = 0.0
+    heading_rad: float = 0.0
+
+    @property
+    def speed_m_s(self) -> float:
+        return float(np.hypot(self.vx_m_s, self.vy_m_s))
+
+
+class ScaledDecoders(nn.Module):
+    """``scale * decoders(latent, gait)``: the frozen decoder torque scaled before the PD law
+    (the Fig. S9 ablation; 0 = PD with the auxiliary action alone)."""
+
+    def __init__(self, decoders: nn.Module, scale: float) -> None:
+        super().__init__()
+        self.decoders = decoders
+        self.scale = float(scale)
+
+    def forward(self, latent: torch.Tensor, gait: torch.Tensor) -> torch.Tensor:
+        return self.scale * self.decoders(latent, gait)
+
+
+def fixed_commands(base, case: EvalCase):
+    """A ``CommandConfig`` whose sampler can only return the command of ``case`` (never standing)."""
+    v, vy, h = float(case.vx_m_s), float(case.vy_m_s), float(case.heading_rad)
+    return replace(base, vx_range_m_s=(v, v), vy_range_m_s=(vy, vy), heading_range_rad=(h, h),
+                   fast_heading_range_rad=(h, h), high_stairs_vx_range_m_s=(v, v), standing_probability=0.0)
+
+
+def hold_commands(env, case: EvalCase) -> None:
+    """Write the run's command into the env's sampler (after every step, i.e. after its resets).
+    The yaw-rate column ``vel[:, 2]`` is the env's heading tracking and is left to it."""
+    c = env.commands
+    c.vel[:, 0] = case.vx_m_s
+    c.vel[:, 1] = case.vy_m_s
+    c.heading.fill_(case.heading_rad)
+    c.standing.fill_(False)
+
+
+def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
+                  seed: int = 0):
+    from apt_warp.env import AptEnv, CommandConfig, EnvConfig
+
+    cfg = EnvConfig.preset("default", num_envs=num_envs, device=device, seed=seed, evaluation=True,
+                           episode_length_s=duration_s + EPISODE_MARGIN_S,
+                           commands=fixed_commands(CommandConfig(), case))
+    env = AptEnv(cfg, decoders=ScaledDecoders(decoders, case.tau_dec_scale))
+    hold_commands(env, case)
+    return env
+
+
+def load_policy(path, env, device: str):
+    """The deterministic actor (action mean) of a teacher checkpoint, through rsl-rl's
+    ``get_inference_policy``. Only the actor is loaded, so ``env`` may have any number of envs.
+    Raises :class:`~apt_warp.rl.checkpoint.CheckpointError` with the reason."""
+    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint, resolve_checkpoint_path
+    from apt_warp.rl.runner import AptRunner, layout_signature
+
+    path = resolve_checkpoint_path(path)
+    payload = read_checkpoint(path, map_location="cpu")
+    sig, want = payload.get("signature", {}), layout_signature(env.num_envs)
+    bad = [f"{k}: checkpoint {sig.get(k)}, this env {v}" for k, v in want.items() if k != "num_envs" and sig.get(k) != v]
+    if not isinstance(payload.get("train_cfg"), dict) or "actor_state_dict" not in payload:
+        bad.append("train_cfg or actor_state_dict missing")
+    if bad:
+        raise CheckpointError(f"{path} does not fit this code's layouts:\n  " + "\n  ".join(bad))
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models and observation sets
+        runner = AptRunner(env, copy.deepcopy(payload["train_cfg"]), log_dir=None, device=device)
+    try:
+        runner.alg.load(payload, {"actor": True}, strict=True)
+    except (RuntimeError, KeyError, ValueError) as e:
+        raise CheckpointError(f"{path}: the actor does not load ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    return runner.get_inference_policy(device), {"path": str(path), "iteration": int(payload.get("iteration", -1))}
+
+
+def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray]:
+    """``num_steps`` policy steps; per agent [N]: ``survived``, ``time_survived_s``, ``distance_m``
+    (along the command), ``energy_J``, ``bound_steps``, ``alive_steps``, ``tau_dec_abs_Nm`` (mean
+    |tau_dec| per joint over the alive steps, a check of the scaling).
+
+    Step ``t`` counts for an agent while it has not terminated at ``t`` or before; the env resets a
+    terminated agent inside ``step()``, so the terminating step itself is not counted (its state is
+    already the reset one) and the agent is frozen from then on. Energy is sampled at the policy
+    rate: the torque of the last physics substep times the joint velocity after the step, times
+    the policy dt."""
+    sim, dev, n, dt = env.sim, env.device, env.num_envs, env.cfg.policy_dt_s
+    direction = torch.as_tensor(command_direction_w(case.vx_m_s, case.vy_m_s, case.heading_rad),
+                                dtype=torch.float32, device=dev)
+    alive = torch.ones(n, dtype=torch.bool, device=dev)
+    steps = torch.zeros(n, device=dev)
+    energy = torch.zeros(n, dtype=torch.float64, device=dev)
+    bound = torch.zeros(n, device=dev)
+    tau_dec_abs = torch.zeros(n, device=dev)
+    start_xy = sim.base_pos_w[:, :2].clone()
+    last_xy = start_xy.clone()
+    obs = env.get_observations()
+    for _ in range(num_steps):
+        with torch.no_grad():
+            actions = policy(obs)
+        obs, _, done, _ = env.step(actions)
+        hold_commands(env, case)
+        alive &= ~done
+        ok = alive.float()
+        energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
+        bound += env.b.psi * ok
+        tau_dec_abs += sim.tau_dec.abs().mean(dim=1) * ok
+        last_xy = torch.where(alive.view(-1, 1), sim.base_pos_w[:, :2], last_xy)
+        steps += ok
+    distance = (last_xy - start_xy) @ direction
+    out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound, "alive_steps": steps,
+           "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
+    out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
+    out["time_survived_s"] = out["alive_steps"] * dt
+    return out

@@ -1,0 +1,180 @@
+"""``train.py --task eval``: the teacher's deterministic policy on flat ground, measured as the paper does.
+
+For every commanded speed (``--speeds``, default vx = 1, 2, 3 m/s, vy = 0, heading 0) and every
+decoder-torque scale (``--tau-dec-scales``, default 0, 0.5, 1: the Fig. S9 ablation), one run of
+``--num-envs`` agents for ``--duration`` seconds at friction 0.85: success rate, distance tracking,
+mechanical COT, bound fraction (docs/eval.md). Reads ``--checkpoint`` (a ``model_<it>.pt`` of
+``--task teacher`` or its run directory; default the newest in ``artifacts/teacher``) and the same
+decoders the teacher used (``--decoders`` / ``--stub-decoders``, as for the teacher). Writes
+``eval.json`` and ``eval.png`` under ``--out`` (default ``artifacts/eval``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from apt_warp.tasks.registry import register_task
+
+DEFAULT_OUT = Path("artifacts/eval")
+PRESETS = {  # num_envs, duration [s]
+    "default": (4, 5.0),  # a CPU smoke run
+    "paper": (300, 10.0),  # paper: 300 agents per seed (Fig. S9), 10 s episodes (Fig. 3C)
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", default=None,
+                        help="teacher checkpoint model_<it>.pt or its run directory (default: the newest "
+                             "model_<it>.pt in artifacts/teacher)")
+    parser.add_argument("--decoders", default=None,
+                        help="TVAE artefact with the frozen decoders the teacher was trained with "
+                             "(default artifacts/tvae/apt_module.pt)")
+    parser.add_argument("--stub-decoders", action="store_true",
+                        help="random frozen decoders of --seed (for a teacher trained with --stub-decoders)")
+    parser.add_argument("--duration", type=float, default=None, help="seconds per run (default 5; paper preset 10)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=[1.0, 2.0, 3.0],
+                        help="commanded forward speeds vx [m/s] (default 1 2 3)")
+    parser.add_argument("--tau-dec-scales", type=float, nargs="+", default=[0.0, 0.5, 1.0],
+                        help="decoder torque scales before the PD law (default 0 0.5 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+
+
+def default_checkpoint() -> Path:
+    from apt_warp.tasks.teacher import DEFAULT_OUT as TEACHER_OUT
+
+    return TEACHER_OUT
+
+
+def _plain(x):
+    """JSON-ready: nan -> None, numpy -> python."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if hasattr(x, "tolist"):
+        return _plain(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _fmt(x, spec: str = ".3f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        width = "".join(c for c in spec.split(".")[0] if c.isdigit())
+        return "n/a".rjust(int(width or 0))
+    return format(x, spec)
+
+
+@register_task(
+    "eval",
+    "teacher on flat ground: success, distance tracking, mechanical COT, bound fraction vs speed and tau_dec "
+    "scale -> artifacts/eval/eval.{json,png}",
+    add_arguments=add_arguments,
+    presets=tuple(PRESETS),
+    order=40,
+)
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from apt_warp.cli import UsageError
+    from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path
+
+    env_default, duration_default = PRESETS[args.preset]
+    num_envs = args.num_envs or env_default
+    duration = getattr(args, "duration", None) or duration_default
+    speeds = list(getattr(args, "speeds", None) or [1.0, 2.0, 3.0])
+    scales = list(getattr(args, "tau_dec_scales", None) or [0.0, 0.5, 1.0])
+    if not duration > 0:
+        raise UsageError(f"--duration must be positive, got {duration}")
+    if any(not v > 0 for v in speeds):
+        raise UsageError(f"--speeds must be positive (a zero command has no distance to track), got {speeds}")
+    if any(not s >= 0 for s in scales):
+        raise UsageError(f"--tau-dec-scales must be >= 0, got {scales}")
+
+    given = getattr(args, "checkpoint", None)
+    try:
+        ckpt = resolve_checkpoint_path(given if given else default_checkpoint())
+    except CheckpointError as e:
+        hint = "" if given else (f" (no --checkpoint given: looked for the newest model_<it>.pt in "
+                                 f"{default_checkpoint()})")
+        raise UsageError(f"{e}{hint}. Train a teacher with `python train.py --task teacher` or pass "
+                         f"--checkpoint PATH") from None
+
+    device = args.device
+    threads = torch.get_num_threads()
+    if device == "cpu":
+        # the env's tensors are tiny ([N, 12]): several intra-op threads only contend (on a loaded
+        # 2-core machine 200 steps of 4 envs took 14 s with 2 threads, 1.2 s with 1)
+        torch.set_num_threads(1)
+    try:
+        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from apt_warp.cli import UsageError
+    from apt_warp.eval.metrics import G_M_S2, summarize_run
+    from apt_warp.eval.plots import plot_eval
+    from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env, rollout
+    from apt_warp.rl.checkpoint import CheckpointError
+    from apt_warp.tasks.teacher import load_decoders
+
+    torch.manual_seed(args.seed)
+    decoders = load_decoders(args, device)
+    out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    cases = [EvalCase(vx_m_s=v, tau_dec_scale=s) for s in scales for v in speeds]
+    print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales) of "
+          f"{num_envs} envs x {duration:g} s on flat ground, device {device}")
+
+    policy, info, runs, meta = None, {}, [], {}
+    bar = tqdm(cases, desc="eval", unit="run", disable=getattr(args, "no_progress", False), dynamic_ncols=True)
+    for case in bar:
+        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g}")
+        env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration, device=device, seed=args.seed)
+        if policy is None:
+            try:
+                policy, info = load_policy(ckpt, env, device)
+            except CheckpointError as e:
+                raise UsageError(str(e)) from None
+            mass = float(env.spec.total_mass_kg + env.b.added_mass.mean().item())
+            meta = {"policy_dt_s": env.cfg.policy_dt_s, "friction": round(float(env.b.friction.mean().item()), 6),
+                    "mass_kg": mass}
+        num_steps = int(round(duration / env.cfg.policy_dt_s))
+        agents = rollout(env, policy, case, num_steps)
+        numbers = summarize_run(**{k: agents[k] for k in ("survived", "time_survived_s", "distance_m", "energy_J",
+                                                          "bound_steps", "alive_steps")},
+                                speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
+        numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
+        runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
+                     "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "num_steps": num_steps,
+                     **numbers, "agents": agents})
+        bar.set_postfix(success=_fmt(numbers["success_rate"], ".2f"), track=_fmt(numbers["tracking_score"], ".2f"))
+        del env
+    bar.close()
+
+    result = {
+        "checkpoint": info["path"], "iteration": info["iteration"], "device": device, "seed": args.seed,
+        "decoders": "stub (random, seed %d)" % args.seed if getattr(args, "stub_decoders", False)
+        else str(getattr(args, "decoders", None) or "artifacts/tvae/apt_module.pt"),
+        "terrain": "flat plane", "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
+        "speeds_m_s": speeds, "tau_dec_scales": scales, "runs": runs,
+    }
+    result = _plain(result)
+    (out / "eval.json").write_text(json.dumps(result, indent=1))
+    png = plot_eval(result, out / "eval.png")
+    print(f"[eval] {'vx':>4} {'tau_dec':>7} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
+          f"{'v [m/s]':>7}")
+    for r in result["runs"]:
+        print(f"[eval] {r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {_fmt(r['success_rate'], '7.2f')} "
+              f"{_fmt(r['tracking_score'], '8.3f')} {_fmt(r['cot_mech'], '7.3f')} {_fmt(r['inv_cot_mech'], '7.3f')} "
+              f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
+    print(f"[eval] wrote {out / 'eval.json'} and {png}")
+    return 0

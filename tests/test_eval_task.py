@@ -1,0 +1,175 @@
+"""``train.py --task eval``: registration, errors, held commands, tau_dec scaling, the rollout's
+bookkeeping against a recorded trajectory, and an end-to-end run on a 1-iteration teacher checkpoint."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from apt_warp.cli import main
+from apt_warp.tasks.registry import get_task
+
+torch.set_num_threads(1)
+
+SEED = 0
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """model_0.pt of the teacher task's CPU default (real env, 2 envs, random decoders), 1 iteration."""
+    out = tmp_path_factory.mktemp("teacher")
+    rc = main(["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--max-iterations", "1",
+               "--seed", str(SEED), "--out", str(out)])
+    assert rc == 0
+    return out / "model_0.pt"
+
+
+@pytest.fixture(scope="module")
+def decoders():
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    return FrozenDecoders.random_init(device="cpu", seed=SEED)
+
+
+def test_task_runs_after_the_teacher_in_task_all():
+    from apt_warp.tasks.all import stages
+
+    task = get_task("eval")
+    assert task.order == 40 and set(task.presets) == {"default", "paper"}
+    names = [t.name for t in stages()]
+    assert names.index("eval") > names.index("teacher")
+
+
+def test_missing_checkpoint_is_a_usage_error(tmp_path, capsys):
+    rc = main(["--task", "eval", "--stub-decoders", "--checkpoint", str(tmp_path / "nope.pt"), "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "nope.pt" in err and "--task teacher" in err
+
+
+def test_no_checkpoint_in_the_default_directory_is_a_usage_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # no artifacts/teacher here
+    rc = main(["--task", "eval", "--stub-decoders"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "artifacts/teacher" in err and "--checkpoint" in err
+    (tmp_path / "artifacts" / "teacher").mkdir(parents=True)
+    rc = main(["--task", "eval", "--stub-decoders"])
+    assert rc == 2 and "no model_<iteration>.pt" in capsys.readouterr().err
+
+
+def test_corrupt_checkpoint_and_bad_flags_are_usage_errors(tmp_path, capsys):
+    bad = tmp_path / "model_7.pt"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    rc = main(["--task", "eval", "--stub-decoders", "--num-envs", "1", "--duration", "0.05", "--speeds", "1",
+               "--tau-dec-scales", "1", "--checkpoint", str(bad), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "model_7.pt" in err and "corrupt or truncated" in err
+    assert main(["--task", "eval", "--checkpoint", str(bad), "--speeds", "0"]) == 2
+    assert "--speeds" in capsys.readouterr().err
+    assert main(["--task", "eval", "--checkpoint", str(bad), "--tau-dec-scales", "-1"]) == 2
+
+
+def test_fixed_command_config_can_only_sample_the_run_command():
+    from apt_warp.env import CommandConfig
+    from apt_warp.env.commands import CommandSampler
+    from apt_warp.eval.rollout import EvalCase, fixed_commands
+
+    for vx in (1.0, 3.0):  # 3 m/s is above fast_vx (its own heading range)
+        sampler = CommandSampler(fixed_commands(CommandConfig(), EvalCase(vx, 1.0)), 64, "cpu",
+                                 torch.Generator().manual_seed(1))
+        sampler.resample(torch.ones(64, dtype=torch.bool))
+        assert torch.all(sampler.vel[:, 0] == vx) and torch.all(sampler.vel[:, 1] == 0.0)
+        assert torch.all(sampler.heading == 0.0) and not sampler.standing.any()
+
+
+def test_scaled_decoders_scale_the_env_decoder_torque(decoders):
+    from apt_warp.eval.rollout import EvalCase, ScaledDecoders, make_eval_env
+
+    latent = torch.randn(5, 16, generator=torch.Generator().manual_seed(3))
+    gait = torch.tensor([0, 1, 1, 0, 1])
+    assert torch.allclose(ScaledDecoders(decoders, 0.5)(latent, gait), 0.5 * decoders(latent, gait))
+    actions = torch.zeros(2, 29)
+    actions[:, :16] = latent[:2]
+    tau = {}
+    for s in (1.0, 0.5, 0.0):
+        env = make_eval_env(EvalCase(2.0, s), decoders, num_envs=2, duration_s=0.1, device="cpu", seed=SEED)
+        env.step(actions)
+        tau[s] = env.sim.tau_dec.clone()
+        # the command is the run's, in the sampler and in what the policy observes
+        assert torch.all(env.commands.vel[:, 0] == 2.0) and torch.all(env.b.command[:, 0] == 2.0)
+    assert tau[1.0].abs().sum() > 0
+    assert torch.allclose(tau[0.5], 0.5 * tau[1.0], atol=1e-6) and torch.all(tau[0.0] == 0)
+
+
+def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
+    """The online accumulation (alive mask, terminating step excluded, positions before the reset)
+    equals the metrics recomputed from a step-by-step recording of an identical env."""
+    from apt_warp.eval.metrics import mechanical_energy_J
+    from apt_warp.eval.rollout import EvalCase, hold_commands, load_policy, make_eval_env, rollout
+    from apt_warp.rl.checkpoint import read_checkpoint
+
+    case, steps = EvalCase(1.0, 1.0), 150
+    env = make_eval_env(case, decoders, num_envs=2, duration_s=steps * 0.01, device="cpu", seed=SEED)
+    policy, info = load_policy(checkpoint, env, "cpu")
+    saved = read_checkpoint(checkpoint)["actor_state_dict"]
+    assert info["iteration"] == 1
+    assert all(torch.equal(v, saved[k]) for k, v in policy.state_dict().items())
+    obs = env.get_observations()
+    with torch.no_grad():
+        assert torch.equal(policy(obs), policy(obs))  # deterministic: the action mean
+    got = rollout(env, policy, case, steps)
+
+    env = make_eval_env(case, decoders, num_envs=2, duration_s=steps * 0.01, device="cpu", seed=SEED)
+    obs, rec = env.get_observations(), {"tau": [], "qd": [], "done": [], "xy": [], "psi": []}
+    start = env.sim.base_pos_w[:, :2].clone()
+    for _ in range(steps):
+        with torch.no_grad():
+            obs, _, done, _ = env.step(policy(obs))
+        hold_commands(env, case)
+        for k, v in (("tau", env.sim.torque), ("qd", env.sim.qd), ("done", done), ("xy", env.sim.base_pos_w[:, :2]),
+                     ("psi", env.b.psi)):
+            rec[k].append(v.clone().numpy())
+    done = np.array(rec["done"])  # [T, N]
+    ever = np.cumsum(done, axis=0) > 0
+    alive = ~ever
+    n_alive = alive.sum(axis=0)
+    assert done.any(), "the 1-iteration policy should fall within 1.5 s (exercises the termination path)"
+    np.testing.assert_array_equal(got["survived"], ~ever[-1])
+    np.testing.assert_array_equal(got["alive_steps"], n_alive)
+    np.testing.assert_allclose(got["time_survived_s"], n_alive * 0.01)
+    np.testing.assert_allclose(got["energy_J"], mechanical_energy_J(rec["tau"], rec["qd"], 0.01, alive), rtol=1e-5)
+    np.testing.assert_allclose(got["bound_steps"], (np.array(rec["psi"]) * alive).sum(axis=0))
+    xy = np.array(rec["xy"])
+    last = np.array([xy[n_alive[i] - 1, i] if n_alive[i] > 0 else start[i].numpy() for i in range(2)])
+    np.testing.assert_allclose(got["distance_m"], last[:, 0] - start[:, 0].numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
+    out = tmp_path / "eval"
+    rc = main(["--task", "eval", "--checkpoint", str(checkpoint.parent), "--stub-decoders", "--seed", str(SEED),
+               "--num-envs", "2", "--duration", "1", "--speeds", "1", "3", "--tau-dec-scales", "0", "1",
+               "--out", str(out), "--no-progress"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "wrote" in text
+    res = json.loads((out / "eval.json").read_text())
+    png = (out / "eval.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert res["checkpoint"].endswith("model_0.pt") and res["iteration"] == 1
+    assert res["friction"] == pytest.approx(0.85) and res["mass_kg"] > 0 and res["num_envs"] == 2
+    assert [(r["speed_m_s"], r["tau_dec_scale"]) for r in res["runs"]] == [(1.0, 0.0), (3.0, 0.0), (1.0, 1.0),
+                                                                           (3.0, 1.0)]
+    for r in res["runs"]:
+        a = {k: np.array(v) for k, v in r["agents"].items()}
+        assert r["num_steps"] == 100 and a["survived"].shape == (2,)
+        assert r["success_rate"] == pytest.approx(a["survived"].mean())
+        d_des = r["speed_m_s"] * a["time_survived_s"]
+        ok = d_des > 0
+        if ok.any():
+            assert r["tracking_score"] == pytest.approx(np.mean(1 - np.abs(d_des - a["distance_m"])[ok] / d_des[ok]))
+        e, d = a["energy_J"].sum(), a["distance_m"].sum()
+        assert r["inv_cot_mech"] == pytest.approx(res["mass_kg"] * 9.81 * d / e)
+        assert (r["cot_mech"] is None) == (d <= 0)
+        assert 0.0 <= r["bound_fraction"] <= 1.0
+        assert (r["tau_dec_abs_mean_Nm"] == 0.0) == (r["tau_dec_scale"] == 0.0)
+        assert all(math.isfinite(x) for x in a["energy_J"])
