@@ -97,6 +97,8 @@ def _export_onnx(args, actor, decoders, info, out: Path) -> dict:
 
 
 def _export_usd(args, actor, decoders, out: Path) -> dict:
+    import copy
+
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -111,8 +113,9 @@ def _export_usd(args, actor, decoders, out: Path) -> dict:
         cfg = EnvConfig.preset(args.env_preset, num_envs=num_envs, device=args.device, seed=args.seed, evaluation=True)
     except ValueError as e:
         raise _fail(f"--env-preset: {e}") from None
-    env = AptEnv(cfg, decoders=decoders)
-    actor = actor.to(env.device)
+    # the env moves its decoders to its device in place: give it copies, keep the caller's on the CPU
+    env = AptEnv(cfg, decoders=copy.deepcopy(decoders))
+    actor = copy.deepcopy(actor).to(env.device)
     path = out / f"rollout.{args.usd_format}"
     torch.manual_seed(args.seed)
     summary = record_rollout(env, actor, args.seconds, path, terrain_stride=args.terrain_stride)
