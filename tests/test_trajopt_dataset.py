@@ -20,7 +20,7 @@ S = MOTION_STATE
 
 @pytest.fixture(scope="module")
 def built():
-    return build_dataset(CFG, threads=2, progress=False)
+    return build_dataset(CFG, workers=2, progress=False)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples-per-bin", type=int, default=None,
                         help="trajectories per 1 m/s speed bin and gait (default preset 24, paper 10000)")
     parser.add_argument("--gaits", default=None, help="comma-separated gaits (default: trot,bound)")
-    parser.add_argument("--threads", type=int, default=2, help="worker threads for the batched solve (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes for the batched solve (default 2)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--compress", action="store_true", help="zip-compress the arrays (smaller, slower)")
 
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     if args.device != "cpu":
         print(f"dataset: the solver runs on numpy (CPU); --device {args.device} is ignored")
     try:
-        arrays, summary = build_dataset(cfg, threads=args.threads, progress=True)
+        arrays, summary = build_dataset(cfg, workers=args.workers, progress=True)
     except KeyError as e:
         raise UsageError(e.args[0]) from None
     if summary["trajectories_kept"] == 0:

@@ -1,14 +1,15 @@
 """The dataset pipeline: sample the grid, solve every batch, check feasibility, pack 100 Hz frames.
 
-All trajectories of a chunk (one gait) are numpy arrays solved together; chunks run on a small
-thread pool (numpy releases the GIL in its array loops) and are reassembled in order, so the
-result does not depend on the number of threads.
+All trajectories of a chunk (one gait) are numpy arrays solved together; chunks run in a small
+pool of worker processes (threads were slower: with 512-trajectory chunks the Python part holds
+the GIL) and are reassembled in order, so the result does not depend on the number of workers.
 """
 
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -182,7 +183,11 @@ def run_chunk(gait: str, sample: dict[str, np.ndarray], cfg: DatasetConfig, robo
                        t1 - t0, time.perf_counter() - t0, sol.iterations)
 
 
-def build_dataset(cfg: DatasetConfig, threads: int = 2, progress: bool = True):
+def _run_job(job) -> ChunkResult:
+    return run_chunk(*job)
+
+
+def build_dataset(cfg: DatasetConfig, workers: int = 2, progress: bool = True):
     """Solve the whole grid; returns (arrays for save_motion_dataset, summary dict)."""
     from tqdm import tqdm
 
@@ -199,14 +204,23 @@ def build_dataset(cfg: DatasetConfig, threads: int = 2, progress: bool = True):
         sample = {k: v[order] for k, v in sample.items()}
         n = sample["speed"].shape[0]
         for a in range(0, n, cfg.chunk_size):
-            jobs.append((gait, {k: v[a:a + cfg.chunk_size] for k, v in sample.items()}))
+            jobs.append((gait, {k: v[a:a + cfg.chunk_size] for k, v in sample.items()}, cfg, robot, shapes))
     total = sum(j[1]["speed"].shape[0] for j in jobs)
     results: list[ChunkResult] = []
     bar = tqdm(total=total, unit="traj", desc="trajopt", disable=not progress)
-    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-        for res in pool.map(lambda j: run_chunk(j[0], j[1], cfg, robot, shapes), jobs):
+    if workers <= 1:
+        results_iter = map(_run_job, jobs)
+        pool = None
+    else:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+        results_iter = pool.map(_run_job, jobs, chunksize=4)
+    try:
+        for res in results_iter:
             results.append(res)
             bar.update(res.reasons.shape[0])
+    finally:
+        if pool is not None:
+            pool.shutdown()
     bar.close()
     arrays = _assemble(results)
     summary = _summary(results, arrays, cfg, time.perf_counter() - t_start, total)
