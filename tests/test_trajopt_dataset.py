@@ -167,3 +167,37 @@ def test_task_writes_a_loadable_versioned_file_with_plots_and_summary(tmp_path, 
     text = capsys.readouterr().out
     assert "trajectories kept" in text and "h of motion" in text
     assert main(["--task", "dataset", "--out", str(out), "--gaits", "canter", "--no-plots"]) == 2
+
+
+def test_infeasible_and_unconverged_trajectories_are_rejected_and_counted():
+    import dataclasses
+
+    base = dataset_preset("default", samples_per_bin=2)
+    strict = dataclasses.replace(
+        base, model=dataclasses.replace(base.model, friction_coef=0.05),
+        solver=dataclasses.replace(base.solver, max_iterations=1),
+    )
+    arrays, s = build_dataset(strict, workers=1, progress=False)
+    rej = s["rejected_by_reason"]
+    # one Newton step solves the quadratic trot cost, not the bound's smooth-max term
+    assert rej["not_converged"] > 0 and not (arrays["gait"] == GAIT_ID["bound"]).any()
+    assert rej["friction"] > 0
+    slip = np.abs(arrays["speed"]) * arrays["stance"] / (2.0 * arrays["height"])
+    assert (slip <= 0.05 + 1e-6).all()
+    assert s["trajectories_kept"] + sum(rej.values()) == s["trajectories_attempted"]
+
+
+def test_stance_compression_keeps_the_foot_within_reach(robot):
+    from apt_warp.trajopt.build import sample_grid
+    from apt_warp.trajopt.legs import swing_overshoot
+
+    grid = dataset_preset("paper", samples_per_bin=200).grid
+    s = sample_grid(grid, robot, "trot", np.random.default_rng(0), CFG.model.swing_profile_c)
+    excursion = np.abs(s["speed"]) * (0.5 * s["stance"] + swing_overshoot(s["stance"] + s["swing"], s["swing"]))
+    limit = 0.5 * grid.max_stance_stroke_frac * robot.max_stroke_m(s["height"])
+    fits = s["stance"] >= CFG.model.min_stance_s  # the others are rejected as stance_too_short
+    assert fits.mean() > 0.8
+    assert (excursion[fits] <= limit[fits] * (1 + 1e-6) + 1e-9).all()
+    slow = np.abs(s["speed"]) < 1.0  # the paper's stance range is untouched at walking speeds
+    assert s["stance"][slow].min() >= grid.stance_range_s[0] - 1e-12
+    assert s["stance"][slow].max() <= grid.stance_range_s[1]
