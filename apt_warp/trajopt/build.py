@@ -212,6 +212,8 @@ def build_dataset(cfg: DatasetConfig, workers: int = 2, progress: bool = True):
         results_iter = map(_run_job, jobs)
         pool = None
     else:
+        # fork (as torch's DataLoader does): the children only run numpy, never torch or warp, and
+        # spawn would need every calling script to guard its main module.
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
         results_iter = pool.map(_run_job, jobs, chunksize=4)
     try:
