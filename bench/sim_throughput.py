@@ -118,6 +118,7 @@ def main() -> int:
     p.add_argument("--worlds", type=int, nargs="*", default=None)
     p.add_argument("--steps", type=int, default=None, help="timed policy steps per row")
     p.add_argument("--warmup", type=int, default=10)
+    p.add_argument("--sensing-variants", action="store_true", help="also time ours without contact sensing")
     p.add_argument("--out", default=None, help="JSON path (default bench/results/sim_throughput_<card>.json)")
     args = p.parse_args()
 
@@ -131,11 +132,11 @@ def main() -> int:
     for n in worlds:
         raw = bench_raw(n, args.device, steps, args.warmup)
         rows.append(raw)
-        for sensing in (True, False):
+        for sensing in ((True, False) if args.sensing_variants else (True,)):
             r = bench_ours(n, args.device, steps, args.warmup, sensing)
             r["fraction_of_raw"] = r["physics_steps_per_s"] / raw["physics_steps_per_s"]
             rows.append(r)
-        print_table(rows[-3:], COLUMNS)
+        print_table(rows[-(2 + args.sensing_variants):], COLUMNS)
         print()
     name = device_name(args.device)
     print(f"device: {name}; decimation 4, physics dt 2.5 ms; {steps} timed policy steps per row")
