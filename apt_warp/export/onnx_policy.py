@@ -66,11 +66,7 @@ class DeployablePolicy(nn.Module):
         action = self.actor(policy, extero)
         latent, aux = action[:, ACTION["latent"]], action[:, ACTION["aux"]]
         a_gait = torch.sigmoid(action[:, ACTION["gait_logit"]])  # [N, 1]
-        # Every env through every decoder: one batch of G*N latents with gait ids 0..G-1 in blocks.
-        ones = torch.ones_like(latent[:, 0], dtype=torch.long)
-        gait_ids = torch.cat([ones * g for g in range(self.num_gaits)])
-        per_gait = self.decoders(latent.repeat(self.num_gaits, 1), gait_ids)  # [G*N, 12]
-        per_gait = per_gait.reshape(self.num_gaits, -1, TORQUE_DIM).transpose(0, 1)  # [N, G, 12]
+        per_gait = self.decoders.all_gaits(latent)  # [N, G, 12]: every decoder once, stacked weights
         bound = a_gait >= GAIT_THRESHOLD  # [N, 1]
         tau_dec = torch.where(bound, per_gait[:, 1], per_gait[:, 0])
         q_target = self.q_default_rad + self.a_scale_rad * aux
