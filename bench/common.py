@@ -30,6 +30,18 @@ def card_tag(device: str) -> str:
     return "cpu" if device == "cpu" else "gpu"
 
 
+def time_loop(step, sync, steps: int, warmup: int) -> float:
+    """Wall time [s] of ``steps`` calls of ``step`` after ``warmup`` untimed ones, synchronised."""
+    for _ in range(warmup):
+        step()
+    sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    sync()
+    return time.perf_counter() - t0
+
+
 def print_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> None:
     """columns: (key, header, format)."""
     headers = [h for _, h, _ in columns]

@@ -17,18 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-
-
-def _timed(step, sync, steps, warmup):
-    for _ in range(warmup):
-        step()
-    sync()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step()
-    sync()
-    return time.perf_counter() - t0
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json  # noqa: E402
 
 
 def run_row(n, device, preset, steps, warmup):
@@ -46,7 +35,7 @@ def run_row(n, device, preset, steps, warmup):
     build_s = time.perf_counter() - t0
     g = torch.Generator(device=env.device).manual_seed(0)
     actions = 0.3 * torch.randn(n, 29, device=env.device, generator=g)
-    wall = _timed(lambda: env.step(actions), sync, steps, warmup)
+    wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
     rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
              "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
     terrain = env.terrain
@@ -63,7 +52,7 @@ def run_row(n, device, preset, steps, warmup):
             q[:, :3] = origins[torch.arange(n, device=q.device) % origins.shape[0]]
             q[:, 2] += sim.spec.nominal_base_height_m
             sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=q.device), q, torch.zeros_like(sim.joint_qd))
-        wall = _timed(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
+        wall = time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
         nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
         rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
                      "nonfinite_resets": nonfinite})

@@ -14,25 +14,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-
-
-def _time_loop(step, sync, steps: int, warmup: int) -> float:
-    for _ in range(warmup):
-        step()
-    sync()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step()
-    sync()
-    return time.perf_counter() - t0
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json  # noqa: E402
 
 
 def bench_ours(n: int, device: str, steps: int, warmup: int, contact_sensing: bool) -> dict:
@@ -44,7 +32,7 @@ def bench_ours(n: int, device: str, steps: int, warmup: int, contact_sensing: bo
 
     sim = QuadrupedSim(SimConfig(num_worlds=n, device=device, contact_sensing=contact_sensing))
     sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
-    wall = _time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
+    wall = time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
     h = sim.base_pos_w[:, 2]
     finite = torch.isfinite(sim.joint_q).all(dim=1)
     return {
@@ -97,7 +85,7 @@ def bench_raw(n: int, device: str, steps: int, warmup: int) -> dict:
         four()
         with wp.ScopedCapture() as cap:
             four()
-        wall = _time_loop(lambda: wp.capture_launch(cap.graph), wp.synchronize, steps, warmup)
+        wall = time_loop(lambda: wp.capture_launch(cap.graph), wp.synchronize, steps, warmup)
         qpos = d.qpos.numpy()
     finite = np.isfinite(qpos).all(axis=1)
     h = qpos[:, 2]

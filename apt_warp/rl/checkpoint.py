@@ -17,13 +17,13 @@ A checkpoint is one ``torch.save`` dict (plain data and tensors, read with ``wei
 from __future__ import annotations
 
 import inspect
-import os
 import random
 import re
 from pathlib import Path
 
 import numpy as np
 import torch
+from apt_warp.files import save_atomic  # noqa: F401  (re-exported)
 
 FORMAT = "apt_warp.teacher/1"
 
@@ -58,16 +58,6 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device | None = 
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"{p}: not a teacher checkpoint (format {got!r}, expected {FORMAT!r})")
     return payload
-
-
-def save_atomic(payload: dict, path: str | Path) -> Path:
-    """Write to a temporary name and rename: an interrupted save never leaves a broken checkpoint."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, p)
-    return p
 
 
 # ---------------------------------------------------------------------- plain data

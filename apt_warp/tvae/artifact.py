@@ -23,7 +23,6 @@ A checkpoint is the same dict plus ``optim`` and ``rng`` (see :mod:`apt_warp.tva
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, fields
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import torch
 from apt_warp.layouts import DECODER_GAITS, MOTION_STATE
 from apt_warp.tvae.config import TVAENetConfig, TVAETrainConfig
 from apt_warp.tvae.model import TVAE, StateEncoder, TorqueDecoder
+from apt_warp.files import save_atomic  # noqa: F401  (re-exported)
 
 FORMAT = "apt_warp.tvae/1"
 
@@ -61,16 +61,6 @@ def build_payload(model: TVAE, decoders: dict[str, TorqueDecoder], train_cfg: TV
         "state_fields": MOTION_STATE.names(),
         **extra,
     }
-
-
-def save_atomic(payload: dict, path: str | Path) -> Path:
-    """Write via a temporary file and rename, so an interrupted save never leaves a broken file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    return path
 
 
 def load_payload(path: str | Path, map_location="cpu") -> dict:
