@@ -17,6 +17,19 @@ from apt_warp.tasks.registry import register_task
 
 DEFAULT_OUT = Path("artifacts/teacher")
 DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
+# Decoders shipped with the repository, used when no --task tvae artefact exists yet.
+SHIPPED_DECODERS = Path(__file__).resolve().parents[2] / "pretrained" / "tvae" / "apt_module.pt"
+
+
+def decoders_source(args: argparse.Namespace) -> str:
+    """What the decoders are: 'stub:<seed>' or the artefact path that will be loaded."""
+    if getattr(args, "stub_decoders", False):
+        return f"stub:{args.seed}"
+    if getattr(args, "decoders", None):
+        return str(args.decoders)
+    if not DEFAULT_DECODERS.is_file() and SHIPPED_DECODERS.is_file():
+        return str(SHIPPED_DECODERS)
+    return str(DEFAULT_DECODERS)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,7 +68,9 @@ def load_decoders(args: argparse.Namespace, device: str):
     if getattr(args, "stub_decoders", False):
         print("[teacher] --stub-decoders: random frozen decoders (a smoke test, not a policy worth keeping)")
         return FrozenDecoders.random_init(device=device, seed=args.seed)
-    path = Path(args.decoders) if getattr(args, "decoders", None) else DEFAULT_DECODERS
+    path = Path(decoders_source(args))
+    if path == SHIPPED_DECODERS:
+        print(f"[teacher] {DEFAULT_DECODERS} not found: using the shipped decoders {path}")
     if not path.is_file():
         raise UsageError(f"frozen decoders not found: {path}. Make them with `python train.py --task tvae`, "
                          f"pass --decoders PATH, or --stub-decoders for a smoke test")
@@ -114,9 +129,12 @@ def run(args: argparse.Namespace) -> int:
     env = make_env(args, cfg, decoders, device)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
+    # What exports and evaluations need to rebuild the same setting, stored in every checkpoint.
+    run_info = {**cfg.to_dict(), "decoders": decoders_source(args), "seed": args.seed,
+                "env_preset": getattr(args, "env_preset", None) or args.preset}
     schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
     runner = AptRunner(env, cfg.train_cfg(run_name=out.name), log_dir=str(out), device=device,
-                       curriculum=schedule, teacher_cfg=cfg.to_dict())
+                       curriculum=schedule, teacher_cfg=run_info)
     runner.add_git_repo_to_log(str(Path(__file__).resolve()))
     if getattr(args, "resume", None):
         try:
@@ -124,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         except CheckpointError as e:
             raise UsageError(str(e)) from None
         print(f"[teacher] resumed {args.resume} after {runner.completed_iterations} iterations")
-    (out / "teacher_config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    (out / "teacher_config.json").write_text(json.dumps(run_info, indent=2))
     todo = cfg.max_iterations - runner.completed_iterations
     print(f"[teacher] preset {args.preset}: {cfg.num_envs} envs x {cfg.num_steps_per_env} steps, curriculum "
           f"{cfg.curriculum} (flat for {cfg.flat_iterations} it), {todo} of {cfg.max_iterations} iterations to go, "
