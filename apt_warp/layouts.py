@@ -120,8 +120,10 @@ ESTIMATED_FIELDS: tuple[str, ...] = ("base_lin_vel_b", "base_height", "foot_heig
 ESTIMATOR_TARGET = Layout("estimator_target", tuple((f, POLICY[f].stop - POLICY[f].start) for f in ESTIMATED_FIELDS))
 assert ESTIMATOR_TARGET.dim == 12
 
-NUM_HEIGHT_SAMPLES = 210
-NUM_LIDAR_BINS = 45
+from kernels.height_samples import NUM_HEIGHT_SAMPLES  # noqa: E402  (210: the sampling pattern lives there)
+from kernels.lidar import LidarConfig  # noqa: E402
+
+NUM_LIDAR_BINS = LidarConfig.num_bins  # 45 bins, 0.6 .. 5.0 m
 EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM_LIDAR_BINS)))
 assert EXTERO.dim == 255
 EXTERO_LATENT_DIM = 32  # teacher extero encoder output; policy input 171 + 32 = 203 (S1)

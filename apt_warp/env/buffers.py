@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from apt_warp.layouts import GAIT_HISTORY, LATENT_DIM
+from apt_warp.layouts import GAIT_HISTORY, LATENT_DIM, NUM_HEIGHT_SAMPLES, NUM_LIDAR_BINS
 from kernels.rewards import NUM_REWARD_TERMS
 from robots import NUM_JOINTS, NUM_LEGS, RobotSpec
 
@@ -45,8 +45,6 @@ class EnvBuffers:
         self.is_switch = torch.zeros(n, dtype=torch.bool, device=device)
         self.fresh = torch.ones(n, dtype=torch.bool, device=device)  # no switch yet this episode
         # sensing
-        from apt_warp.layouts import NUM_HEIGHT_SAMPLES, NUM_LIDAR_BINS
-
         self.height_samples, self.lidar = z(n, NUM_HEIGHT_SAMPLES), z(n, NUM_LIDAR_BINS)
         # commands, rewards, episodes
         self.command = z(n, 3)
