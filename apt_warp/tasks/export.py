@@ -19,7 +19,6 @@ from apt_warp.tasks.registry import register_task
 
 DEFAULT_OUT = Path("artifacts/export")
 DEFAULT_CHECKPOINT = Path("artifacts/teacher")
-DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
 WHAT = ("usd", "onnx", "all")
 
 
@@ -29,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--what", choices=WHAT, default="all", help="what to export (default: all)")
     p.add_argument("--stub-policy", action="store_true",
                    help="a freshly initialised actor (from --seed) and random decoders: a smoke test, no checkpoint needed")
-    p.add_argument("--decoders", default=None, help=f"TVAE artefact with the frozen decoders (default {DEFAULT_DECODERS})")
+    p.add_argument("--decoders", default=None, help="TVAE artefact with the frozen decoders (default artifacts/tvae/apt_module.pt, else the shipped one)")
     p.add_argument("--stub-decoders", action="store_true",
                    help="random frozen decoders from --seed (for a teacher trained with --stub-decoders)")
     p.add_argument("--seconds", type=float, default=5.0, help="USD rollout length [s] (default 5)")
@@ -49,18 +48,12 @@ def _fail(msg: str):
 
 
 def _decoders(args: argparse.Namespace):
-    from apt_warp.tvae.frozen import FrozenDecoders
+    """The frozen decoders and where they came from, resolved exactly as the teacher task does."""
+    from apt_warp.tasks.teacher import decoders_source, load_decoders
 
-    if args.stub_policy or args.stub_decoders:
-        return FrozenDecoders.random_init(device="cpu", seed=args.seed), "random (seed %d)" % args.seed
-    path = Path(args.decoders) if args.decoders else DEFAULT_DECODERS
-    if not path.is_file():
-        raise _fail(f"frozen decoders not found: {path}. Make them with `python train.py --task tvae`, pass "
-                    f"--decoders PATH, or --stub-decoders if the teacher was trained with random decoders")
-    try:
-        return FrozenDecoders.from_artifact(path, device="cpu"), str(path)
-    except (ValueError, KeyError, RuntimeError, OSError) as e:
-        raise _fail(f"{path}: cannot load the frozen decoders ({e}); re-run `python train.py --task tvae`") from None
+    if args.stub_policy:
+        args.stub_decoders = True
+    return load_decoders(args, "cpu"), decoders_source(args)
 
 
 def _actor(args: argparse.Namespace):
