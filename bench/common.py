@@ -42,7 +42,7 @@ def time_loop(step, sync, steps: int, warmup: int) -> float:
     return time.perf_counter() - t0
 
 
-def print_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> None:
+def print_table(rows: list[dict], columns: list[tuple[str, str, str]], flush: bool = False) -> None:
     """columns: (key, header, format)."""
     headers = [h for _, h, _ in columns]
     cells = [[format(r[k], f) if r.get(k) is not None else "-" for k, _, f in columns] for r in rows]
@@ -50,7 +50,7 @@ def print_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> None:
     print(" | ".join(h.rjust(w) for h, w in zip(headers, widths)))
     print("-+-".join("-" * w for w in widths))
     for c in cells:
-        print(" | ".join(v.rjust(w) for v, w in zip(c, widths)))
+        print(" | ".join(v.rjust(w) for v, w in zip(c, widths)), flush=flush)
 
 
 def write_json(path: Path, payload: dict) -> None:

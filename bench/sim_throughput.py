@@ -118,13 +118,15 @@ def main() -> int:
     steps = args.steps or (300 if gpu else 100)
     rows = []
     for n in worlds:
-        raw = bench_raw(n, args.device, steps, args.warmup)
-        rows.append(raw)
+        ours = []
         for sensing in ((True, False) if args.sensing_variants else (True,)):
-            r = bench_ours(n, args.device, steps, args.warmup, sensing)
+            ours.append(bench_ours(n, args.device, steps, args.warmup, sensing))
+            print_table(ours[-1:], COLUMNS, flush=True)
+        raw = bench_raw(n, args.device, steps, args.warmup)  # after ours: a cut-short run still has ours
+        for r in ours:
             r["fraction_of_raw"] = r["physics_steps_per_s"] / raw["physics_steps_per_s"]
-            rows.append(r)
-        print_table(rows[-(2 + args.sensing_variants):], COLUMNS)
+        rows += [raw, *ours]
+        print_table([raw, *ours], COLUMNS)
         print()
     name = device_name(args.device)
     print(f"device: {name}; decimation 4, physics dt 2.5 ms; {steps} timed policy steps per row")
