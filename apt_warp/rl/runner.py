@@ -16,8 +16,11 @@ Over the stock runner (its loop, logging and save cadence are unchanged):
 
 from __future__ import annotations
 
+import os
+
 import warnings
 
+import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
@@ -111,6 +114,35 @@ class AptRunner(OnPolicyRunner):
         self.teacher_cfg = teacher_cfg
         self.completed_iterations = 0
         self.alg.post_update_hooks.append(self._after_update)
+
+    # ------------------------------------------------------------------ multi-GPU (issue: torchrun)
+    def _configure_multi_gpu(self) -> None:
+        """rsl-rl's multi-GPU setup, plus CPU ranks over gloo (tests) and an existing process group.
+
+        ``torchrun --nproc-per-node K`` sets WORLD_SIZE / RANK / LOCAL_RANK; each rank owns its worlds on
+        ``cuda:LOCAL_RANK`` (NCCL) or on the CPU (gloo). Gradients are averaged by rsl-rl's PPO, the
+        estimator's by :class:`AptPPO`; rank 0 logs and writes checkpoints.
+        """
+        world = int(os.getenv("WORLD_SIZE", "1"))
+        if world <= 1 or str(self.device).startswith("cuda"):
+            if world > 1:
+                os.environ.setdefault("NCCL_NVLS_ENABLE", "0")  # never NVLink multicast (device README)
+            if world > 1 and torch.distributed.is_initialized():
+                self._adopt_process_group(world)
+                return
+            super()._configure_multi_gpu()
+            return
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(backend="gloo", rank=int(os.getenv("RANK", "0")), world_size=world)
+        self._adopt_process_group(world)
+
+    def _adopt_process_group(self, world: int) -> None:
+        self.gpu_world_size = world
+        self.is_distributed = True
+        self.gpu_global_rank = torch.distributed.get_rank()
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", str(self.gpu_global_rank)))
+        self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
+                                 "world_size": world}
 
     # ------------------------------------------------------------------ the loop
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:

@@ -100,6 +100,16 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     return AptEnv(env_cfg, decoders=decoders)
 
 
+def distributed_device(device: str) -> tuple[str, int]:
+    """Under ``torchrun`` (WORLD_SIZE > 1) each rank takes ``cuda:LOCAL_RANK`` (or stays on the CPU)."""
+    import os
+
+    world, rank = int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0"))
+    if world > 1 and device.startswith("cuda"):
+        device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
+    return device, rank
+
+
 @register_task(
     "teacher",
     "PPO teacher with the APT action head and privileged exteroception -> artifacts/teacher/model_<it>.pt",
@@ -121,16 +131,19 @@ def run(args: argparse.Namespace) -> int:
         cfg = make_config(args)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    device = args.device
+    device, rank = distributed_device(args.device)
+    decoders = load_decoders(args, device)  # before the per-rank seed: every rank gets the same decoders
+    source = decoders_source(args)
+    base_seed = args.seed
+    args.seed = base_seed + rank  # per-rank env randomisation, commands and terrain assignment
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
-    decoders = load_decoders(args, device)
     env = make_env(args, cfg, decoders, device)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     # What exports and evaluations need to rebuild the same setting, stored in every checkpoint.
-    run_info = {**cfg.to_dict(), "decoders": decoders_source(args), "seed": args.seed,
+    run_info = {**cfg.to_dict(), "decoders": source, "seed": base_seed,
                 "env_preset": getattr(args, "env_preset", None) or args.preset}
     schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
     runner = AptRunner(env, cfg.train_cfg(run_name=out.name), log_dir=str(out), device=device,
