@@ -85,6 +85,8 @@ class AptEnv(VecEnv):
             "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
         }
         self._wp_views()
+        self.sim.add_post_step(self._launch_sensors)
+        self.sim.capture()
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device), first=True)
         self._compute_observations()
 
@@ -184,8 +186,8 @@ class AptEnv(VecEnv):
             self.sim.tau_dec.copy_(self.decoders(latent, b.psi.long()))
         self.sim.a_aux.copy_(aux)
 
-        self.sim.step()
-        self._read_sensors()
+        self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
+        self._read_sensors(launch=False)
         self._advance_histories()
         self.episode_length_buf += 1
 
@@ -200,14 +202,20 @@ class AptEnv(VecEnv):
         return self.get_observations(), rewards, done, extras
 
     # ------------------------------------------------------------------ per-step physics readout
-    def _read_sensors(self) -> None:
-        """Idempotent readout of the current state (also run right after a reset)."""
-        sim, b, dev = self.sim, self.b, self.sim.device
+    def _launch_sensors(self) -> None:
+        """Height samples, LiDAR, terrain heights: Warp launches, recorded in the sim's step graph."""
+        sim = self.sim
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
         self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"])
         wp.launch(terrain_heights_kernel, dim=self.num_envs,
                   inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
-                  outputs=[self._wp["base_height"], self._wp["foot_height"]], device=dev)
+                  outputs=[self._wp["base_height"], self._wp["foot_height"]], device=sim.device)
+
+    def _read_sensors(self, launch: bool = True) -> None:
+        """Idempotent readout of the current state (also run right after a reset)."""
+        sim, b = self.sim, self.b
+        if launch:
+            self._launch_sensors()
         b.lin_vel_b.copy_(sim.base_lin_vel_b)
         b.ang_vel_b.copy_(sim.base_ang_vel_b)
         b.gravity_b.copy_(sim.projected_gravity_b)

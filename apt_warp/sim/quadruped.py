@@ -128,12 +128,26 @@ class QuadrupedSim:
         self.default_joint_qd = torch.zeros_like(self.joint_qd[0])
 
         self.graph = None
+        self._post_step: list[Callable[[], None]] = []
         self._simulate()  # warm-up: compiles kernels and lets the solver allocate lazily
         self.reset_all()
-        if cfg.use_cuda_graph:
-            with wp.ScopedCapture(device=self.device) as capture:
-                self._simulate()
-            self.graph = capture.graph
+        self.capture()
+
+    def add_post_step(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` (Warp launches on persistent arrays only) at the end of every step, inside the
+        captured graph; call :meth:`capture` afterwards to re-record the graph."""
+        self._post_step.append(fn)
+
+    def capture(self) -> None:
+        """(Re-)record the decimated step, post-step launches included, as one graph (CPU or CUDA)."""
+        self.graph = None
+        if not self.cfg.use_cuda_graph:
+            return
+        for fn in self._post_step:  # compile outside the capture
+            fn()
+        with wp.ScopedCapture(device=self.device) as capture:
+            self._simulate()
+        self.graph = capture.graph
 
     # ------------------------------------------------------------------ construction helpers
     @staticmethod
@@ -261,6 +275,8 @@ class QuadrupedSim:
         if self.contact_sensor is not None:
             self.contact_sensor.update(self.state_0, self.contacts, observables=self.observables)
         self.update_derived()
+        for fn in self._post_step:
+            fn()
 
     def update_derived(self) -> None:
         """Recompute base-frame velocities, gravity, foot positions from the current state."""
