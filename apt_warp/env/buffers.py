@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import torch
 
+from apt_warp.physics import GRAVITY_M_S2
 from apt_warp.layouts import GAIT_HISTORY, LATENT_DIM, NUM_HEIGHT_SAMPLES, NUM_LIDAR_BINS
 from kernels.rewards import NUM_REWARD_TERMS
 from robots import NUM_JOINTS, NUM_LEGS, RobotSpec
@@ -24,7 +25,7 @@ class EnvBuffers:
         self.q_default = torch.as_tensor(spec.q_default_rad, dtype=torch.float32, device=device)
         self.q_lower = torch.as_tensor(spec.q_lower_rad, dtype=torch.float32, device=device)
         self.q_upper = torch.as_tensor(spec.q_upper_rad, dtype=torch.float32, device=device)
-        self.weight_N = spec.total_mass_kg * 9.81
+        self.weight_N = spec.total_mass_kg * GRAVITY_M_S2
         # robot state readout
         self.lin_vel_b, self.ang_vel_b, self.gravity_b = z(n, 3), z(n, 3), z(n, 3)
         self.roll, self.pitch, self.yaw = z(n), z(n), z(n)

@@ -18,7 +18,9 @@ import math
 
 import numpy as np
 
-G_M_S2 = 9.81  # [m/s^2], the COT's g
+from apt_warp.physics import GRAVITY_M_S2
+
+G_M_S2 = GRAVITY_M_S2  # [m/s^2], the COT's g
 
 
 def positive_power_W(tau_Nm, qd_rad_s):

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from apt_warp.physics import GRAVITY_M_S2
 from robots import LEGS, NUM_JOINTS, RobotSpec
-
-GRAVITY_M_S2 = 9.81
 
 
 def static_stance_torque(spec: RobotSpec, q_rad: np.ndarray | None = None) -> np.ndarray:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from apt_warp.layouts import GAIT_ID, MOTION_STATE, TORQUE_DIM
+from apt_warp.physics import GRAVITY_M_S2
 from apt_warp.trajopt.config import DatasetConfig, GridConfig, ModelConfig, SolverConfig
 from apt_warp.trajopt.gaits import get_schedule
 from apt_warp.trajopt.legs import LegParams, swing_overshoot
@@ -31,7 +32,7 @@ class Robot:
     leg: LegParams
 
     @classmethod
-    def load(cls, gravity_mps2: float = 9.81) -> "Robot":
+    def load(cls, gravity_mps2: float = GRAVITY_M_S2) -> "Robot":
         from robots import load_robot_spec
 
         spec = load_robot_spec()

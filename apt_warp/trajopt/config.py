@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from apt_warp.physics import GRAVITY_M_S2
+
 
 @dataclass(frozen=True)
 class GridConfig:
@@ -42,7 +44,7 @@ class ModelConfig:
     grf_bezier: tuple[float, ...] = (0.0, 0.8, 1.0, 0.8, 0.0)
     """Control points of the vertical GRF of one stance in normalised stance time (shape only: the
     scale comes from the vertical-impulse balance). Zero ends keep forces continuous at contact."""
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = GRAVITY_M_S2
     dt_s: float = 0.01  # 100 Hz output (SPEC 4)
     hist_steps: int = 2  # joint history "t-2" (MOTION_STATE)
     swing_height_m: float = 0.09

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apt_warp.physics import GRAVITY_M_S2
+
 
 @dataclass(frozen=True)
 class LegParams:
@@ -118,7 +120,7 @@ def _cross(a, b):
     return a[..., 1] * b[..., 0] - a[..., 0] * b[..., 1]
 
 
-def swing_torque(leg: LegParams, theta, theta_d, theta_dd, hip_acc_w, q, qd, qdd, gravity_mps2: float = 9.81):
+def swing_torque(leg: LegParams, theta, theta_d, theta_dd, hip_acc_w, q, qd, qdd, gravity_mps2: float = GRAVITY_M_S2):
     """Newton-Euler joint torques [..., 2] of a leg in the air on a moving base.
 
     theta* are the base pitch, rate, acceleration [...]; hip_acc_w [..., 2] is the world (x, z)

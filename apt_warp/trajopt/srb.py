@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apt_warp.physics import GRAVITY_M_S2
+
 from apt_warp.trajopt.bezier import PulseShape, bernstein_to_power, poly_integral, poly_mul_linear, polyval
 
 
@@ -40,10 +42,10 @@ class BodyParams:
     hip_x_b_m: np.ndarray  # (4,) HFE x relative to the COM, body frame [m], leg order FL, FR, HL, HR
     hip_z_b_m: np.ndarray  # (4,) HFE z relative to the COM, body frame [m]
     com_b_m: np.ndarray  # (2,) COM (x, z) in the base frame [m]
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = GRAVITY_M_S2
 
     @classmethod
-    def from_robot(cls, spec, gravity_mps2: float = 9.81) -> "BodyParams":
+    def from_robot(cls, spec, gravity_mps2: float = GRAVITY_M_S2) -> "BodyParams":
         com = np.asarray(getattr(spec, "com_b_m", np.zeros(3)), dtype=np.float64)[[0, 2]]
         hfe = np.asarray(spec.hfe_pos_b_m, dtype=np.float64)
         return cls(spec.total_mass_kg, spec.body_pitch_inertia_kgm2, hfe[:, 0] - com[0], hfe[:, 2] - com[1], com,
