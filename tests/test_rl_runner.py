@@ -180,7 +180,8 @@ def test_rng_states_and_numpy_env_state_survive_a_checkpoint(tmp_path):
 
     import numpy as np
 
-    from apt_warp.rl.checkpoint import capture_rng, from_plain, restore_rng, save_atomic, to_plain
+    from apt_warp.files import save_atomic
+    from apt_warp.rl.checkpoint import capture_rng, from_plain, restore_rng, to_plain
 
     torch.manual_seed(3)
     np.random.seed(3)

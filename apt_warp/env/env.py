@@ -29,9 +29,10 @@ from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
 from kernels.lidar import Lidar2D
-from kernels.rewards import NUM_REWARD_TERMS, REWARD_TERMS, TERM_INDEX, reward_terms_kernel
+from kernels.rewards import REWARD_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import load_robot_spec
+from terrains.config import TYPE_ID
 
 try:  # rsl-rl is a dependency; the env is usable without it for tests of its own
     from rsl_rl.env import VecEnv
@@ -235,6 +236,7 @@ class AptEnv(VecEnv):
         sim, b, dt = self.sim, self.b, self.cfg.policy_dt_s
         b.push_joint_state(sim.q, sim.qd, sim.torque, dt)
         b.update_feet(sim.foot_pos_w, b.foot_force > CONTACT_THRESHOLD_N, dt)
+        b.commanded_distance += self.commands.vel[:, :2].norm(dim=1) * dt
         alpha = min(dt / self.cfg.rewards.velocity_average_s, 1.0)
         now = torch.stack([b.lin_vel_b[:, 0], b.lin_vel_b[:, 1], b.ang_vel_b[:, 2]], dim=1)
         b.v_avg.lerp_(now, alpha)
@@ -288,8 +290,6 @@ class AptEnv(VecEnv):
             origins = torch.zeros(n, 3, device=self.device)
         high_stairs = None
         if self.curriculum is not None:
-            from terrains.config import TYPE_ID
-
             high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (
                 self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
         self.commands.resample(mask, high_stairs)
@@ -318,7 +318,6 @@ class AptEnv(VecEnv):
         seconds = torch.clamp(self.episode_length_buf.float() * self.cfg.policy_dt_s, min=self.cfg.policy_dt_s)
         per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
         b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
-        b.commanded_distance += self.commands.vel[:, :2].norm(dim=1) * self.cfg.policy_dt_s
         log = {f"/episode/rew_{name}": b.episode_term_means[k] for k, (name, _) in enumerate(REWARD_TERMS)}
         log["/gait/bound_fraction"] = b.psi.mean()
         tau_dec = self.sim.tau_dec.abs().sum(dim=1)

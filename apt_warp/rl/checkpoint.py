@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from apt_warp.files import save_atomic  # noqa: F401  (re-exported)
 
 FORMAT = "apt_warp.teacher/1"
 

@@ -24,6 +24,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
+from apt_warp.files import save_atomic
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.rl.checkpoint import (
     FORMAT,
@@ -32,7 +33,6 @@ from apt_warp.rl.checkpoint import (
     from_plain,
     read_checkpoint,
     restore_rng,
-    save_atomic,
     state_dict_mismatches,
     to_plain,
 )

@@ -31,7 +31,6 @@ import torch
 from apt_warp.layouts import DECODER_GAITS, MOTION_STATE
 from apt_warp.tvae.config import TVAENetConfig, TVAETrainConfig
 from apt_warp.tvae.model import TVAE, StateEncoder, TorqueDecoder
-from apt_warp.files import save_atomic  # noqa: F401  (re-exported)
 
 FORMAT = "apt_warp.tvae/1"
 

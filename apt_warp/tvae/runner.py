@@ -16,7 +16,8 @@ import torch
 
 from apt_warp.layouts import DECODER_GAITS, GAIT_ID
 from apt_warp.tvae import analysis
-from apt_warp.tvae.artifact import FORMAT, build_payload, load_payload, save_atomic
+from apt_warp.files import save_atomic
+from apt_warp.tvae.artifact import FORMAT, build_payload, load_payload
 from apt_warp.tvae.config import TVAENetConfig, TVAETrainConfig
 from apt_warp.tvae.data import MotionTensors, split_trajectories, window_rows
 from apt_warp.tvae.frozen import FrozenDecoders
