@@ -1,6 +1,7 @@
 """``train.py --task teacher``: registration, table S4 preset, decoder errors, a fake-env run and resume."""
 
 import argparse
+import json
 
 import pytest
 import torch
@@ -60,6 +61,10 @@ def test_fake_env_run_writes_checkpoints_and_resumes(tmp_path, capsys):
     assert "resumed" in text and "1 of 2 iterations to go" in text
     ck = read_checkpoint(out / "model_1.pt")
     assert ck["iteration"] == 2 and ck["env_state"]["training_iteration"] == 2
+    summary = json.loads((out / "training_summary.json").read_text())  # of the resumed process: iteration 1 only
+    assert summary["iterations_this_run"] == 1 and summary["first_iteration"] == 1
+    assert summary["samples_this_run"] == 4 * summary["num_steps_per_env"]
+    assert summary["completed_iterations"] == 2 and summary["per_iteration"][0]["collect_s"] > 0
 
 
 def test_corrupt_resume_is_a_usage_error(tmp_path, capsys):

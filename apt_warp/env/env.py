@@ -320,8 +320,10 @@ class AptEnv(VecEnv):
         b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
         log = {f"/episode/rew_{name}": b.episode_term_means[k] for k, (name, _) in enumerate(REWARD_TERMS)}
         log["/gait/bound_fraction"] = b.psi.mean()
+        # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
         tau_dec = self.sim.tau_dec.abs().sum(dim=1)
-        log["/torque/decoder_share"] = (tau_dec / torch.clamp(self.sim.torque.abs().sum(dim=1) + tau_dec, min=1e-6)).mean()
+        tau_rest = (self.sim.torque - self.sim.tau_dec).abs().sum(dim=1)
+        log["/torque/decoder_share"] = (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean()
         log["/env/nonfinite_resets_total"] = b.nonfinite_count.float()
         log["/env/terminated_fraction"] = b.terminated_f.mean()
         if self.curriculum is not None:

@@ -16,9 +16,11 @@ Over the stock runner (its loop, logging and save cadence are unchanged):
 
 from __future__ import annotations
 
+import json
 import os
-
+import statistics
 import warnings
+from pathlib import Path
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
@@ -37,6 +39,7 @@ from apt_warp.rl.checkpoint import (
     to_plain,
 )
 from apt_warp.rl.ppo import AptPPO
+from apt_warp.rl.summary import QUOTED_KEYS, TrainingSummary
 
 
 class CurriculumSchedule:
@@ -84,12 +87,29 @@ class CurriculumSchedule:
 
 
 class AptLogger(Logger):
-    """rsl-rl ``Logger`` that also logs ``extras["log"]`` on steps that carry ``extras["episode"]``."""
+    """rsl-rl ``Logger`` that also logs ``extras["log"]`` on steps that carry ``extras["episode"]``,
+    and feeds a :class:`TrainingSummary` each iteration (on the logging rank)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.summary = TrainingSummary(self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size)
 
     def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
         if "episode" in extras and "log" in extras:
             extras = {**extras, "episode": {**extras["episode"], **extras["log"]}}
         super().process_env_step(rewards, dones, extras, intrinsic_rewards)
+
+    def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+            rnd_weight, print_minimal=False, width=80, pad=40) -> None:
+        if self.writer is not None:  # before the stock log, which clears the episode extras
+            means = {k: float(torch.stack([torch.as_tensor(e[k], dtype=torch.float32).mean().cpu()
+                                           for e in self.ep_extras if k in e]).mean())
+                     for k in QUOTED_KEYS if any(k in e for e in self.ep_extras)}
+            self.summary.record(it, collect_time, learn_time,
+                                statistics.mean(self.rewbuffer) if self.rewbuffer else None,
+                                statistics.mean(self.lenbuffer) if self.lenbuffer else None, means)
+        super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+                    rnd_weight, print_minimal, width, pad)
 
 
 def layout_signature(num_envs: int) -> dict:
@@ -151,6 +171,20 @@ class AptRunner(OnPolicyRunner):
         self._apply_iteration()
         # randomising episode lengths only makes sense (and keeps resumes exact) at the very start
         super().learn(num_learning_iterations, init_at_random_ep_len and self.completed_iterations == 0)
+        self.write_summary()
+
+    SUMMARY_FILE = "training_summary.json"
+
+    def write_summary(self) -> Path | None:
+        """``<log_dir>/training_summary.json`` of this process's iterations (logging rank only)."""
+        if self.logger.writer is None or self.logger.log_dir is None:
+            return None
+        extra = {"num_envs": self.env.num_envs, "world_size": self.gpu_world_size,
+                 "num_steps_per_env": self.cfg["num_steps_per_env"], "completed_iterations": self.completed_iterations,
+                 "teacher_cfg": to_plain(self.teacher_cfg)}
+        path = Path(self.logger.log_dir) / self.SUMMARY_FILE
+        path.write_text(json.dumps(self.logger.summary.to_dict(str(self.device), extra), indent=2))
+        return path
 
     def _after_update(self, loss_dict: dict) -> None:
         self.completed_iterations += 1

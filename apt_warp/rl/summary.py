@@ -1,0 +1,94 @@
+"""A training run's summary (``training_summary.json``): throughput and what the policy does.
+
+The logger feeds :meth:`TrainingSummary.record` once per iteration with the iteration's timings and
+the means of the env's ``extras["log"]`` scalars; :meth:`TrainingSummary.to_dict` reduces them to
+the numbers a closing note or ``bench/results/teacher_<card>.json`` quotes: samples, wall time,
+samples/s end to end beside the collection-only rate (env stepping + policy inference) of the same
+run, and the last iterations' means of velocity tracking, terrain level, gait and decoder share.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+# env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
+QUOTED_KEYS = {
+    # weighted reward per second of episode; divided by the S3 weight (1.5, 0.5) it is the mean of the
+    # exp(-error) kernel, 1 for perfect tracking
+    "/episode/rew_lin_vel_tracking": "rew_lin_vel_tracking_per_s",
+    "/episode/rew_ang_vel_tracking": "rew_ang_vel_tracking_per_s",
+    "/terrain/mean_level": "terrain_mean_level",
+    "/gait/bound_fraction": "bound_fraction",
+    "/torque/decoder_share": "decoder_torque_share",
+    "/env/terminated_fraction": "terminated_fraction",
+    "/env/nonfinite_resets_total": "nonfinite_resets_total",
+}
+
+
+def device_name(device: str) -> str:
+    """The card's name for a CUDA device, else the CPU's."""
+    if str(device).startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"CPU ({platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads)"
+
+
+@dataclass
+class TrainingSummary:
+    """Per-iteration records of one process's training (rank 0 under torchrun)."""
+
+    samples_per_iteration: int
+    """num_steps_per_env * num_envs * world size."""
+    window: int = 10
+    """how many last iterations the quoted means average over."""
+    iterations: list[dict] = field(default_factory=list)
+    started_s: float = field(default_factory=time.perf_counter)
+
+    def record(self, it: int, collect_s: float, learn_s: float, mean_reward: float | None,
+               mean_episode_length: float | None, extras: dict[str, float]) -> None:
+        row = {"iteration": int(it), "collect_s": float(collect_s), "learn_s": float(learn_s)}
+        if mean_reward is not None:
+            row["mean_reward"] = float(mean_reward)
+        if mean_episode_length is not None:
+            row["mean_episode_length"] = float(mean_episode_length)
+        for key, name in QUOTED_KEYS.items():
+            if key in extras:
+                row[name] = float(extras[key])
+        self.iterations.append(row)
+
+    def to_dict(self, device: str, extra: dict | None = None) -> dict:
+        rows = self.iterations
+        collect = sum(r["collect_s"] for r in rows)
+        learn = sum(r["learn_s"] for r in rows)
+        n = len(rows)
+        out = {
+            "device": device_name(device),
+            "iterations_this_run": n,
+            "first_iteration": rows[0]["iteration"] if rows else None,
+            "last_iteration": rows[-1]["iteration"] if rows else None,
+            "samples_this_run": n * self.samples_per_iteration,
+            "wall_time_s": time.perf_counter() - self.started_s,
+            "collect_time_s": collect,
+            "learn_time_s": learn,
+            # end to end over the iterations (rollout + PPO update); collection alone = env + inference
+            "samples_per_s_end_to_end": n * self.samples_per_iteration / max(collect + learn, 1e-9),
+            "samples_per_s_collection": n * self.samples_per_iteration / max(collect, 1e-9),
+        }
+        # the first iteration pays kernel compilation and graph capture: quote the steady rate too
+        if n > 1:
+            steady = rows[1:]
+            t = sum(r["collect_s"] + r["learn_s"] for r in steady)
+            out["samples_per_s_end_to_end_after_first"] = len(steady) * self.samples_per_iteration / max(t, 1e-9)
+        last = rows[-self.window:]
+        means = {}
+        for name in ("mean_reward", "mean_episode_length", *QUOTED_KEYS.values()):
+            values = [r[name] for r in last if name in r]
+            if values:
+                means[name] = sum(values) / len(values)
+        out[f"last_{len(last)}_iterations_mean"] = means
+        out.update(extra or {})
+        out["per_iteration"] = rows
+        return out
