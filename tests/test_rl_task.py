@@ -80,3 +80,14 @@ def test_corrupt_resume_is_a_usage_error(tmp_path, capsys):
 def test_unknown_preset_is_refused(preset, capsys):
     assert main(["--task", "teacher", "--fake-env", "--preset", preset]) == 2
     assert "not known to task 'teacher'" in capsys.readouterr().err
+
+
+def test_time_budget_stops_after_one_iteration_with_a_checkpoint(tmp_path, capsys):
+    out = tmp_path / "teacher"
+    assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out),
+                 "--max-iterations", "5", "--save-interval", "100", "--time-budget-min", "1e-6"]) == 0
+    assert "time budget reached after iteration 0" in capsys.readouterr().out
+    assert sorted(p.name for p in out.glob("model_*.pt")) == ["model_0.pt"]
+    assert read_checkpoint(out / "model_0.pt")["iteration"] == 1
+    assert json.loads((out / "training_summary.json").read_text())["iterations_this_run"] == 1
+    assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--time-budget-min", "0"]) == 2

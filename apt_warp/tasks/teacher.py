@@ -44,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--save-interval", type=int, default=None, help="checkpoint every N iterations")
     parser.add_argument("--env-preset", default=None,
                         help="EnvConfig preset (default: the --preset name; 'obstacles' is the small obstacle course)")
+    parser.add_argument("--time-budget-min", type=float, default=None,
+                        help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
                         help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
 
@@ -163,7 +165,11 @@ def run(args: argparse.Namespace) -> int:
     if todo <= 0:
         print("[teacher] nothing to do: the run already reached --max-iterations")
         return 0
-    runner.learn(todo, init_at_random_ep_len=cfg.init_at_random_ep_len)
+    budget_min = getattr(args, "time_budget_min", None)
+    if budget_min is not None and budget_min <= 0:
+        raise UsageError(f"--time-budget-min must be > 0, got {budget_min}")
+    runner.learn(todo, init_at_random_ep_len=cfg.init_at_random_ep_len,
+                 time_budget_s=None if budget_min is None else 60.0 * budget_min)
     print(f"[teacher] done: {runner.completed_iterations} iterations; last checkpoint "
           f"{out / f'model_{runner.completed_iterations - 1}.pt'}")
     return 0
