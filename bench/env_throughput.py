@@ -89,14 +89,15 @@ def main() -> int:
     preset = args.preset or ("paper" if gpu else "obstacles")
     steps = args.steps or (200 if gpu else 100)
     rows = []
+    name = device_name(args.device)
+    out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
     for n in worlds:
         rows += run_row(n, args.device, preset, steps, args.warmup)
         print_table(rows[-3:], COLUMNS)
-    name = device_name(args.device)
+        # written after every world count: a run cut short by a time limit keeps its rows
+        write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
     print(f"device: {name}; {steps} timed policy steps per row, random actions")
     print_table(rows, COLUMNS)
-    out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
-    write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
     return 0
 
 

@@ -117,6 +117,8 @@ def main() -> int:
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16, 64])
     steps = args.steps or (300 if gpu else 100)
     rows = []
+    name = device_name(args.device)
+    out = Path(args.out) if args.out else RESULTS_DIR / f"sim_throughput_{card_tag(args.device)}.json"
     for n in worlds:
         ours = []
         for sensing in ((True, False) if args.sensing_variants else (True,)):
@@ -128,11 +130,10 @@ def main() -> int:
         rows += [raw, *ours]
         print_table([raw, *ours], COLUMNS)
         print()
-    name = device_name(args.device)
+        # written after every world count: a run cut short by a time limit keeps its rows
+        write_json(out, {"device": name, "timed_policy_steps": steps, "rows": rows})
     print(f"device: {name}; decimation 4, physics dt 2.5 ms; {steps} timed policy steps per row")
     print_table(rows, COLUMNS)
-    out = Path(args.out) if args.out else RESULTS_DIR / f"sim_throughput_{card_tag(args.device)}.json"
-    write_json(out, {"device": name, "timed_policy_steps": steps, "rows": rows})
     return 0
 
 

@@ -91,3 +91,21 @@ def test_time_budget_stops_after_one_iteration_with_a_checkpoint(tmp_path, capsy
     assert read_checkpoint(out / "model_0.pt")["iteration"] == 1
     assert json.loads((out / "training_summary.json").read_text())["iterations_this_run"] == 1
     assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--time-budget-min", "0"]) == 2
+
+
+def test_policy_file_exports_the_same_actor_and_cannot_resume(tmp_path, capsys):
+    from apt_warp.export.policy_io import load_actor
+    from apt_warp.rl.checkpoint import write_policy_file
+
+    out = tmp_path / "teacher"
+    common = ["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out)]
+    assert main([*common, "--max-iterations", "1"]) == 0
+    policy = write_policy_file(out, tmp_path / "policy.pt")
+    assert policy.stat().st_size < (out / "model_0.pt").stat().st_size / 2
+    full, _ = load_actor(out / "model_0.pt")
+    slim, info = load_actor(policy)
+    x = torch.randn(3, 171), torch.randn(3, 255)
+    assert info["iteration"] == 1 and torch.equal(full(*x), slim(*x))
+    capsys.readouterr()
+    assert main([*common, "--max-iterations", "2", "--resume", str(policy)]) == 2
+    assert "optimizer_state_dict missing" in capsys.readouterr().err

@@ -59,6 +59,27 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device | None = 
     return payload
 
 
+# Keys a policy file keeps: enough to evaluate and export (models, configs, layout), not to resume.
+POLICY_KEYS = ("format", "iteration", "actor_state_dict", "critic_state_dict", "learning_rate", "signature",
+               "train_cfg", "teacher_cfg", "infos")
+
+
+def write_policy_file(src: str | Path, dst: str | Path) -> Path:
+    """Write the evaluation/export part of checkpoint ``src`` (file or run directory) to ``dst``.
+
+    Drops the optimiser moments, the env state and the RNG (about 6 kB per env): the file is small
+    enough to ship with the repository, and ``--task eval`` / ``--task export`` read it like a
+    checkpoint; ``--resume`` refuses it (it lacks what an exact resume needs).
+    """
+    from apt_warp.files import save_atomic
+
+    payload = read_checkpoint(src, map_location="cpu")
+    slim = {k: payload[k] for k in POLICY_KEYS if k in payload}
+    slim["infos"] = {**(payload.get("infos") or {}), "policy_file_of": str(resolve_checkpoint_path(src).name)}
+    save_atomic(slim, dst)
+    return Path(dst)
+
+
 # ---------------------------------------------------------------------- plain data
 def to_plain(obj):
     """Make a state tree ``weights_only``-loadable: numpy -> tensors (tagged), classes -> "module:Name"."""
