@@ -153,9 +153,11 @@ def test_state_dict_round_trip_continues_the_same_episodes():
     assert torch.equal(a.get_observations()["policy"], b.get_observations()["policy"])
     oa, ra, *_ = a.step(_actions(seed=10))
     ob, rb, *_ = b.step(_actions(seed=10))
-    # MuJoCo's warm start is not part of the state: the next step agrees closely, not bit for bit.
-    assert torch.allclose(a.sim.joint_q, b.sim.joint_q, atol=1e-3)
-    assert torch.allclose(ra, rb, atol=1e-2)
+    assert torch.equal(a.sim.joint_q, b.sim.joint_q) and torch.equal(ra, rb)  # warm start included: bit for bit
+    for k in range(3):
+        oa, ra, *_ = a.step(_actions(seed=20 + k))
+        ob, rb, *_ = b.step(_actions(seed=20 + k))
+    assert torch.equal(oa["policy"], ob["policy"]) and torch.equal(ra, rb)
 
 
 def test_curriculum_cap_holds_envs_on_the_flat_levels():

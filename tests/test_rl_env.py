@@ -35,3 +35,28 @@ def test_one_iteration_on_apt_env_stores_true_observations_and_checkpoints(tmp_p
     assert ck["iteration"] == 1 and ck["env_state"]["training_iteration"] == 1
     assert torch.equal(ck["env_state"]["generator"], env.gen.get_state())
     assert ck["actor_state_dict"]["estimator_normalizer.count"].item() == N * 6
+
+
+def test_resumed_run_on_apt_env_matches_an_uninterrupted_one_bit_for_bit(tmp_path):
+    """1 + 1 iterations with a checkpoint between (a fresh env and runner) equal 2 in one go."""
+    from apt_warp.env import AptEnv, EnvConfig
+
+    def runner(log_dir, torch_seed):
+        env = AptEnv(EnvConfig.preset("default", num_envs=N, seed=4))
+        cfg = tiny_teacher_config(num_envs=N, num_steps_per_env=6)
+        torch.manual_seed(torch_seed)
+        return AptRunner(env, cfg.train_cfg(), log_dir=str(log_dir), teacher_cfg=cfg.to_dict(),
+                         curriculum=CurriculumSchedule(cfg.curriculum, cfg.flat_iterations))
+
+    full = runner(tmp_path / "full", 0)
+    full.learn(2)
+    half = runner(tmp_path / "half", 0)
+    half.learn(1)
+    resumed = runner(tmp_path / "resumed", 999)  # other initial weights and RNG: all must come from the file
+    for _ in range(3):
+        resumed.env.step(torch.randn(N, 29))  # elsewhere in its episodes, too
+    resumed.load(str(tmp_path / "half"))
+    resumed.learn(1)
+    a, b = full.alg._raw_actor.state_dict(), resumed.alg._raw_actor.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert torch.equal(full.env.sim.joint_q, resumed.env.sim.joint_q)

@@ -348,7 +348,7 @@ class AptEnv(VecEnv):
 
     def state_dict(self) -> dict:
         """Everything a resumed run needs to continue the same episodes: robots, buffers, commands,
-        episode counters, RNG, curriculum. (MuJoCo's solver warm start is not included.)"""
+        episode counters, RNG, curriculum, MuJoCo's solver warm start."""
         tensors = {k: v.clone() for k, v in vars(self.b).items() if isinstance(v, torch.Tensor)}
         return {
             "training_iteration": self.training_iteration,
@@ -359,6 +359,7 @@ class AptEnv(VecEnv):
             "joint_qd": self.sim.joint_qd.clone(),
             "tau_dec": self.sim.tau_dec.clone(),
             "a_aux": self.sim.a_aux.clone(),
+            "solver": self.sim.solver_state(),
             "buffers": tensors,
             "commands": {"vel": self.commands.vel.clone(), "heading": self.commands.heading.clone(),
                          "standing": self.commands.standing.clone()},
@@ -381,6 +382,8 @@ class AptEnv(VecEnv):
         self.sim.reset_worlds(everyone, state["joint_q"].to(dev), state["joint_qd"].to(dev))
         self.sim.tau_dec.copy_(state["tau_dec"])
         self.sim.a_aux.copy_(state["a_aux"])
+        if "solver" in state:  # checkpoints before the warm start was saved continue closely, not exactly
+            self.sim.load_solver_state(state["solver"])
         for k, v in state["buffers"].items():
             getattr(self.b, k).copy_(v)
         for k, v in state["commands"].items():

@@ -319,6 +319,15 @@ class QuadrupedSim:
         self.state_1.assign(self.state_0)
         self.update_derived()
 
+    def solver_state(self) -> dict:
+        """MuJoCo's state carried across steps beyond joint q/qd: the acceleration warm start
+        [N, nv]. With it a restored run continues bit for bit (see :meth:`load_solver_state`)."""
+        return {"qacc_warmstart": wp.to_torch(self.solver.mjw_data.qacc_warmstart).clone()}
+
+    def load_solver_state(self, state: dict) -> None:
+        """Restore :meth:`solver_state` (after :meth:`reset_worlds`, which clears the warm start)."""
+        wp.to_torch(self.solver.mjw_data.qacc_warmstart).copy_(state["qacc_warmstart"])
+
     def reset_all(self) -> None:
         n = self.cfg.num_worlds
         mask = torch.ones(n, dtype=torch.bool, device=self.torch_device)
