@@ -7,8 +7,11 @@
 #   sim env perception tvae-bench     the benches (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
 #   tvae                              paper TVAE on the GPU for TVAE_MIN minutes (default 3.5) -> $OUT/apt_module.pt
-#   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher;
+#   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher, on
+#                                     TEACHER_DECODERS (default the shipped pretrained/tvae/apt_module.pt; keep it
+#                                     fixed over a run: the decoders are part of the env's dynamics);
 #                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts
+# SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
 # DEVICE (default cuda) and DATASET_ARGS / TVAE_ARGS / TEACHER_ARGS (appended flags) make a small CPU dry run:
 #   DEVICE=cpu DATASET_ARGS="--preset default" TVAE_ARGS="--preset default" \
 #   TEACHER_ARGS="--preset default --num-envs 2 --stub-decoders" bash bench/gpu_suite.sh dataset tvae teacher
@@ -17,7 +20,6 @@ export PYTHONPATH="${PYTHONPATH:+$PYTHONPATH:}$(pwd)" PYTHONUNBUFFERED=1
 out="${OUT:-/tmp/out}"; res="${RES:-/tmp/res}"; art="${ART:-/tmp/art}"
 mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
-decoders() { if [ -f "$art/tvae/apt_module.pt" ]; then echo "$art/tvae/apt_module.pt"; else echo pretrained/tvae/apt_module.pt; fi; }
 for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case "$stage" in
@@ -35,9 +37,14 @@ for stage in "$@"; do
           cp "$art/tvae/apt_module.pt" "$out/" 2>/dev/null
           cp "$art"/tvae/*.json "$art"/tvae/*.png "$res/" 2>/dev/null ;;
     teacher)
+      tmin="${TEACHER_MIN:-8}"
+      if [ -n "${SUITE_END:-}" ]; then  # epoch seconds by which the whole call must be done
+        tmin=$(python -c "import time; print(round(max(0.5, min($tmin, ($SUITE_END - time.time() - 150) / 60)), 2))")
+        tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 25)))"); fi
+      echo "teacher budget: $tmin min, hard limit ${tlim:=590} s"
       resume=(); ls "$art"/teacher/model_*.pt >/dev/null 2>&1 && resume=(--resume "$art/teacher")
-      timeout 590 python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "$(decoders)" \
-        --time-budget-min "${TEACHER_MIN:-8}" --save-interval 50 "${resume[@]}" ${TEACHER_ARGS:-} 2>&1 | tee -a "$res/teacher_full.log" \
+      timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
+        --time-budget-min "$tmin" --save-interval 50 "${resume[@]}" ${TEACHER_ARGS:-} 2>&1 | tee -a "$res/teacher_full.log" \
         | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|/terrain/|/gait/|/torque/|rew_lin_vel|Total|Traceback|Error|error'
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"
