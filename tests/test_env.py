@@ -171,3 +171,26 @@ def test_curriculum_cap_holds_envs_on_the_flat_levels():
     env.b.commanded_distance.fill_(100.0)  # everyone 'should have' gone far: demotions, never promotions
     env._reset(torch.ones(8, dtype=torch.bool))
     assert int(env.curriculum.env_level.max()) <= 1
+
+
+@pytest.mark.parametrize("only_positive", [True, False])
+def test_step_reward_is_the_weighted_sum_clipped_at_zero_before_the_termination_penalty(only_positive):
+    from kernels.rewards import TERM_INDEX
+
+    cfg = EnvConfig.preset("default", num_envs=N, seed=1)
+    cfg.rewards.only_positive_rewards = only_positive
+    e = AptEnv(cfg)
+    seen_negative = False
+    for k in range(6):
+        _, rew, *_ = e.step(_actions(seed=30 + k) * 5.0)  # violent actions: large penalties
+        c_gd, c_gc = e.gait_coefficients()
+        w = torch.tensor([cfg.rewards.weights[name] for name in TERM_INDEX])
+        w[TERM_INDEX["gait_diversity"]] *= c_gd
+        w[TERM_INDEX["gait_change"]] *= c_gc
+        weighted = e.b.terms.double() * w.double() * cfg.policy_dt_s
+        term = weighted[:, TERM_INDEX["termination"]]
+        rest = weighted.sum(dim=1) - term
+        seen_negative |= bool((rest < 0).any())
+        want = (rest.clamp(min=0.0) if only_positive else rest) + term
+        assert torch.allclose(rew.double(), want, atol=1e-6)
+    assert seen_negative  # the clip had something to do

@@ -36,6 +36,11 @@ class RewardConfig:
     motor_phase_resistance_ohm: float = 0.57  # S2
     motor_torque_constant_Nm_A: float = 0.72  # S2
     velocity_average_s: float = 0.1  # time constant of the averaged body velocity v-bar (S2)
+    only_positive_rewards: bool = True
+    """Clip each step's total reward, termination penalty excluded, at zero (legged_gym's default;
+    the paper is silent). Without it the S3 penalties outweigh the tracking terms early in training
+    and ending the episode is the best return: in a 250-iteration CPU run (64 envs, flat) episodes
+    shrank to about 5 policy steps. Logged per-term sums are not clipped."""
 
 
 @dataclass

@@ -273,7 +273,11 @@ class AptEnv(VecEnv):
         weighted = torch.nan_to_num(b.terms, nan=0.0) * scale * self.cfg.policy_dt_s
         weighted = torch.where(nonfinite.view(-1, 1), torch.zeros_like(weighted), weighted)
         b.episode_sums += weighted
-        return weighted.sum(dim=1)
+        total = weighted.sum(dim=1)
+        if r.only_positive_rewards:  # legged_gym: clip at zero, then add the termination penalty
+            term = weighted[:, TERM_INDEX["termination"]]
+            total = torch.clamp(total - term, min=0.0) + term
+        return total
 
     # ------------------------------------------------------------------ resets
     def _reset(self, mask: torch.Tensor, first: bool = False) -> None:
