@@ -3,22 +3,12 @@
 from __future__ import annotations
 
 import json
-import platform
 import time
 from pathlib import Path
 
+from apt_warp.device_info import device_name
+
 RESULTS_DIR = Path(__file__).with_name("results")
-
-
-def device_name(device: str) -> str:
-    """Human name of the device, e.g. 'NVIDIA H100 80GB HBM3' or 'CPU, 2 cores (x86_64)'."""
-    if device.startswith("cuda"):
-        import torch
-
-        return torch.cuda.get_device_name(torch.device(device))
-    import os
-
-    return f"CPU, {os.cpu_count()} cores ({platform.machine()})"
 
 
 def card_tag(device: str) -> str:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import torch
 
-from apt_warp.physics import GRAVITY_M_S2
 from apt_warp.layouts import GAIT_HISTORY, LATENT_DIM, NUM_HEIGHT_SAMPLES, NUM_LIDAR_BINS
+from apt_warp.physics import GRAVITY_M_S2
 from kernels.rewards import NUM_REWARD_TERMS
 from robots import NUM_JOINTS, NUM_LEGS, RobotSpec
 

@@ -386,8 +386,7 @@ class AptEnv(VecEnv):
         self.sim.reset_worlds(everyone, state["joint_q"].to(dev), state["joint_qd"].to(dev))
         self.sim.tau_dec.copy_(state["tau_dec"])
         self.sim.a_aux.copy_(state["a_aux"])
-        if "solver" in state:  # checkpoints before the warm start was saved continue closely, not exactly
-            self.sim.load_solver_state(state["solver"])
+        self.sim.load_solver_state(state["solver"])
         for k, v in state["buffers"].items():
             getattr(self.b, k).copy_(v)
         for k, v in state["commands"].items():

@@ -103,8 +103,9 @@ class AptLogger(Logger):
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
         if self.writer is not None:  # before the stock log, which clears the episode extras
-            means = {k: float(torch.stack([torch.as_tensor(e[k], dtype=torch.float32).mean().cpu()
-                                           for e in self.ep_extras if k in e]).mean())
+            # one device-to-host copy per key, not one per step
+            means = {k: torch.stack([torch.as_tensor(e[k], dtype=torch.float32, device=self.device).mean()
+                                     for e in self.ep_extras if k in e]).mean().item()
                      for k in QUOTED_KEYS if any(k in e for e in self.ep_extras)}
             self.summary.record(it, collect_time, learn_time,
                                 statistics.mean(self.rewbuffer) if self.rewbuffer else None,
@@ -118,10 +119,12 @@ class AptLogger(Logger):
     """``time.monotonic()`` after which the run stops at the end of the current iteration."""
 
     def _past_deadline(self) -> bool:
-        past = torch.tensor([float(time.monotonic() >= self.deadline)], device=self.device)
-        if torch.distributed.is_available() and torch.distributed.is_initialized():
-            torch.distributed.all_reduce(past, op=torch.distributed.ReduceOp.MAX)  # every rank stops together
-        return bool(past.item() > 0)
+        past = time.monotonic() >= self.deadline
+        if not (torch.distributed.is_available() and torch.distributed.is_initialized()):
+            return past
+        flag = torch.tensor([float(past)], device=self.device)
+        torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)  # every rank stops together
+        return bool(flag.item() > 0)
 
 
 class TimeBudgetReached(Exception):

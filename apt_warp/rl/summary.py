@@ -9,11 +9,10 @@ run, and the last iterations' means of velocity tracking, terrain level, gait an
 
 from __future__ import annotations
 
-import platform
 import time
 from dataclasses import dataclass, field
 
-import torch
+from apt_warp.device_info import device_name
 
 # env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
 QUOTED_KEYS = {
@@ -27,13 +26,6 @@ QUOTED_KEYS = {
     "/env/terminated_fraction": "terminated_fraction",
     "/env/nonfinite_resets_total": "nonfinite_resets_total",
 }
-
-
-def device_name(device: str) -> str:
-    """The card's name for a CUDA device, else the CPU's."""
-    if str(device).startswith("cuda") and torch.cuda.is_available():
-        return torch.cuda.get_device_name(torch.device(device))
-    return f"CPU ({platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads)"
 
 
 @dataclass

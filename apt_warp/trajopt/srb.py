@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from apt_warp.physics import GRAVITY_M_S2
-
 from apt_warp.trajopt.bezier import PulseShape, bernstein_to_power, poly_integral, poly_mul_linear, polyval
 
 
