@@ -1,6 +1,5 @@
 """The APT env on CPU: observation layout, gait schedule, terminations, time-outs, resets, NaN guard."""
 
-
 import pytest
 import torch
 
