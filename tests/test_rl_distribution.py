@@ -130,6 +130,22 @@ def test_recording_averages_each_term_over_reads():
     assert d.stop_recording() == {}  # stopped: nothing recorded any more
 
 
+def test_recording_reports_mean_and_last_policy_kl():
+    """KL(N(0, 1) || N(m, 1)) = m^2 / 2 per dim (closed form); mean over calls and the last call."""
+    d = AptGaussianDistribution(ACTION.dim)
+    ones = torch.ones(3, ACTION.dim)
+    old = (torch.zeros(3, ACTION.dim), ones)
+    d.start_recording()
+    assert "policy_kl" not in {**d.stop_recording()}  # no KL computed: nothing reported
+    d.start_recording()
+    for m in (0.1, 0.3):
+        kl = d.kl_divergence(old, (torch.full((3, ACTION.dim), m), ones))
+        assert torch.allclose(kl, torch.full((3,), ACTION.dim * m * m / 2))
+    rec = d.stop_recording()
+    assert rec["policy_kl"] == pytest.approx(ACTION.dim * (0.01 + 0.09) / 4)
+    assert rec["policy_kl_last"] == pytest.approx(ACTION.dim * 0.09 / 2)
+
+
 def test_wrong_action_size_is_refused():
     with pytest.raises(ValueError, match="29-d APT action"):
         AptGaussianDistribution(12)

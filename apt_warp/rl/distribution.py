@@ -85,6 +85,7 @@ class AptGaussianDistribution(GaussianDistribution):
         self._log_std: torch.Tensor | None = None
         self._record: dict[str, torch.Tensor] | None = None
         self._record_n = 0
+        self._record_kl: tuple = (0.0, 0, 0.0)  # (sum, reads, last) of the batch-mean KL
 
     # ------------------------------------------------------------------ rsl-rl interface
     def update(self, mlp_output: torch.Tensor) -> None:
@@ -104,6 +105,15 @@ class AptGaussianDistribution(GaussianDistribution):
         bonus = c["latent"] * t["entropy_latent"] + c["aux"] * t["entropy_aux"] + c["gait"] * t["entropy_gait"]
         penalty = m["aux"] * t["mean_reg_aux"] + m["gait"] * t["mean_reg_gait"] + self.latent_kl_coef * t["latent_kl"]
         return bonus - penalty
+
+    def kl_divergence(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """rsl-rl's KL(old || new), recorded while recording: PPO's adaptive schedule changes the lr after
+        every mini-batch, so the end-of-update lr alone says little; the KL it reacts to says more."""
+        kl = super().kl_divergence(old_params, new_params)
+        if self._record is not None:
+            m = kl.detach().mean()
+            self._record_kl = (self._record_kl[0] + m, self._record_kl[1] + 1, m)
+        return kl
 
     # ------------------------------------------------------------------ the terms
     @property
@@ -136,11 +146,18 @@ class AptGaussianDistribution(GaussianDistribution):
 
     # ------------------------------------------------------------------ logging
     def start_recording(self) -> None:
-        """Accumulate the batch mean of every term each time :attr:`entropy` is read."""
-        self._record, self._record_n = {}, 0
+        """Accumulate the batch mean of every term each time :attr:`entropy` is read, and of the KL each
+        time :meth:`kl_divergence` is called."""
+        self._record, self._record_n, self._record_kl = {}, 0, (0.0, 0, 0.0)
 
     def stop_recording(self) -> dict[str, float]:
-        """Stop recording; mean of every term over the reads since :meth:`start_recording`."""
+        """Stop recording; mean of every term over the reads since :meth:`start_recording`, plus
+        ``policy_kl`` (mean KL(old || new) over the mini-batches) and ``policy_kl_last`` (the last
+        mini-batch's: how far the whole update moved the policy) when the KL was computed."""
         rec, n = self._record or {}, self._record_n
-        self._record, self._record_n = None, 0
-        return {k: float(v) / n for k, v in rec.items()} if n else {}
+        kl_sum, kl_n, kl_last = self._record_kl
+        self._record, self._record_n, self._record_kl = None, 0, (0.0, 0, 0.0)
+        out = {k: float(v) / n for k, v in rec.items()} if n else {}
+        if kl_n:
+            out.update(policy_kl=float(kl_sum) / kl_n, policy_kl_last=float(kl_last))
+        return out
