@@ -41,3 +41,10 @@ def base_state_kernel(
     for f in range(4):
         tf = body_q[w * bodies_per_world + foot_body[f]]
         foot_pos_w[w, f] = wp.transform_point(tf, foot_offset)
+
+
+@wp.kernel
+def or_into_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+    """dst[w] |= src[w]: collects the solver's per-substep overflow bitmask over a policy step."""
+    w = wp.tid()
+    dst[w] = dst[w] | src[w]

@@ -343,6 +343,8 @@ class AptEnv(VecEnv):
         log["Torque/decoder_share"] = (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean()
         log["Env/nonfinite_resets_total"] = b.nonfinite_count.float()
         log["Env/terminated_fraction"] = b.terminated_f.mean()
+        # worlds whose last policy step dropped contacts or hit a solver limit (SimConfig.print_solver_warnings)
+        log["Env/solver_overflow_fraction"] = (self.sim.overflow_mask != 0).float().mean()
         if self.curriculum is not None:
             log["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
         return log

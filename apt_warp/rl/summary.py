@@ -24,6 +24,7 @@ QUOTED_KEYS = {
     "Gait/bound_fraction": "bound_fraction",
     "Torque/decoder_share": "decoder_torque_share",
     "Env/terminated_fraction": "terminated_fraction",
+    "Env/solver_overflow_fraction": "solver_overflow_fraction",
     "Env/nonfinite_resets_total": "nonfinite_resets_total",
 }
 

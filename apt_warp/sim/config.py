@@ -22,6 +22,11 @@ class SimConfig:
     ls_iterations: int = 10
     contact_sensing: bool = True  # per-foot contact force through SensorContact
     use_cuda_graph: bool = True  # Warp 1.19 also captures on the CPU (SPEC 11)
+    # MuJoCo-Warp prints a line per geom pair and substep whose contacts overflow (a trunk lying on
+    # a 5 cm heightfield does: 50 prisms per pair at most) or whose line search hits its limit;
+    # at thousands of worlds that is megabytes of log (and printf traffic on the GPU). Off: the
+    # same events are counted per world instead (QuadrupedSim.overflow_mask, Env/overflow_fraction).
+    print_solver_warnings: bool = False
     spawn_height_m: float | None = None  # None: the MJCF standing height
 
     def __post_init__(self) -> None:

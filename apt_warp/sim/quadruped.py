@@ -5,6 +5,7 @@ Data flow per policy step (:meth:`QuadrupedSim.step`), all on the device and gra
     for each of ``decimation`` physics substeps:
         pd_torque_kernel(tau_dec, a_aux, q, qd) -> control.joint_f      (kernels/pd_torque.py)
         SolverMuJoCo.step(state_0 -> state_1)
+    or_into_kernel(solver overflow bits) -> overflow_mask               (every substep)
     SensorContact.update -> per-foot contact force                     (last substep only)
     base_state_kernel -> body-frame velocities, gravity, foot positions (kernels/robot_state.py)
 
@@ -24,7 +25,7 @@ import warp as wp
 from apt_warp.sim.config import SimConfig
 from apt_warp.warp_init import init_warp
 from kernels.pd_torque import pd_torque_kernel
-from kernels.robot_state import base_state_kernel
+from kernels.robot_state import base_state_kernel, or_into_kernel
 from robots import FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, RobotSpec, load_robot_spec
 
 FREE_COORDS = 7  # position (3) + quaternion xyzw (4)
@@ -97,6 +98,8 @@ class QuadrupedSim:
             integrator="implicitfast",
             cone="pyramidal",
         )
+        if not cfg.print_solver_warnings:
+            self.solver.mjw_model.opt.warn_overflow = 0  # read when its kernels are built: before any step
         self.state_0 = m.state()
         self.state_1 = m.state()
         self.control = m.control()
@@ -122,6 +125,8 @@ class QuadrupedSim:
         self._articulation_mask = self._world_mask[:n]
 
         self._setup_contact_sensing(newton)
+        self._overflow_obs = self.solver.observables({self.solver.ObservableKind.OVERFLOW})
+        self._overflow = wp.zeros(n, dtype=wp.int32, device=dev)
         self._bind_views()
         self.default_joint_q = self.joint_q[0].clone()
         self.default_joint_q[:2] = 0.0
@@ -180,9 +185,8 @@ class QuadrupedSim:
             self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
         )
         self.contacts = pipeline.contacts()
-        self.observables = self.solver.observables(
-            kinds=self.contact_sensor.solver_observable_kinds, contacts=self.contacts
-        )
+        kinds = set(self.contact_sensor.solver_observable_kinds) | {self.solver.ObservableKind.OVERFLOW}
+        self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
         self._contact_force_w = self.contact_sensor.total_force
 
     def _bind_views(self) -> None:
@@ -211,6 +215,9 @@ class QuadrupedSim:
         self.thigh_force_w = forces[:, len(LEGS) + 1 :]
         """[N, 4, 3] contact force on each thigh [N]."""
         self.world_mask = t(self._articulation_mask)
+        self.overflow_mask = t(self._overflow)
+        """[N] int32 OR of the solver's overflow bits (``SolverMuJoCo.OverflowBits``: contacts dropped,
+        constraint buffer full, iteration limits) over the substeps of the last policy step; 0 = none."""
 
     # ------------------------------------------------------------------ views
     @property
@@ -246,6 +253,7 @@ class QuadrupedSim:
     def _simulate(self) -> None:
         cfg = self.cfg
         n = cfg.num_worlds
+        self._overflow.zero_()
         for k in range(cfg.decimation):
             s0 = self.state_0
             wp.launch(
@@ -260,14 +268,10 @@ class QuadrupedSim:
                 device=self.device,
             )
             last = k == cfg.decimation - 1
-            self.solver.step(
-                s0,
-                self.state_1,
-                self.control,
-                self.contacts if last else None,
-                cfg.physics_dt_s,
-                observables=self.observables if last else None,
-            )
+            obs = self.observables if last and self.observables is not None else self._overflow_obs
+            self.solver.step(s0, self.state_1, self.control, self.contacts if last else None, cfg.physics_dt_s,
+                             observables=obs)
+            wp.launch(or_into_kernel, dim=n, inputs=[obs.overflow], outputs=[self._overflow], device=self.device)
             if last and cfg.decimation % 2 == 1:
                 self.state_0.assign(self.state_1)  # keep the State that the torch views alias
             else:
