@@ -92,7 +92,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
     import warp as wp
 
     from kernels.height_samples import HeightSampler, grid_from_terrain
-    from kernels.lidar import Lidar2D, LidarConfig, lidar_bins_kernel
+    from kernels.lidar import Lidar2D, LidarConfig
     from terrains import TERRAIN_PRESETS, generate_terrain
 
     t0 = time.perf_counter()
@@ -112,10 +112,6 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
     bins = wp.zeros((n, c.num_bins), dtype=wp.float32, device=device)
     rays = n * c.num_rays
 
-    def bins_only():
-        wp.launch(lidar_bins_kernel, dim=n, inputs=[lidar.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
-                  c.max_gap_m, c.no_return_m], outputs=[bins], device=device)
-
     rows = []
 
     def row(name, fn, items, unit):
@@ -125,7 +121,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
     row("height samples (210/world)", lambda: sampler.launch(grid, pos, quat, samples), n * 210, "samples")
     row(f"lidar raycast: cast + bins ({c.num_rays} beams)", lambda: lidar.launch(grid, pos, quat, bins), rays, "rays")
     row("lidar raycast: cast only", lambda: lidar.cast(grid, pos, quat), rays, "rays")
-    row("lidar raycast: bins only (45/world)", bins_only, n * c.num_bins, "bins")
+    row("lidar raycast: bins only (45/world)", lambda: lidar.bin(bins), n * c.num_bins, "bins")
     row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
     extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol]}
     if with_mesh:

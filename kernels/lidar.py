@@ -8,7 +8,7 @@ Two modes (:class:`LidarConfig.mode`):
     and intersects the two triangles of each cell -- the same triangulation Newton and MuJoCo
     collide with -- so the first hit is exact and anything behind it is hidden. The ray fan lies
     in the sensor's x-z plane (the robot's sagittal plane) and moves with the body (roll, pitch,
-    yaw). A second kernel, one thread per world, turns the hits into the profile: a bin
+    yaw). A second kernel, one thread per (world, ray), turns the hits into the profile: a bin
     ``[c - 0.05, c + 0.05)`` takes the highest point of the scan inside it, where the scan is the
     hit points joined by straight segments between consecutive rays that are *connected*
     (both hit, height step <= ``max_step_m``, forward gap <= ``max_gap_m``). An occluder always
@@ -270,45 +270,57 @@ def segment_max(sa: float, ha: float, sb: float, hb: float, lo: float, hi: float
     return best
 
 
+EMPTY_BIN = wp.constant(-1.0e30)
+
+
 @wp.func
 def scatter_segment(out: wp.array2d(dtype=wp.float32), w: int, sa: float, ha: float, sb: float, hb: float,
                     bin_start: float, bin_step: float):
-    """Raise every bin the segment (or point) reaches to the segment's highest height inside it."""
+    """Raise every bin the segment (or point) reaches to the segment's highest height inside it
+    (atomic max: beams of one world scatter concurrently, and max does not depend on their order)."""
     nb = out.shape[1]
     edge0 = bin_start - 0.5 * bin_step
     b0 = wp.max(int(wp.floor((wp.min(sa, sb) - edge0) / bin_step)) - 1, 0)
     b1 = wp.min(int(wp.floor((wp.max(sa, sb) - edge0) / bin_step)) + 1, nb - 1)
     for b in range(b0, b1 + 1):
         lo = edge0 + float(b) * bin_step
-        out[w, b] = segment_max(sa, ha, sb, hb, lo, lo + bin_step, out[w, b])
+        v = segment_max(sa, ha, sb, hb, lo, lo + bin_step, EMPTY_BIN)
+        if v > EMPTY_BIN:
+            wp.atomic_max(out, w, b, v)
 
 
 @wp.kernel
-def lidar_bins_kernel(
+def lidar_bins_clear_kernel(out: wp.array2d(dtype=wp.float32)):
+    w, b = wp.tid()
+    out[w, b] = EMPTY_BIN
+
+
+@wp.kernel
+def lidar_bins_scatter_kernel(
     hits: wp.array2d(dtype=wp.vec3),  # [W, R] from lidar_cast_kernel
     bin_start: float,
     bin_step: float,
     max_step: float,
     max_gap: float,
-    no_return: float,
-    out: wp.array2d(dtype=wp.float32),  # [W, B] [m]
+    out: wp.array2d(dtype=wp.float32),  # [W, B] [m], cleared
 ):
-    """One thread per world: one pass over the beams, each hit and connected pair raises its bins."""
-    w = wp.tid()
-    nb = out.shape[1]
-    for b in range(nb):
-        out[w, b] = -1.0e30
-    n = hits.shape[1]
-    for k in range(n):
-        a = hits[w, k]
-        if a[2] > 0.5:
-            scatter_segment(out, w, a[0], a[1], a[0], a[1], bin_start, bin_step)
-            if k + 1 < n:
-                e = hits[w, k + 1]
-                if e[2] > 0.5 and wp.abs(e[1] - a[1]) <= max_step and wp.abs(e[0] - a[0]) <= max_gap:
-                    scatter_segment(out, w, a[0], a[1], e[0], e[1], bin_start, bin_step)
-    for b in range(nb):
-        out[w, b] = wp.where(out[w, b] > -1.0e29, out[w, b], no_return)
+    """One thread per (world, beam): its hit, and the segment to the next beam's hit when the two
+    are connected, raise the bins they reach. (One thread per world looping over the beams was
+    3/4 of the LiDAR time on an H100 at 4096 worlds: 4096 threads cannot fill the GPU.)"""
+    w, k = wp.tid()
+    a = hits[w, k]
+    if a[2] > 0.5:
+        scatter_segment(out, w, a[0], a[1], a[0], a[1], bin_start, bin_step)
+        if k + 1 < hits.shape[1]:
+            e = hits[w, k + 1]
+            if e[2] > 0.5 and wp.abs(e[1] - a[1]) <= max_step and wp.abs(e[0] - a[0]) <= max_gap:
+                scatter_segment(out, w, a[0], a[1], e[0], e[1], bin_start, bin_step)
+
+
+@wp.kernel
+def lidar_bins_finish_kernel(no_return: float, out: wp.array2d(dtype=wp.float32)):
+    w, b = wp.tid()
+    out[w, b] = wp.where(out[w, b] > 0.5 * EMPTY_BIN, out[w, b], no_return)
 
 
 @wp.kernel
@@ -355,8 +367,15 @@ class Lidar2D:
                       c.bin_step_m], outputs=[out], device=out.device)
             return
         self.cast(grid, base_pos, base_quat)
-        wp.launch(lidar_bins_kernel, dim=self.num_worlds, inputs=[self.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
-                  c.max_gap_m, c.no_return_m], outputs=[out], device=out.device)
+        self.bin(out)
+
+    def bin(self, out: wp.array) -> None:
+        """The profile ``out[W, num_bins]`` from the hits of the last :meth:`cast`."""
+        c, dev = self.cfg, self.hits.device
+        wp.launch(lidar_bins_clear_kernel, dim=out.shape, outputs=[out], device=dev)
+        wp.launch(lidar_bins_scatter_kernel, dim=self.hits.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m,
+                  c.max_step_m, c.max_gap_m], outputs=[out], device=dev)
+        wp.launch(lidar_bins_finish_kernel, dim=out.shape, inputs=[c.no_return_m], outputs=[out], device=dev)
 
 
 def lidar_angle_coverage(cfg: LidarConfig, sensor_height_m: float) -> tuple[float, float]:
