@@ -12,6 +12,9 @@
 #                                     fixed over a run: the decoders are part of the env's dynamics);
 #                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts
 # SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
+# The device has no GitPython, which rsl-rl's logger imports (teacher stage): carry a copy of the
+# git, gitdb and smmap packages with the last wheel part and put it on PYTHONPATH. Mind the
+# 64 MiB carry limit: wheel part + GitPython + the tracked tree (about 6 MB) must fit together.
 # DEVICE (default cuda) and DATASET_ARGS / TVAE_ARGS / TEACHER_ARGS (appended flags) make a small CPU dry run:
 #   DEVICE=cpu DATASET_ARGS="--preset default" TVAE_ARGS="--preset default" \
 #   TEACHER_ARGS="--preset default --num-envs 2 --stub-decoders" bash bench/gpu_suite.sh dataset tvae teacher
