@@ -231,10 +231,13 @@ def lidar_cast_kernel(
     sensor_pos_b: wp.vec3,
     ray_dirs_b: wp.array(dtype=wp.vec3),  # [R] unit, base frame
     max_range: float,
+    active: wp.array(dtype=wp.bool),  # [W] worlds to scan (others keep their last scan)
     hits: wp.array2d(dtype=wp.vec3),  # [W, R] (forward [m], height - base z [m], 1 hit / 0 none)
     ranges: wp.array2d(dtype=wp.float32),  # [W, R] distance to the hit [m], -1 none
 ):
     w, k = wp.tid()
+    if not active[w]:
+        return
     p = base_pos[w]
     q = base_quat[w]
     o = p + wp.quat_rotate(q, sensor_pos_b)
@@ -290,9 +293,10 @@ def scatter_segment(out: wp.array2d(dtype=wp.float32), w: int, sa: float, ha: fl
 
 
 @wp.kernel
-def lidar_bins_clear_kernel(out: wp.array2d(dtype=wp.float32)):
+def lidar_bins_clear_kernel(active: wp.array(dtype=wp.bool), out: wp.array2d(dtype=wp.float32)):
     w, b = wp.tid()
-    out[w, b] = EMPTY_BIN
+    if active[w]:
+        out[w, b] = EMPTY_BIN
 
 
 @wp.kernel
@@ -302,6 +306,7 @@ def lidar_bins_scatter_kernel(
     bin_step: float,
     max_step: float,
     max_gap: float,
+    active: wp.array(dtype=wp.bool),  # [W]
     out: wp.array2d(dtype=wp.float32),  # [W, B] [m], cleared
 ):
     """One thread per (world, beam): its hit, and the segment to the next beam's hit when the two
@@ -309,7 +314,7 @@ def lidar_bins_scatter_kernel(
     3/4 of the LiDAR time on an H100 at 4096 worlds: 4096 threads cannot fill the GPU.)"""
     w, k = wp.tid()
     a = hits[w, k]
-    if a[2] > 0.5:
+    if active[w] and a[2] > 0.5:
         scatter_segment(out, w, a[0], a[1], a[0], a[1], bin_start, bin_step)
         if k + 1 < hits.shape[1]:
             e = hits[w, k + 1]
@@ -318,9 +323,10 @@ def lidar_bins_scatter_kernel(
 
 
 @wp.kernel
-def lidar_bins_finish_kernel(no_return: float, out: wp.array2d(dtype=wp.float32)):
+def lidar_bins_finish_kernel(no_return: float, active: wp.array(dtype=wp.bool), out: wp.array2d(dtype=wp.float32)):
     w, b = wp.tid()
-    out[w, b] = wp.where(out[w, b] > 0.5 * EMPTY_BIN, out[w, b], no_return)
+    if active[w]:
+        out[w, b] = wp.where(out[w, b] > 0.5 * EMPTY_BIN, out[w, b], no_return)
 
 
 @wp.kernel
@@ -351,14 +357,20 @@ class Lidar2D:
         self.hits = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.vec3, device=device)
         self.ranges = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.float32, device=device)
         """[W, R] distance of every beam's hit [m] (-1: none); valid after a raycast launch."""
+        self._all = wp.ones(num_worlds, dtype=wp.bool, device=device)
 
-    def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array) -> None:
+    def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, active: wp.array | None = None) -> None:
         c = self.cfg
         wp.launch(lidar_cast_kernel, dim=(self.num_worlds, c.num_rays),
-                  inputs=[grid, base_pos, base_quat, wp.vec3(*c.sensor_pos_b), self.ray_dirs_b, c.max_range_m],
+                  inputs=[grid, base_pos, base_quat, wp.vec3(*c.sensor_pos_b), self.ray_dirs_b, c.max_range_m,
+                          self._all if active is None else active],
                   outputs=[self.hits, self.ranges], device=self.hits.device)
 
-    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array) -> None:
+    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
+               active: wp.array | None = None) -> None:
+        """Scan the worlds where ``active`` [W] (wp.bool, default all) is true; in raycast mode the
+        others keep their rows of ``out``, ``hits`` and ``ranges``, so a reset re-scans only its
+        worlds (heightmap mode is cheap and recomputes every row, the same for unmoved worlds)."""
         c = self.cfg
         if tuple(out.shape) != (self.num_worlds, c.num_bins):
             raise ValueError(f"out must have shape ({self.num_worlds}, {c.num_bins}), got {tuple(out.shape)}")
@@ -366,16 +378,17 @@ class Lidar2D:
             wp.launch(lidar_heightmap_kernel, dim=out.shape, inputs=[grid, base_pos, base_quat, c.bin_start_m,
                       c.bin_step_m], outputs=[out], device=out.device)
             return
-        self.cast(grid, base_pos, base_quat)
-        self.bin(out)
+        self.cast(grid, base_pos, base_quat, active)
+        self.bin(out, active)
 
-    def bin(self, out: wp.array) -> None:
+    def bin(self, out: wp.array, active: wp.array | None = None) -> None:
         """The profile ``out[W, num_bins]`` from the hits of the last :meth:`cast`."""
         c, dev = self.cfg, self.hits.device
-        wp.launch(lidar_bins_clear_kernel, dim=out.shape, outputs=[out], device=dev)
+        act = self._all if active is None else active
+        wp.launch(lidar_bins_clear_kernel, dim=out.shape, inputs=[act], outputs=[out], device=dev)
         wp.launch(lidar_bins_scatter_kernel, dim=self.hits.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m,
-                  c.max_step_m, c.max_gap_m], outputs=[out], device=dev)
-        wp.launch(lidar_bins_finish_kernel, dim=out.shape, inputs=[c.no_return_m], outputs=[out], device=dev)
+                  c.max_step_m, c.max_gap_m, act], outputs=[out], device=dev)
+        wp.launch(lidar_bins_finish_kernel, dim=out.shape, inputs=[c.no_return_m, act], outputs=[out], device=dev)
 
 
 def lidar_angle_coverage(cfg: LidarConfig, sensor_height_m: float) -> tuple[float, float]:

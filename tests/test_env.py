@@ -1,10 +1,13 @@
 """The APT env on CPU: observation layout, gait schedule, terminations, time-outs, resets, NaN guard."""
 
+import numpy as np
 import pytest
 import torch
+import warp as wp
 
 from apt_warp.env import AptEnv, EnvConfig
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
+from kernels.lidar import Lidar2D
 
 N = 4
 
@@ -93,6 +96,12 @@ def test_reset_of_a_subset_leaves_the_others_untouched():
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))
     b._reset(torch.tensor([True, False, False, False]))
+    # the reset re-scans only world 0's LiDAR; every row must still be the scan of the current state
+    fresh = Lidar2D(N, device="cpu")
+    out = wp.zeros((N, fresh.cfg.num_bins), dtype=wp.float32, device="cpu")
+    fresh.launch(b.grid, b.sim.base_pos_wp, b.sim.base_quat_wp, out)
+    assert np.array_equal(out.numpy(), b._wp["lidar"].numpy())
+    assert not np.array_equal(out.numpy()[0], a._wp["lidar"].numpy()[0])  # world 0 did move
     for k in range(5, 10):
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))

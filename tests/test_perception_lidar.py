@@ -181,3 +181,19 @@ def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     assert np.mean(tm > 0) > 0.25  # many rays hit (the others leave the patch)
     np.testing.assert_array_equal(tg > 0, tm > 0)
     np.testing.assert_allclose(tg[tm > 0], tm[tm > 0], atol=1e-4)
+
+
+def test_masked_launch_rescans_only_the_active_worlds():
+    grid, _ = grid_from_profile(np.where(xs() > 2.0, 0.3, 0.0))
+    lidar = Lidar2D(W, device="cpu")
+    out = wp.zeros((W, CFG.num_bins), dtype=wp.float32, device="cpu")
+    quat = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (W, 1)).astype(np.float32), dtype=wp.quat, device="cpu")
+    at = lambda x: wp.array([[x, 0.0, BASE_Z]] * W, dtype=wp.vec3, device="cpu")  # noqa: E731
+    lidar.launch(grid, at(0.0), quat, out)
+    before = out.numpy().copy()
+    lidar.launch(grid, at(1.0), quat, out, active=wp.array([False, True], dtype=wp.bool, device="cpu"))
+    ref = wp.zeros_like(out)
+    Lidar2D(W, device="cpu").launch(grid, at(1.0), quat, ref)
+    assert np.array_equal(out.numpy()[0], before[0])  # inactive: its old scan
+    assert np.array_equal(out.numpy()[1], ref.numpy()[1])  # active: the scan at the new pose
+    assert not np.array_equal(before[1], ref.numpy()[1])  # and the step did move in the profile

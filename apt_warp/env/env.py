@@ -210,20 +210,21 @@ class AptEnv(VecEnv):
         return self.get_observations(), rewards, done, extras
 
     # ------------------------------------------------------------------ per-step physics readout
-    def _launch_sensors(self) -> None:
-        """Height samples, LiDAR, terrain heights: Warp launches, recorded in the sim's step graph."""
+    def _launch_sensors(self, active: wp.array | None = None) -> None:
+        """Height samples, LiDAR, terrain heights: Warp launches, recorded in the sim's step graph.
+        ``active`` limits the LiDAR (the one costly sensor) to some worlds, e.g. those just reset."""
         sim = self.sim
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
-        self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"])
+        self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], active)
         wp.launch(terrain_heights_kernel, dim=self.num_envs,
                   inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
                   outputs=[self._wp["base_height"], self._wp["foot_height"]], device=sim.device)
 
-    def _read_sensors(self, launch: bool = True) -> None:
+    def _read_sensors(self, launch: bool = True, active: wp.array | None = None) -> None:
         """Idempotent readout of the current state (also run right after a reset)."""
         sim, b = self.sim, self.b
         if launch:
-            self._launch_sensors()
+            self._launch_sensors(active)
         b.lin_vel_b.copy_(sim.base_lin_vel_b)
         b.ang_vel_b.copy_(sim.base_ang_vel_b)
         b.gravity_b.copy_(sim.projected_gravity_b)
@@ -323,7 +324,7 @@ class AptEnv(VecEnv):
         qd[:, :2] = r.init_base_vel_noise_m_s * (2 * torch.rand(n, 2, generator=g, device=self.device) - 1)
         self.sim.reset_worlds(mask, q, qd)
         b.spawn_xy.copy_(torch.where(mask.view(-1, 1), q[:, :2], b.spawn_xy))
-        self._read_sensors()
+        self._read_sensors(active=self.sim.reset_mask_wp)  # the others' scans are this step's already
         b.reset(mask, self.sim.q, self.sim.foot_pos_w)
         self.episode_length_buf.masked_fill_(mask, 0)
 

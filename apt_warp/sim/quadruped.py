@@ -246,6 +246,11 @@ class QuadrupedSim:
         return self.joint_qd[:, 3:6]
 
     @property
+    def reset_mask_wp(self) -> wp.array:
+        """[N] wp.bool: the worlds the last :meth:`reset_worlds` call set."""
+        return self._articulation_mask
+
+    @property
     def num_worlds(self) -> int:
         return self.cfg.num_worlds
 
