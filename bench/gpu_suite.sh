@@ -4,7 +4,8 @@
 # after every stage into $OUT/res.tgz (the device tool returns at most 8 files). Trained artefacts
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
-#   sim env perception tvae-bench     the benches (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
+#   sim env perception tvae-bench     the benches
+#   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
 #   tvae                              paper TVAE on the GPU for TVAE_MIN minutes (default 3.5) -> $OUT/apt_module.pt
 #   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher, on
@@ -29,6 +30,8 @@ for stage in "$@"; do
     sim) timeout 420 python bench/sim_throughput.py --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
     env) timeout 480 python bench/env_throughput.py --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
+    breakdown) timeout 300 python bench/env_breakdown.py --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
+           | grep -v '^Module' | tee "$res/breakdown.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
     tvae-bench) timeout 300 python bench/tvae_throughput.py --device cuda --label "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" \
            2>&1 | tee "$res/tvae_bench.log" ;;
