@@ -120,8 +120,7 @@ ESTIMATED_FIELDS: tuple[str, ...] = ("base_lin_vel_b", "base_height", "foot_heig
 ESTIMATOR_TARGET = Layout("estimator_target", tuple((f, POLICY[f].stop - POLICY[f].start) for f in ESTIMATED_FIELDS))
 assert ESTIMATOR_TARGET.dim == 12
 
-from kernels.height_samples import NUM_HEIGHT_SAMPLES  # noqa: E402  (210: the sampling pattern lives there)
-from kernels.lidar import LidarConfig  # noqa: E402
+from kernels.sensor_layout import NUM_HEIGHT_SAMPLES, LidarConfig  # noqa: E402  (the sensor geometry lives there)
 
 NUM_LIDAR_BINS = LidarConfig.num_bins  # 45 bins, 0.6 .. 5.0 m
 EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM_LIDAR_BINS)))

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from kernels.sensor_layout import sample_points_b
+
 
 @wp.struct
 class HeightGrid:
@@ -67,15 +69,7 @@ def grid_from_terrain(terrain) -> HeightGrid:
     return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m)
 
 
-def sample_points_b() -> np.ndarray:
-    """(210, 2) float32 sample offsets in the yaw-aligned base frame [m], in kernel order."""
-    xs = np.concatenate([np.arange(-8, -1), np.arange(2, 16)]) * 0.1
-    ys = np.concatenate([np.arange(-5, 0), np.arange(1, 6)]) * 0.1
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    return np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
 
-
-NUM_HEIGHT_SAMPLES = 210
 
 
 @wp.func

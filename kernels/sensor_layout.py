@@ -1,0 +1,58 @@
+"""Sensor geometry shared by the Warp kernels and the observation layouts, with no Warp import
+(so that layouts, the dataset and the TVAE stages load without it): the teacher's 210-point
+height-sample pattern and the 2D LiDAR's configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def sample_points_b() -> np.ndarray:
+    """(210, 2) float32 sample offsets in the yaw-aligned base frame [m], in kernel order."""
+    xs = np.concatenate([np.arange(-8, -1), np.arange(2, 16)]) * 0.1
+    ys = np.concatenate([np.arange(-5, 0), np.arange(1, 6)]) * 0.1
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
+
+
+NUM_HEIGHT_SAMPLES = 210
+assert sample_points_b().shape[0] == NUM_HEIGHT_SAMPLES
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    mode: str = "raycast"
+    """"raycast" (occlusion-aware scan) or "heightmap" (the paper's direct height lookup)."""
+    sensor_pos_b: tuple[float, float, float] = (0.36, 0.0, 0.05)
+    """Sensor origin in the base frame [m] (the MJCF ``head`` site)."""
+    mount_pitch_rad: float = 0.0
+    """Tilt of the scan's zero angle about the base y axis (positive = nose down) [rad]."""
+    angle_min_deg: float = -70.0
+    """Lowest beam, below the sensor's forward axis [deg]; -70 reaches the ground 0.56 m ahead."""
+    angle_max_deg: float = 20.0
+    """Highest beam [deg]; upward beams see the tops of walls taller than the sensor."""
+    angle_step_deg: float = 0.25
+    """Angular resolution (Hokuyo UST-30LX: 0.25 deg) [deg]."""
+    max_range_m: float = 8.0
+    bin_start_m: float = 0.6
+    bin_step_m: float = 0.1
+    num_bins: int = 45
+    no_return_m: float = -2.0
+    """Value of a bin with no return (shadow, out of range) [m]."""
+    max_step_m: float = 0.1
+    max_gap_m: float = 1.0
+
+    @property
+    def num_rays(self) -> int:
+        return int(round((self.angle_max_deg - self.angle_min_deg) / self.angle_step_deg)) + 1
+
+    def beam_angles_rad(self) -> np.ndarray:
+        """(R,) beam elevation in the base x-z plane, mount pitch included (positive = up) [rad]."""
+        a = np.deg2rad(self.angle_min_deg + self.angle_step_deg * np.arange(self.num_rays))
+        return a - self.mount_pitch_rad
+
+    def ray_dirs_b(self) -> np.ndarray:
+        a = self.beam_angles_rad()
+        return np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1).astype(np.float32)
