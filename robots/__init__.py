@@ -8,6 +8,9 @@ from robots.hound import (
     MJCF_PATH,
     NUM_JOINTS,
     NUM_LEGS,
+    THIGH_BODY_NAMES,
+    THIGH_SHAPE_NAMES,
+    TRUNK_SHAPE_NAME,
     RobotSpec,
     load_robot_spec,
 )
@@ -21,5 +24,8 @@ __all__ = [
     "NUM_JOINTS",
     "NUM_LEGS",
     "RobotSpec",
+    "THIGH_BODY_NAMES",
+    "THIGH_SHAPE_NAMES",
+    "TRUNK_SHAPE_NAME",
     "load_robot_spec",
 ]

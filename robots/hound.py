@@ -18,6 +18,9 @@ LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 JOINT_KINDS: tuple[str, ...] = ("HAA", "HFE", "KFE")
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{kind}" for leg in LEGS for kind in JOINT_KINDS)
 FOOT_SHAPE_NAMES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEGS)
+TRUNK_SHAPE_NAME = "base_collision"
+THIGH_SHAPE_NAMES: tuple[str, ...] = tuple(f"{leg}_thigh_collision" for leg in LEGS)
+THIGH_BODY_NAMES: tuple[str, ...] = tuple(f"{leg}_thigh" for leg in LEGS)
 NUM_LEGS = len(LEGS)
 NUM_JOINTS = len(JOINT_NAMES)
 
@@ -50,6 +53,13 @@ class RobotSpec:
     armature_kgm2: np.ndarray
     nominal_base_height_m: float
     """Base height above flat ground in the standing keyframe [m]."""
+    trunk_box_pos_b_m: np.ndarray
+    """(3,) centre of the trunk collision box in the base frame [m] (box axes = base axes)."""
+    trunk_box_half_m: np.ndarray
+    """(3,) half extents of the trunk collision box [m]."""
+    thigh_capsule_m: np.ndarray
+    """(2, 3) end points of the thigh collision capsule's axis in the thigh frame, same for every leg [m]."""
+    thigh_capsule_radius_m: float
 
     @property
     def leg_length_m(self) -> float:
@@ -95,6 +105,21 @@ def load_robot_spec(path: str | Path = MJCF_PATH) -> RobotSpec:
     foot_geom = m.geom(FOOT_SHAPE_NAMES[0])
     shank = float(-foot_geom.pos[2])
 
+    trunk = m.geom(TRUNK_SHAPE_NAME)
+    if m.body(int(trunk.bodyid[0])).name != "base" or trunk.type[0] != mujoco.mjtGeom.mjGEOM_BOX \
+            or not np.allclose(trunk.quat, [1, 0, 0, 0]):
+        raise ValueError(f"{path}: {TRUNK_SHAPE_NAME} must be an axis-aligned box on the base")
+    caps = []
+    for leg, name in zip(LEGS, THIGH_SHAPE_NAMES):
+        g = m.geom(name)
+        if m.body(int(g.bodyid[0])).name != f"{leg}_thigh" or g.type[0] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+            raise ValueError(f"{path}: {name} must be a capsule on {leg}_thigh")
+        axis = np.zeros(3)
+        mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, float(g.size[1])]), g.quat)
+        caps.append((np.stack([g.pos - axis, g.pos + axis]), float(g.size[0])))
+    if any(not np.allclose(c[0], caps[0][0]) or c[1] != caps[0][1] for c in caps):
+        raise ValueError(f"{path}: the thigh capsules differ between legs")
+
     jnt_ids = [m.joint(n).id for n in JOINT_NAMES]
     dof_ids = [m.jnt_dofadr[j] for j in jnt_ids]
     qpos_ids = [m.jnt_qposadr[j] for j in jnt_ids]
@@ -122,4 +147,8 @@ def load_robot_spec(path: str | Path = MJCF_PATH) -> RobotSpec:
         speed_limit_rad_s=speed,
         armature_kgm2=np.array([m.dof_armature[i] for i in dof_ids]),
         nominal_base_height_m=float(m.key_qpos[key][2]),
+        trunk_box_pos_b_m=np.array(trunk.pos, dtype=np.float64),
+        trunk_box_half_m=np.array(trunk.size, dtype=np.float64),
+        thigh_capsule_m=caps[0][0],
+        thigh_capsule_radius_m=caps[0][1],
     )

@@ -27,6 +27,7 @@ from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_e
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
+from kernels.body_clearance import BodyClearance
 from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
@@ -77,6 +78,7 @@ class AptEnv(VecEnv):
         self.decoders = decoders.to(self.device)
         self.height_sampler = HeightSampler(device=self.sim.device)
         self.lidar = Lidar2D(n, device=self.sim.device)
+        self.body_clearance = BodyClearance(self.spec, self.sim.part_bodies, device=self.sim.device)
         self._weights = torch.tensor([cfg.rewards.weights.get(k, w) for k, w in REWARD_TERMS], device=self.device)
         self._curriculum_penalty = (self._weights < 0) & torch.tensor(
             [k not in SCHEDULED_TERMS for k, _ in REWARD_TERMS], device=self.device)
@@ -163,7 +165,7 @@ class AptEnv(VecEnv):
             "qdd": f(b.qdd), "q_rel": f(b.q_rel), "terminated": f(b.terminated_f), "psi_hist": f(b.psi_hist),
             "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
             "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
-            "standing": f(b.standing_f), "terms": f(b.terms),
+            "standing": f(b.standing_f), "terms": f(b.terms), "body_clearance": f(b.body_clearance),
         }
 
     # ------------------------------------------------------------------ VecEnv
@@ -219,6 +221,7 @@ class AptEnv(VecEnv):
         wp.launch(terrain_heights_kernel, dim=self.num_envs,
                   inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
                   outputs=[self._wp["base_height"], self._wp["foot_height"]], device=sim.device)
+        self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"])
 
     def _read_sensors(self, launch: bool = True, active: wp.array | None = None) -> None:
         """Idempotent readout of the current state (also run right after a reset)."""
@@ -253,6 +256,7 @@ class AptEnv(VecEnv):
         b, t, sim = self.b, self.cfg.terminations, self.sim
         thigh = sim.thigh_force_w.norm(dim=-1).max(dim=1).values
         body_contact = (sim.base_force_w.norm(dim=-1) > t.contact_force_N) | (thigh > t.contact_force_N)
+        body_contact |= b.body_clearance.min(dim=1).values < t.body_clearance_m
         tilt = (b.roll.abs() > t.max_roll_rad) | (b.pitch.abs() > t.max_pitch_rad)
         q = sim.q
         margin = t.joint_limit_margin_rad

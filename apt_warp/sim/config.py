@@ -27,6 +27,11 @@ class SimConfig:
     # at thousands of worlds that is megabytes of log (and printf traffic on the GPU). Off: the
     # same events are counted per world instead (QuadrupedSim.overflow_mask, Env/overflow_fraction).
     print_solver_warnings: bool = False
+    # Trunk box and thigh capsules collide with the ground too. Off: only the four feet do. Every
+    # colliding geom costs its heightfield prisms at every substep (the trunk and thighs cost a
+    # third of a course step on the CPU), and the env ends an episode as soon as either touches
+    # the terrain, which it measures geometrically (kernels/body_clearance.py) in both settings.
+    body_ground_contacts: bool = False
     spawn_height_m: float | None = None  # None: the MJCF standing height
 
     def __post_init__(self) -> None:

@@ -26,20 +26,27 @@ from apt_warp.sim.config import SimConfig
 from apt_warp.warp_init import init_warp
 from kernels.pd_torque import pd_torque_kernel
 from kernels.robot_state import base_state_kernel, or_into_kernel
-from robots import FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, RobotSpec, load_robot_spec
+from robots import (FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, THIGH_BODY_NAMES, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME,
+                    RobotSpec, load_robot_spec)
 
 FREE_COORDS = 7  # position (3) + quaternion xyzw (4)
 FREE_DOFS = 6  # linear (3) + angular (3) velocity, world frame
 # Collision shapes whose contact force is sensed, in this order (MJCF geom names).
-CONTACT_SHAPES = FOOT_SHAPE_NAMES + ("base_collision",) + tuple(f"{leg}_thigh_collision" for leg in LEGS)
+BODY_SHAPES = (TRUNK_SHAPE_NAME,) + THIGH_SHAPE_NAMES
+CONTACT_SHAPES = FOOT_SHAPE_NAMES + BODY_SHAPES
 
 
-def _robot_builder(spec: RobotSpec, spawn_height_m: float):
+def _robot_builder(spec: RobotSpec, spawn_height_m: float, body_ground_contacts: bool):
     import newton
 
     robot = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(robot)
     robot.add_mjcf(str(spec.mjcf_path), floating=True, enable_self_collisions=False)
+    if not body_ground_contacts:  # the feet alone collide (SimConfig.body_ground_contacts)
+        off = ~int(newton.ShapeFlags.COLLIDE_SHAPES | newton.ShapeFlags.COLLIDE_PARTICLES)
+        for i, label in enumerate(robot.shape_label):
+            if label.rsplit("/", 1)[-1] in BODY_SHAPES:
+                robot.shape_flags[i] &= off
     # The importer leaves joints at zero; the standing keyframe of the MJCF is the default pose.
     robot.joint_q[2] = spawn_height_m
     robot.joint_q[FREE_COORDS:] = [float(v) for v in spec.q_default_rad]
@@ -67,8 +74,10 @@ class QuadrupedSim:
         n = cfg.num_worlds
         spawn_h = cfg.spawn_height_m if cfg.spawn_height_m is not None else self.spec.nominal_base_height_m
 
-        robot = _robot_builder(self.spec, spawn_h)
+        robot = _robot_builder(self.spec, spawn_h, cfg.body_ground_contacts)
         foot_links = [self._body_index(robot.body_label, f"{leg}_shank") for leg in LEGS]
+        self.part_bodies = [self._body_index(robot.body_label, name) for name in ("base",) + THIGH_BODY_NAMES]
+        """Body index within a world of the base and the four thighs (kernels/body_clearance.py)."""
         builder = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         builder.replicate(robot, n)
