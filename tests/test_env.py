@@ -89,6 +89,17 @@ def test_nan_guard_resets_and_keeps_nans_from_the_learner(env):
     assert torch.isfinite(env.sim.joint_q).all(), "the guard must have reset world 2"
 
 
+def test_blown_up_but_finite_world_is_guarded_like_a_nan(env):
+    env._reset(torch.ones(N, dtype=torch.bool))
+    env.step(_actions())
+    before = int(env.b.nonfinite_count)
+    env.sim.joint_qd[1, 0] = 2.0 * env.cfg.terminations.max_base_speed_m_s  # flung forward: still that fast next step
+    _, rew, done, extras = env.step(_actions())
+    assert done[1] and not extras["time_outs"][1] and rew[1] == 0.0
+    assert int(env.b.nonfinite_count) == before + 1
+    assert not done[[0, 2, 3]].any()
+
+
 def test_reset_of_a_subset_leaves_the_others_untouched():
     a = AptEnv(EnvConfig.preset("default", num_envs=N, seed=2))
     b = AptEnv(EnvConfig.preset("default", num_envs=N, seed=2))

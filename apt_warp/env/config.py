@@ -81,6 +81,11 @@ class TerminationConfig:
     body_clearance_m: float = 0.0  # trunk or thigh lower than this above the terrain terminates (either setting)
     joint_limit_margin_rad: float = 0.0  # beyond the MJCF range by more than this terminates
     min_base_height_m: float = 0.15  # fell through or collapsed
+    # Instability guard: a world beyond these speeds has blown up (5x the motors' 25-30 rad/s, 4x the
+    # robot's top speed) and is treated like a non-finite one: reset, zero reward, no bootstrap.
+    # The first H100 run logged episode means of -1.4e7 /s for joint acceleration from such worlds.
+    max_joint_speed_rad_s: float = 150.0
+    max_base_speed_m_s: float = 30.0
 
 
 @dataclass

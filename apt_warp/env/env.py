@@ -263,6 +263,8 @@ class AptEnv(VecEnv):
         limits = ((q < b.q_lower - margin) | (q > b.q_upper + margin)).any(dim=1)
         low = b.base_height < t.min_base_height_m
         nonfinite = ~(torch.isfinite(sim.joint_q).all(dim=1) & torch.isfinite(sim.joint_qd).all(dim=1))
+        nonfinite |= (sim.qd.abs().amax(dim=1) > t.max_joint_speed_rad_s) | (
+            sim.base_lin_vel_w.norm(dim=1) > t.max_base_speed_m_s)  # blown up, if still finite
         b.nonfinite_count += nonfinite.sum()
         return body_contact | tilt | limits | low | nonfinite, nonfinite
 
