@@ -89,6 +89,23 @@ def test_nan_guard_resets_and_keeps_nans_from_the_learner(env):
     assert torch.isfinite(env.sim.joint_q).all(), "the guard must have reset world 2"
 
 
+def test_spawn_lifts_every_foot_out_of_the_ground():
+    """With 0.4 rad of joint noise some feet start below the standing pose; a reset world is raised
+    until its lowest foot clears the surface by spawn_foot_clearance_m, and does not get thrown."""
+    cfg = EnvConfig.preset("default", num_envs=8, seed=4)
+    cfg.randomization.init_joint_noise_rad = 0.4
+    env = AptEnv(cfg)
+    clear = cfg.randomization.spawn_foot_clearance_m
+    feet = env.b.foot_height.amin(dim=1)
+    assert (feet >= clear - 1e-4).all()
+    lifted = env.sim.base_pos_w[:, 2] > env.spec.nominal_base_height_m + 0.01
+    assert lifted.any()  # the premise: the noise did push feet down
+    assert torch.allclose(feet[lifted], torch.full_like(feet[lifted], clear), atol=1e-4)  # no higher than needed
+    for _ in range(20):
+        env.step(torch.zeros(8, ACTION.dim))
+    assert env.sim.qd.abs().max() < 50.0
+
+
 def test_blown_up_but_finite_world_is_guarded_like_a_nan(env):
     env._reset(torch.ones(N, dtype=torch.bool))
     env.step(_actions())

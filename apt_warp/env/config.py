@@ -95,6 +95,11 @@ class RandomizationConfig:
     added_mass_range_kg: tuple[float, float] = (-2.0, 5.0)
     init_joint_noise_rad: float = 0.1
     init_base_vel_noise_m_s: float = 0.2
+    # Spawn no foot inside the ground: the joint noise (a foot moves up to ~5 cm) and the rough
+    # noise under the feet (up to +-6 cm) can put one there, and the solver then throws the robot
+    # out at hundreds of rad/s (seen on the CPU: 4.3 kN on one foot, 190 rad/s a step later). Each
+    # reset world is lifted until its lowest foot clears the terrain by this much [m].
+    spawn_foot_clearance_m: float = 0.005
     init_yaw_range_rad: tuple[float, float] = (-0.3, 0.3)
     randomize_friction: bool = True
     randomize_mass: bool = True

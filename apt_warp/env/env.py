@@ -218,10 +218,15 @@ class AptEnv(VecEnv):
         sim = self.sim
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
         self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], active)
+        self._launch_terrain_heights()
+        self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"])
+
+    def _launch_terrain_heights(self) -> None:
+        """Base and foot heights above the terrain (``b.base_height``, ``b.foot_height``)."""
+        sim = self.sim
         wp.launch(terrain_heights_kernel, dim=self.num_envs,
                   inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
                   outputs=[self._wp["base_height"], self._wp["foot_height"]], device=sim.device)
-        self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"])
 
     def _read_sensors(self, launch: bool = True, active: wp.array | None = None) -> None:
         """Idempotent readout of the current state (also run right after a reset)."""
@@ -328,6 +333,11 @@ class AptEnv(VecEnv):
         q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
         qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
         qd[:, :2] = r.init_base_vel_noise_m_s * (2 * torch.rand(n, 2, generator=g, device=self.device) - 1)
+        self.sim.reset_worlds(mask, q, qd)
+        # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
+        self._launch_terrain_heights()
+        lift = (r.spawn_foot_clearance_m - b.foot_height.amin(dim=1)).clamp(min=0.0)
+        q[:, 2] += torch.where(mask, lift, torch.zeros_like(lift))
         self.sim.reset_worlds(mask, q, qd)
         b.spawn_xy.copy_(torch.where(mask.view(-1, 1), q[:, :2], b.spawn_xy))
         self._read_sensors(active=self.sim.reset_mask_wp)  # the others' scans are this step's already
