@@ -333,8 +333,8 @@ class AptEnv(VecEnv):
         q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
         qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
         qd[:, :2] = r.init_base_vel_noise_m_s * (2 * torch.rand(n, 2, generator=g, device=self.device) - 1)
-        self.sim.reset_worlds(mask, q, qd)
         # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
+        self.sim.place(mask, q)
         self._launch_terrain_heights()
         lift = (r.spawn_foot_clearance_m - b.foot_height.amin(dim=1)).clamp(min=0.0)
         q[:, 2] += torch.where(mask, lift, torch.zeros_like(lift))

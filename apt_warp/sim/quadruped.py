@@ -317,6 +317,17 @@ class QuadrupedSim:
             self._simulate()
 
     # ------------------------------------------------------------------ resets
+    def place(self, mask: torch.Tensor, joint_q: torch.Tensor) -> None:
+        """Put the worlds where ``mask`` is true at ``joint_q`` [N, 19] kinematically (body poses, foot
+        positions, base-state views), without touching the solver: a look before :meth:`reset_worlds`,
+        which must follow for those worlds."""
+        import newton
+
+        self.joint_q.copy_(torch.where(mask.to(torch.bool).view(-1, 1), joint_q, self.joint_q))
+        self.world_mask.copy_(mask.to(torch.bool))
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
+        self.update_derived()
+
     def reset_worlds(self, mask: torch.Tensor, joint_q: torch.Tensor, joint_qd: torch.Tensor) -> None:
         """Set the state of the worlds where ``mask`` [N] bool is true; others stay bit-identical.
 
