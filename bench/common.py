@@ -25,6 +25,27 @@ def card_tag_of_name(name: str) -> str:
     return "gpu"
 
 
+def init_bench(device: str, cpu_threads: int = 1) -> bool:
+    """Start Warp; on the CPU fix torch's thread count (timings on a shared machine are noisy
+    otherwise). True for a CUDA device."""
+    import torch
+
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
+    gpu = device.startswith("cuda")
+    if not gpu:
+        torch.set_num_threads(cpu_threads)
+    return gpu
+
+
+def device_sync(device: str):
+    """A callable that waits for the work queued on ``device`` (nothing to wait for on the CPU)."""
+    import torch
+
+    return torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+
+
 def time_loop(step, sync, steps: int, warmup: int) -> float:
     """Wall time [s] of ``steps`` calls of ``step`` after ``warmup`` untimed ones, synchronised."""
     for _ in range(warmup):

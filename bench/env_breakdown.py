@@ -21,7 +21,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json  # noqa: E402
+from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,  # noqa: E402
+                          write_json)
 
 # (label, owner attribute path, method name): the phases of AptEnv.step, in call order
 PHASES = (
@@ -78,10 +79,10 @@ def run(n: int, device: str, preset: str, steps: int, warmup: int) -> dict:
 
     from apt_warp.env import AptEnv, EnvConfig
 
-    sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
+    sync = device_sync(device)
     env = AptEnv(EnvConfig.preset(preset, num_envs=n, device=device))
     g = torch.Generator(device=env.device).manual_seed(0)
-    actions = 0.3 * torch.randn(n, 29, device=env.device, generator=g)
+    actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
     plain_s = time_loop(lambda: env.step(actions), sync, steps, warmup) / steps
     timer = PhaseTimer(sync)
     instrument(env, timer)
@@ -112,14 +113,7 @@ def main() -> int:
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    import torch
-
-    from apt_warp.warp_init import init_warp
-
-    init_warp()
-    gpu = args.device.startswith("cuda")
-    if not gpu:
-        torch.set_num_threads(1)
+    gpu = init_bench(args.device)
     n = args.worlds or (4096 if gpu else 16)
     if n <= 0:
         p.error(f"--worlds must be positive, got {n}")

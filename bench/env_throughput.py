@@ -17,7 +17,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json  # noqa: E402
+from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,  # noqa: E402
+                          write_json)
 
 
 def run_row(n, device, preset, steps, warmup):
@@ -29,12 +30,12 @@ def run_row(n, device, preset, steps, warmup):
     from apt_warp.sim.stance import static_stance_torque
     from terrains.newton_terrain import add_terrain
 
-    sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
+    sync = device_sync(device)
     t0 = time.perf_counter()
     env = AptEnv(EnvConfig.preset(preset, num_envs=n, device=device))
     build_s = time.perf_counter() - t0
     g = torch.Generator(device=env.device).manual_seed(0)
-    actions = 0.3 * torch.randn(n, 29, device=env.device, generator=g)
+    actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
     wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
     rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
              "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
@@ -77,14 +78,7 @@ def main() -> int:
     p.add_argument("--warmup", type=int, default=20)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    import torch
-
-    from apt_warp.warp_init import init_warp
-
-    init_warp()
-    gpu = args.device.startswith("cuda")
-    if not gpu:
-        torch.set_num_threads(1)
+    gpu = init_bench(args.device)
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
     preset = args.preset or ("paper" if gpu else "obstacles")
     steps = args.steps or (200 if gpu else 100)

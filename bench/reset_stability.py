@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
 
 
 def run(variant: str, args) -> dict:
@@ -79,13 +79,7 @@ def main() -> int:
     args = p.parse_args()
     if args.worlds <= 0 or args.steps <= 0:
         p.error("--worlds and --steps must be positive")
-    import torch
-
-    from apt_warp.warp_init import init_warp
-
-    init_warp()
-    if not args.device.startswith("cuda"):
-        torch.set_num_threads(2)
+    init_bench(args.device, cpu_threads=2)
     rows = [run(v, args) for v in ("with lift", "no lift")]
     out = Path(args.out) if args.out else RESULTS_DIR / f"reset_stability_{card_tag(args.device)}.json"
     write_json(out, {"device": device_name(args.device), "policy": args.policy, "action_std": args.action_std,
@@ -93,7 +87,6 @@ def main() -> int:
     print(f"device: {device_name(args.device)}; {args.worlds} worlds x {args.steps} steps, obstacles course "
           f"(flat levels), policy {args.policy}")
     print_table(rows, COLUMNS)
-    print(f"wrote {out}")
     return 0
 
 

@@ -12,8 +12,8 @@ point. A part's clearance is the minimum over its points: exact on flat ground a
 orientation (the lowest point of a box is a corner, of a capsule an axis end minus the radius),
 and negative once the terrain enters the part by more than about the point spacing.
 
-One thread per (world, point), ``atomic_min`` into ``out[W, 5]`` (trunk, then thighs in leg
-order) after :func:`clear`. No torch and no env code here.
+One thread per (world, point), ``atomic_min`` into ``out[W, NUM_PARTS]`` (trunk, then thighs in
+leg order), cleared by a first launch. No torch and no env code here.
 """
 
 from __future__ import annotations
@@ -24,15 +24,16 @@ import numpy as np
 import warp as wp
 
 from kernels.height_samples import HeightGrid, grid_height
+from robots import NUM_LEGS
 
-NUM_PARTS = 5  # trunk, FL, FR, HL, HR thighs
+NUM_PARTS = 1 + NUM_LEGS  # trunk, then one thigh per leg (robots.LEGS order)
 FAR = wp.constant(1.0e30)
 
 
 def sample_points(box_pos_b, box_half, capsule, spacing_m: float = 0.05, capsule_points: int = 8):
     """(points (S, 3) float32 in their part's frame, part (S,) int32, radius (S,) float32).
 
-    Trunk points (part 0) are in the base frame; thigh points (parts 1-4, one copy per leg) in the
+    Trunk points (part 0) are in the base frame; thigh points (parts 1.., one copy per leg) in the
     thigh frame.
     """
     if spacing_m <= 0 or capsule_points < 2:
@@ -44,9 +45,9 @@ def sample_points(box_pos_b, box_half, capsule, spacing_m: float = 0.05, capsule
     p0, p1 = (np.asarray(c, dtype=np.float64) for c in capsule[0])
     t = np.linspace(0.0, 1.0, capsule_points)[:, None]
     cap = p0 + t * (p1 - p0)
-    pts = np.concatenate([box] + [cap] * 4)
-    part = np.concatenate([np.zeros(len(box))] + [np.full(len(cap), k + 1) for k in range(4)])
-    radius = np.concatenate([np.zeros(len(box)), np.full(4 * len(cap), float(capsule[1]))])
+    pts = np.concatenate([box] + [cap] * NUM_LEGS)
+    part = np.concatenate([np.zeros(len(box))] + [np.full(len(cap), k + 1) for k in range(NUM_LEGS)])
+    radius = np.concatenate([np.zeros(len(box)), np.full(NUM_LEGS * len(cap), float(capsule[1]))])
     return pts.astype(np.float32), part.astype(np.int32), radius.astype(np.float32)
 
 
@@ -61,11 +62,11 @@ def body_clearance_kernel(
     grid: HeightGrid,
     body_q: wp.array(dtype=wp.transform),  # [W * bodies_per_world] world poses
     bodies_per_world: int,
-    part_body: wp.array(dtype=wp.int32),  # [5] body index within a world: base, then the 4 thighs
+    part_body: wp.array(dtype=wp.int32),  # [NUM_PARTS] body index within a world: base, then the thighs
     points: wp.array(dtype=wp.vec3),  # [S] in the part's body frame [m]
-    part: wp.array(dtype=wp.int32),  # [S] 0 trunk, 1..4 thighs
+    part: wp.array(dtype=wp.int32),  # [S] 0 trunk, 1.. thighs
     radius: wp.array(dtype=wp.float32),  # [S] [m]
-    out: wp.array2d(dtype=wp.float32),  # [W, 5] clearance [m], cleared to FAR
+    out: wp.array2d(dtype=wp.float32),  # [W, NUM_PARTS] clearance [m], cleared to FAR
 ):
     w, s = wp.tid()
     k = part[s]
@@ -74,13 +75,13 @@ def body_clearance_kernel(
 
 
 class BodyClearance:
-    """Sample table and launches; :meth:`launch` fills ``out[W, 5]`` (two launches, graph-capturable)."""
+    """Sample table and launches; :meth:`launch` fills ``out[W, NUM_PARTS]`` (two launches, graph-capturable)."""
 
     def __init__(self, spec, part_body, device=None, spacing_m: float = 0.05):
         pts, part, radius = sample_points(spec.trunk_box_pos_b_m, spec.trunk_box_half_m,
                                           (spec.thigh_capsule_m, spec.thigh_capsule_radius_m), spacing_m)
         if len(part_body) != NUM_PARTS:
-            raise ValueError(f"part_body needs {NUM_PARTS} body indices (base, 4 thighs), got {len(part_body)}")
+            raise ValueError(f"part_body needs {NUM_PARTS} body indices (base, then the thighs), got {len(part_body)}")
         self.points = wp.array(pts, dtype=wp.vec3, device=device)
         self.part = wp.array(part, dtype=wp.int32, device=device)
         self.radius = wp.array(radius, dtype=wp.float32, device=device)

@@ -9,6 +9,7 @@ import torch
 
 from apt_warp.layouts import GAIT_HISTORY, LATENT_DIM, NUM_HEIGHT_SAMPLES, NUM_LIDAR_BINS
 from apt_warp.physics import GRAVITY_M_S2
+from kernels.body_clearance import NUM_PARTS as NUM_BODY_PARTS
 from kernels.rewards import NUM_REWARD_TERMS
 from robots import NUM_JOINTS, NUM_LEGS, RobotSpec
 
@@ -30,7 +31,7 @@ class EnvBuffers:
         self.lin_vel_b, self.ang_vel_b, self.gravity_b = z(n, 3), z(n, 3), z(n, 3)
         self.roll, self.pitch, self.yaw = z(n), z(n), z(n)
         self.base_height = z(n)
-        self.body_clearance = z(n, 1 + NUM_LEGS)  # trunk, thighs: lowest point above the terrain [m]
+        self.body_clearance = z(n, NUM_BODY_PARTS)  # trunk, thighs: lowest point above the terrain [m]
         self.q_hist, self.qd_hist, self.torque_hist = z(n, HIST, NUM_JOINTS), z(n, HIST, NUM_JOINTS), z(n, HIST, NUM_JOINTS)
         self.qdd, self.q_rel = z(n, NUM_JOINTS), z(n, NUM_JOINTS)
         self.v_avg = z(n, 3)  # averaged (vx, vy, yaw rate), base frame

@@ -213,7 +213,7 @@ class AptEnv(VecEnv):
 
     # ------------------------------------------------------------------ per-step physics readout
     def _launch_sensors(self, active: wp.array | None = None) -> None:
-        """Height samples, LiDAR, terrain heights: Warp launches, recorded in the sim's step graph.
+        """Height samples, LiDAR, terrain heights, body clearance: Warp launches, recorded in the sim's step graph.
         ``active`` limits the LiDAR (the one costly sensor) to some worlds, e.g. those just reset."""
         sim = self.sim
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])

@@ -85,7 +85,7 @@ class AptGaussianDistribution(GaussianDistribution):
         self._log_std: torch.Tensor | None = None
         self._record: dict[str, torch.Tensor] | None = None
         self._record_n = 0
-        self._record_kl: tuple = (0.0, 0, 0.0)  # (sum, reads, last) of the batch-mean KL
+        self._record_kl: list[torch.Tensor] = []  # batch-mean KL of every kl_divergence call
 
     # ------------------------------------------------------------------ rsl-rl interface
     def update(self, mlp_output: torch.Tensor) -> None:
@@ -111,8 +111,7 @@ class AptGaussianDistribution(GaussianDistribution):
         every mini-batch, so the end-of-update lr alone says little; the KL it reacts to says more."""
         kl = super().kl_divergence(old_params, new_params)
         if self._record is not None:
-            m = kl.detach().mean()
-            self._record_kl = (self._record_kl[0] + m, self._record_kl[1] + 1, m)
+            self._record_kl.append(kl.detach().mean())
         return kl
 
     # ------------------------------------------------------------------ the terms
@@ -148,16 +147,15 @@ class AptGaussianDistribution(GaussianDistribution):
     def start_recording(self) -> None:
         """Accumulate the batch mean of every term each time :attr:`entropy` is read, and of the KL each
         time :meth:`kl_divergence` is called."""
-        self._record, self._record_n, self._record_kl = {}, 0, (0.0, 0, 0.0)
+        self._record, self._record_n, self._record_kl = {}, 0, []
 
     def stop_recording(self) -> dict[str, float]:
         """Stop recording; mean of every term over the reads since :meth:`start_recording`, plus
         ``policy_kl`` (mean KL(old || new) over the mini-batches) and ``policy_kl_last`` (the last
         mini-batch's: how far the whole update moved the policy) when the KL was computed."""
-        rec, n = self._record or {}, self._record_n
-        kl_sum, kl_n, kl_last = self._record_kl
-        self._record, self._record_n, self._record_kl = None, 0, (0.0, 0, 0.0)
+        rec, n, kl = self._record or {}, self._record_n, self._record_kl
+        self._record, self._record_n, self._record_kl = None, 0, []
         out = {k: float(v) / n for k, v in rec.items()} if n else {}
-        if kl_n:
-            out.update(policy_kl=float(kl_sum) / kl_n, policy_kl_last=float(kl_last))
+        if kl:
+            out.update(policy_kl=float(torch.stack(kl).mean()), policy_kl_last=float(kl[-1]))
         return out

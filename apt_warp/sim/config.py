@@ -25,7 +25,7 @@ class SimConfig:
     # MuJoCo-Warp prints a line per geom pair and substep whose contacts overflow (a trunk lying on
     # a 5 cm heightfield does: 50 prisms per pair at most) or whose line search hits its limit;
     # at thousands of worlds that is megabytes of log (and printf traffic on the GPU). Off: the
-    # same events are counted per world instead (QuadrupedSim.overflow_mask, Env/overflow_fraction).
+    # same events are counted per world instead (QuadrupedSim.overflow_mask, Env/solver_overflow_fraction).
     print_solver_warnings: bool = False
     # Trunk box and thigh capsules collide with the ground too. Off: only the four feet do. Every
     # colliding geom costs its heightfield prisms at every substep (the trunk and thighs cost a

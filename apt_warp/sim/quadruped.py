@@ -317,15 +317,20 @@ class QuadrupedSim:
             self._simulate()
 
     # ------------------------------------------------------------------ resets
-    def place(self, mask: torch.Tensor, joint_q: torch.Tensor) -> None:
-        """Put the worlds where ``mask`` is true at ``joint_q`` [N, 19] kinematically (body poses, foot
-        positions, base-state views), without touching the solver: a look before :meth:`reset_worlds`,
-        which must follow for those worlds."""
+    def _set_pose(self, mask: torch.Tensor, joint_q: torch.Tensor) -> None:
+        """Write the masked worlds' joint coordinates and their body poses (forward kinematics)."""
         import newton
 
         self.joint_q.copy_(torch.where(mask.to(torch.bool).view(-1, 1), joint_q, self.joint_q))
         self.world_mask.copy_(mask.to(torch.bool))
+        # One articulation per world, so the world mask is the articulation mask.
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
+
+    def place(self, mask: torch.Tensor, joint_q: torch.Tensor) -> None:
+        """Put the worlds where ``mask`` is true at ``joint_q`` [N, 19] kinematically (body poses, foot
+        positions, base-state views), without touching the solver: a look before :meth:`reset_worlds`,
+        which must follow for those worlds."""
+        self._set_pose(mask, joint_q)
         self.update_derived()
 
     def reset_worlds(self, mask: torch.Tensor, joint_q: torch.Tensor, joint_qd: torch.Tensor) -> None:
@@ -334,16 +339,11 @@ class QuadrupedSim:
         ``joint_q`` [N, 19] and ``joint_qd`` [N, 18] hold the new rows (rows outside the mask are ignored).
         No host synchronisation: selection is done with ``torch.where`` and Warp masks.
         """
-        import newton
-
         m = mask.to(torch.bool).view(-1, 1)
-        self.joint_q.copy_(torch.where(m, joint_q, self.joint_q))
-        self.joint_qd.copy_(torch.where(m, joint_qd, self.joint_qd))
+        self.joint_qd.copy_(torch.where(m, joint_qd, self.joint_qd))  # before the kinematics, which read it
         self.tau_dec.masked_fill_(m, 0.0)
         self.a_aux.masked_fill_(m, 0.0)
-        self.world_mask.copy_(mask.to(torch.bool))
-        # One articulation per world, so the world mask is the articulation mask.
-        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
+        self._set_pose(mask, joint_q)
         self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
         self.state_1.assign(self.state_0)
         self.update_derived()
