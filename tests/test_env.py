@@ -160,6 +160,49 @@ def test_commands_follow_the_paper_rules():
     assert torch.all(torch.sign(s.vel[~s.standing, 2]) == torch.sign(heading_err))
 
 
+def test_vx_curriculum_raises_the_range_only_after_good_tracking():
+    from dataclasses import replace
+
+    from apt_warp.env.commands import CommandSampler
+    from apt_warp.env.config import CommandConfig
+
+    n = 2000
+    cfg = replace(CommandConfig(), vx_curriculum=True)
+    s = CommandSampler(cfg, n, "cpu", torch.Generator().manual_seed(1))
+    everyone = torch.ones(n, dtype=torch.bool)
+    s.resample(everyone)
+    assert s.vel[:, 0].max() <= 1.5 and s.vel[:, 0].max() > 1.4 and s.vel[:, 0].min() >= -1.0
+    done = torch.zeros(n, dtype=torch.bool)
+    done[:10] = True
+    dur = torch.full((n,), 20.0)
+    # 10 episodes of 20 s: tracked 15 s each (0.75 < 0.8), plus garbage in envs not done
+    track = torch.where(done, torch.tensor(15.0), torch.tensor(1e6))
+    s.record_episodes(done, track, dur)
+    s.update_vx_curriculum()
+    assert float(s.vx_max) == 1.5 and float(s.episode_s) == 0.0
+    s.record_episodes(done, torch.where(done, torch.tensor(17.0), torch.tensor(0.0)), dur)  # 0.85
+    s.update_vx_curriculum()
+    assert float(s.vx_max) == 2.0
+    s.update_vx_curriculum()  # no episodes since: no change
+    assert float(s.vx_max) == 2.0
+    for _ in range(20):
+        s.record_episodes(done, torch.full((n,), 19.0), dur)
+        s.update_vx_curriculum()
+    assert float(s.vx_max) == 7.0  # clamped at the paper's top
+    s.resample(everyone)
+    assert s.vel[:, 0].max() > 6.5
+    state = s.state_dict()
+    t = CommandSampler(cfg, n, "cpu", torch.Generator().manual_seed(2))
+    t.load_state_dict(state)
+    assert float(t.vx_max) == 7.0 and torch.equal(t.vel, s.vel)
+    off = CommandSampler(CommandConfig(), n, "cpu", torch.Generator().manual_seed(1))
+    off.record_episodes(done, torch.full((n,), 19.0), dur)
+    off.update_vx_curriculum()
+    assert float(off.vx_max) == 7.0 and float(off.episode_s) == 0.0
+    with pytest.raises(ValueError, match="vx_curriculum_init_max_m_s"):
+        replace(CommandConfig(), vx_curriculum=True, vx_curriculum_init_max_m_s=9.0)
+
+
 def test_random_rollout_on_every_terrain_type_stays_finite():
     from terrains.config import TERRAIN_TYPES, TerrainConfig
 
@@ -173,6 +216,7 @@ def test_random_rollout_on_every_terrain_type_stays_finite():
         assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
     assert int(env.b.nonfinite_count) == 0
     assert "Curriculum/terrain_mean_level" in extras["log"]
+    assert float(extras["log"]["Curriculum/command_vx_max_m_s"]) == 7.0  # off by default (paper range)
 
 
 def test_state_dict_round_trip_continues_the_same_episodes():

@@ -23,11 +23,18 @@ class CommandSampler:
         self.vel = torch.zeros(num_envs, 3, device=device)  # (vx, vy, yaw rate) base frame
         self.heading = torch.zeros(num_envs, device=device)  # [rad], world
         self.standing = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        # vx curriculum state (CommandConfig.vx_curriculum): the current top of the vx range [m/s] and the
+        # tracking [s] and time [s] of the episodes ended since the last update; 0-d device tensors, no syncs
+        top = cfg.vx_curriculum_init_max_m_s if cfg.vx_curriculum else cfg.vx_range_m_s[1]
+        self.vx_max = torch.tensor(float(top), device=device)
+        self.tracked_s = torch.zeros((), device=device)
+        self.episode_s = torch.zeros((), device=device)
 
     def resample(self, mask: torch.Tensor, high_stairs: torch.Tensor | None = None) -> None:
         """New commands where ``mask`` is true; ``high_stairs`` [N] bool limits vx on high stairs."""
         c, n, dev, g = self.cfg, mask.shape[0], self.device, self.gen
-        vx = _uniform(*c.vx_range_m_s, n, g, dev)
+        lo = c.vx_range_m_s[0]
+        vx = lo + (self.vx_max - lo) * torch.rand(n, generator=g, device=dev)
         if high_stairs is not None:
             vx = torch.where(high_stairs, _uniform(*c.high_stairs_vx_range_m_s, n, g, dev), vx)
         vy = _uniform(*c.vy_range_m_s, n, g, dev)
@@ -42,6 +49,32 @@ class CommandSampler:
         self.vel[:, 1] = torch.where(mask, vy, self.vel[:, 1])
         self.heading.copy_(torch.where(mask, heading, self.heading))
         self.standing.copy_(torch.where(mask, stand, self.standing))
+
+    def record_episodes(self, done: torch.Tensor, tracking_s: torch.Tensor, duration_s: torch.Tensor) -> None:
+        """Add the ended episodes' vx tracking (the S3 lin-vel kernel integrated over the episode [s]) and
+        durations [s] to the curriculum's tally."""
+        if self.cfg.vx_curriculum:
+            d = done.float()
+            self.tracked_s += (tracking_s * d).sum()
+            self.episode_s += (duration_s * d).sum()
+
+    def update_vx_curriculum(self) -> None:
+        """Raise the top of the vx range by one step if the tallied episodes tracked well; clear the tally."""
+        c = self.cfg
+        if not c.vx_curriculum:
+            return
+        good = (self.episode_s > 0) & (self.tracked_s > c.vx_curriculum_threshold * self.episode_s)
+        self.vx_max.copy_(torch.where(good, (self.vx_max + c.vx_curriculum_step_m_s).clamp(max=c.vx_range_m_s[1]),
+                                      self.vx_max))
+        self.tracked_s.zero_()
+        self.episode_s.zero_()
+
+    def state_dict(self) -> dict:
+        return {k: getattr(self, k).clone() for k in ("vel", "heading", "standing", "vx_max", "tracked_s", "episode_s")}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, v in state.items():  # checkpoints from before the vx curriculum hold only the first three
+            getattr(self, k).copy_(v)
 
     def update_yaw_rate(self, base_yaw: torch.Tensor) -> None:
         """Yaw-rate command that turns the base toward the commanded heading."""

@@ -25,6 +25,31 @@ class CommandConfig:
     standing_probability: float = 0.1  # share of commands that are exactly zero (standing mode)
     standing_speed_m_s: float = 0.2  # |v_cmd_xy| below this (and no yaw) is standing mode
     resample_s: float = 10.0
+    # vx curriculum (legged_gym's command curriculum; not in the paper, which samples -1..7 m/s from the
+    # first iteration): the top of the vx range starts at vx_curriculum_init_max_m_s and rises by
+    # vx_curriculum_step_m_s, at most once per vx_curriculum_interval_s of simulated time, whenever the
+    # episodes that ended since the last update tracked vx well (time-weighted mean of the lin-vel tracking
+    # term above vx_curriculum_threshold of its maximum). Under the paper's range and a 0.25 tracking
+    # kernel a standing robot earns almost nothing for most commands (exp(-(4 m/s)^2 / 0.25)), so there is
+    # little signal towards walking; docs/teacher.md.
+    vx_curriculum: bool = False
+    vx_curriculum_init_max_m_s: float = 1.5
+    vx_curriculum_step_m_s: float = 0.5
+    vx_curriculum_threshold: float = 0.8
+    vx_curriculum_interval_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.vx_range_m_s
+        if not lo <= hi:
+            raise ValueError(f"vx_range_m_s must be (low, high) with low <= high, got {self.vx_range_m_s}")
+        if self.vx_curriculum:
+            if not lo <= self.vx_curriculum_init_max_m_s <= hi:
+                raise ValueError(f"vx_curriculum_init_max_m_s must lie in vx_range_m_s {self.vx_range_m_s}, "
+                                 f"got {self.vx_curriculum_init_max_m_s}")
+            if not self.vx_curriculum_step_m_s > 0 or not self.vx_curriculum_interval_s > 0:
+                raise ValueError("vx_curriculum_step_m_s and vx_curriculum_interval_s must be > 0")
+            if not 0.0 < self.vx_curriculum_threshold < 1.0:
+                raise ValueError(f"vx_curriculum_threshold must be in (0, 1), got {self.vx_curriculum_threshold}")
 
 
 REWARD_COMPOSITIONS = ("sum", "clip", "exp")

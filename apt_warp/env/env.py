@@ -82,6 +82,10 @@ class AptEnv(VecEnv):
         self._weights = torch.tensor([cfg.rewards.weights.get(k, w) for k, w in REWARD_TERMS], device=self.device)
         self._curriculum_penalty = (self._weights < 0) & torch.tensor(
             [k not in SCHEDULED_TERMS for k, _ in REWARD_TERMS], device=self.device)
+        # the lin-vel tracking term's weight: episode sums / weight = the kernel integrated over time [s]
+        self._lin_weight = max(float(self._weights[TERM_INDEX["lin_vel_tracking"]]), 1e-12)
+        self._policy_steps = 0
+        self._vx_curriculum_every = max(1, round(cfg.commands.vx_curriculum_interval_s / cfg.policy_dt_s))
         self._composed = torch.tensor([float(k != "termination") for k, _ in REWARD_TERMS], device=self.device)
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
         self.obs = {
@@ -207,6 +211,11 @@ class AptEnv(VecEnv):
         rewards = self._rewards(nonfinite)
         done = terminated | time_out | nonfinite
         extras = {"time_outs": time_out & ~terminated & ~nonfinite, "log": self._log(done, nonfinite)}
+        self.commands.record_episodes(done, b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]] / self._lin_weight,
+                                      self.episode_length_buf.float() * cfg.policy_dt_s)
+        self._policy_steps += 1
+        if self._policy_steps % self._vx_curriculum_every == 0:
+            self.commands.update_vx_curriculum()
         self._reset(done)
         self._compute_observations()
         return self.get_observations(), rewards, done, extras
@@ -364,6 +373,7 @@ class AptEnv(VecEnv):
         log["Env/solver_overflow_fraction"] = (self.sim.overflow_mask != 0).float().mean()
         if self.curriculum is not None:
             log["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
+        log["Curriculum/command_vx_max_m_s"] = self.commands.vx_max
         return log
 
     def _compute_observations(self) -> None:
@@ -397,8 +407,8 @@ class AptEnv(VecEnv):
             "a_aux": self.sim.a_aux.clone(),
             "solver": self.sim.solver_state(),
             "buffers": tensors,
-            "commands": {"vel": self.commands.vel.clone(), "heading": self.commands.heading.clone(),
-                         "standing": self.commands.standing.clone()},
+            "commands": self.commands.state_dict(),
+            "policy_steps": self._policy_steps,
             "episode_length_buf": self.episode_length_buf.clone(),
             "obs": {k: v.clone() for k, v in self.obs.items()},
         }
@@ -421,8 +431,8 @@ class AptEnv(VecEnv):
         self.sim.load_solver_state(state["solver"])
         for k, v in state["buffers"].items():
             getattr(self.b, k).copy_(v)
-        for k, v in state["commands"].items():
-            getattr(self.commands, k).copy_(v)
+        self.commands.load_state_dict(state["commands"])
+        self._policy_steps = int(state.get("policy_steps", 0))
         self.episode_length_buf.copy_(state["episode_length_buf"])
         for k, v in state["obs"].items():
             self.obs[k].copy_(v)

@@ -54,7 +54,8 @@ def fixed_commands(base, case: EvalCase):
     """A ``CommandConfig`` whose sampler can only return the command of ``case`` (never standing)."""
     v, vy, h = float(case.vx_m_s), float(case.vy_m_s), float(case.heading_rad)
     return replace(base, vx_range_m_s=(v, v), vy_range_m_s=(vy, vy), heading_range_rad=(h, h),
-                   fast_heading_range_rad=(h, h), high_stairs_vx_range_m_s=(v, v), standing_probability=0.0)
+                   fast_heading_range_rad=(h, h), high_stairs_vx_range_m_s=(v, v), standing_probability=0.0,
+                   vx_curriculum=False)
 
 
 def hold_commands(env, case: EvalCase) -> None:

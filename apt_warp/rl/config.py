@@ -63,6 +63,9 @@ class TeacherConfig:
     exp_temperature_per_s: float = _REWARDS.exp_temperature_per_s  # 'exp' only [reward/s]
     penalty_curriculum_init: float = _REWARDS.penalty_curriculum_init  # k_0; 1 = full S3 penalties from the start
     penalty_curriculum_decay: float = _REWARDS.penalty_curriculum_decay  # k = k_0 ** (decay ** iteration)
+    # command curriculum: the top of the vx range grows from 1.5 m/s to the paper's 7 m/s as tracking
+    # allows (apt_warp.env.config.CommandConfig.vx_curriculum; not in the paper; docs/teacher.md)
+    vx_curriculum: bool = True
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends

@@ -10,6 +10,7 @@ the run, so resuming with the same command finishes the same run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -54,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--penalty-curriculum", type=float, default=None, metavar="K0",
                         help="start the S3 regularisation/style penalties at K0 x their weight, rising to 1 "
                              "as K0 ** (0.997 ** iteration); 1 = off (docs/teacher.md)")
+    parser.add_argument("--vx-curriculum", action=argparse.BooleanOptionalAction, default=None,
+                        help="grow the top of the commanded vx range from 1.5 m/s to 7 m/s as tracking allows "
+                             "(default on; --no-vx-curriculum samples the paper's -1..7 m/s from the start)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
@@ -73,6 +77,7 @@ def make_config(args: argparse.Namespace):
         penalty_curriculum_init=getattr(args, "penalty_curriculum", None),
         reward_composition=getattr(args, "reward_composition", None),
         exp_temperature_per_s=getattr(args, "exp_temperature", None),
+        vx_curriculum=getattr(args, "vx_curriculum", None),
     )
 
 
@@ -113,6 +118,7 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     except ValueError as e:
         raise UsageError(f"--env-preset: {e}") from None
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
+    env_cfg.commands = dataclasses.replace(env_cfg.commands, vx_curriculum=cfg.vx_curriculum)
     return AptEnv(env_cfg, decoders=decoders)
 
 
