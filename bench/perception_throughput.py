@@ -27,6 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
 
 
+POLICY_DT_S = 0.01  # the env's policy step (EnvConfig.policy_dt_s), for the LiDAR's scans per step
+
+
 def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     lanes = rng.integers(0, terrain.num_lanes, n)
@@ -93,6 +96,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
 
     from kernels.height_samples import HeightSampler, grid_from_terrain
     from kernels.lidar import Lidar2D, LidarConfig
+    from kernels.sensor_layout import scan_phases, scans_due
     from terrains import TERRAIN_PRESETS, generate_terrain
 
     t0 = time.perf_counter()
@@ -122,8 +126,16 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
     row(f"lidar raycast: cast + bins ({c.num_rays} beams)", lambda: lidar.launch(grid, pos, quat, bins), rays, "rays")
     row("lidar raycast: cast only", lambda: lidar.cast(grid, pos, quat), rays, "rays")
     row("lidar raycast: bins only (45/world)", lambda: lidar.bin(bins), n * c.num_bins, "bins")
+    per_step = c.scans_per_step(POLICY_DT_S)
+    due = None
+    if per_step is not None:  # the env's schedule: the worlds whose scan clock wraps at one policy step
+        due = scans_due(scan_phases(n), per_step)
+        active = wp.array(due, dtype=wp.bool, device=device)
+        row(f"lidar raycast at {c.scan_rate_hz:g} Hz: cast + bins ({int(due.sum())} of {n} worlds due)",
+            lambda: lidar.launch(grid, pos, quat, bins, active), int(due.sum()) * c.num_rays, "rays")
     row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
-    extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol]}
+    extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
+             "lidar_worlds_due_per_step": None if due is None else int(due.sum())}
     if with_mesh:
         t0 = time.perf_counter()
         mesh = mesh_of(terrain, device)
@@ -187,15 +199,19 @@ def main() -> int:
     name = device_name(args.device)
     print(f"device: {name}; course '{preset}' {extra['grid'][0]} x {extra['grid'][1]} vertices; best of 5 x {iters} timed launches")
     print_table(rows, COLUMNS)
-    both = rows[0]["ms"] + rows[1]["ms"]
-    line = f"height samples + lidar raycast: {both:.3f} ms per policy step"
-    if step_ms:
-        line += f" = {both / step_ms:.2%} of one policy step ({step_ms:.3f} ms, bench/sim_throughput.py, flat ground)"
-    print(line)
+    by_name = {r["kernel"]: r["ms"] for r in rows}
+    every = rows[0]["ms"] + rows[1]["ms"]
+    scheduled = rows[0]["ms"] + next((v for k, v in by_name.items() if " Hz: " in k), rows[1]["ms"])
+    for label, ms in (("every policy step", every), (f"at the env's LiDAR rate ({extra['lidar_scan_rate_hz']} Hz)", scheduled)):
+        line = f"height samples + lidar raycast, {label}: {ms:.3f} ms per policy step"
+        if step_ms:
+            line += f" = {ms / step_ms:.2%} of one policy step ({step_ms:.3f} ms, bench/sim_throughput.py, flat ground)"
+        print(line)
     print({k: v for k, v in extra.items()})
     out = Path(args.out) if args.out else RESULTS_DIR / f"perception_{card_tag(args.device)}.json"
     write_json(out, {"device": name, "preset": preset, "worlds": n, "timed_launches": iters,
-                     "height_samples_plus_lidar_ms": both, "policy_step_ms": step_ms, **extra, "rows": rows})
+                     "height_samples_plus_lidar_ms": every, "height_samples_plus_lidar_at_scan_rate_ms": scheduled,
+                     "policy_step_ms": step_ms, **extra, "rows": rows})
     return 0
 
 

@@ -43,6 +43,19 @@ class LidarConfig:
     """Value of a bin with no return (shadow, out of range) [m]."""
     max_step_m: float = 0.1
     max_gap_m: float = 1.0
+    scan_rate_hz: float | None = 40.0
+    """Scans per second (the paper's LiDAR: 40 Hz), staggered over the worlds; between its scans a world
+    keeps its last profile. None = a fresh scan at every policy step."""
+
+    def __post_init__(self) -> None:
+        if self.scan_rate_hz is not None and not self.scan_rate_hz > 0:
+            raise ValueError(f"scan_rate_hz must be > 0 or None, got {self.scan_rate_hz}")
+
+    def scans_per_step(self, policy_dt_s: float) -> float | None:
+        """Scans per policy step (at most 1), or None for every step."""
+        if self.scan_rate_hz is None:
+            return None
+        return min(self.scan_rate_hz * policy_dt_s, 1.0)
 
     @property
     def num_rays(self) -> int:
@@ -56,3 +69,14 @@ class LidarConfig:
     def ray_dirs_b(self) -> np.ndarray:
         a = self.beam_angles_rad()
         return np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1).astype(np.float32)
+
+
+def scan_phases(num_worlds: int) -> np.ndarray:
+    """(W,) float32 starting phases in [0, 1) of the worlds' scan clocks: the golden-ratio sequence, so that
+    every policy step scans close to the same share of worlds (no RNG: runs stay reproducible)."""
+    return np.mod(np.arange(num_worlds) * 0.6180339887498949, 1.0).astype(np.float32)
+
+
+def scans_due(phase: np.ndarray, per_step: float) -> np.ndarray:
+    """(W,) bool: the worlds whose clock (``phase``, advanced by ``per_step``) wraps at this step."""
+    return phase + per_step >= 1.0

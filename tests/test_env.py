@@ -62,6 +62,30 @@ def test_gait_switches_only_on_the_2hz_grid_and_holds(env):
     assert torch.all(psi[: period] == 0)
 
 
+def test_lidar_scans_at_40_hz_and_holds_its_profile_in_between(env):
+    from kernels.sensor_layout import LidarConfig
+
+    assert env.lidar.cfg.scan_rate_hz == 40.0 and env.cfg.policy_dt_s == 0.01
+    no_return = LidarConfig().no_return_m
+    scans = torch.zeros(N, dtype=torch.long)
+    prev = env.b.lidar.clone()
+    for k in range(25):
+        _, _, done, _ = env.step(_actions(seed=100 + k))
+        due = env._scan_due.clone()
+        now = env.b.lidar
+        held = ~due & ~done
+        assert torch.equal(now[held], prev[held])
+        # a fresh scan of the flat plane reads the ground (z = 0) minus the base height in every bin it reaches
+        fresh = due & ~done
+        ref = -env.sim.base_pos_w[:, 2:3].expand_as(now)
+        hit = now != no_return
+        assert hit[fresh].float().mean() > 0.9
+        assert torch.allclose(now[fresh][hit[fresh]], ref[fresh][hit[fresh]], atol=1e-4)
+        scans += due.long()
+        prev = now.clone()
+    assert torch.all(scans == 10)  # 40 Hz x 0.25 s, staggered clocks
+
+
 def test_time_out_bootstraps_and_termination_does_not(env):
     env._reset(torch.ones(N, dtype=torch.bool))
     env.episode_length_buf[0] = env.max_episode_length - 1

@@ -30,6 +30,7 @@ from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
 from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
 from kernels.lidar import Lidar2D
+from kernels.sensor_layout import scan_phases
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import load_robot_spec
@@ -94,8 +95,12 @@ class AptEnv(VecEnv):
             "critic": torch.zeros(n, CRITIC.dim, device=self.device),
             "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
         }
+        # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
+        self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
+        self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
+        self._scan_due = torch.ones(n, dtype=torch.bool, device=self.device)
         self._wp_views()
-        self.sim.add_post_step(self._launch_sensors)
+        self.sim.add_post_step(lambda: self._launch_sensors(self._wp["scan_due"]))
         self.sim.capture()
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device), first=True)
         self._compute_observations()
@@ -170,6 +175,7 @@ class AptEnv(VecEnv):
             "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
             "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
             "standing": f(b.standing_f), "terms": f(b.terms), "body_clearance": f(b.body_clearance),
+            "scan_due": f(self._scan_due, dtype=wp.bool),
         }
 
     # ------------------------------------------------------------------ VecEnv
@@ -199,6 +205,10 @@ class AptEnv(VecEnv):
         with torch.no_grad():
             self.sim.tau_dec.copy_(self.decoders(latent, b.psi.long()))
         self.sim.a_aux.copy_(aux)
+        if self._scans_per_step is not None:  # which worlds' LiDAR scans at the end of this step
+            self._scan_clock += self._scans_per_step
+            torch.ge(self._scan_clock, 1.0, out=self._scan_due)
+            self._scan_clock -= self._scan_due.float()
 
         self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
         self._read_sensors(launch=False)
@@ -410,6 +420,7 @@ class AptEnv(VecEnv):
             "commands": self.commands.state_dict(),
             "policy_steps": self._policy_steps,
             "episode_length_buf": self.episode_length_buf.clone(),
+            "lidar_scan_clock": self._scan_clock.clone(),
             "obs": {k: v.clone() for k, v in self.obs.items()},
         }
 
@@ -434,5 +445,7 @@ class AptEnv(VecEnv):
         self.commands.load_state_dict(state["commands"])
         self._policy_steps = int(state.get("policy_steps", 0))
         self.episode_length_buf.copy_(state["episode_length_buf"])
+        if "lidar_scan_clock" in state:  # checkpoints from before the 40 Hz LiDAR scanned every step
+            self._scan_clock.copy_(state["lidar_scan_clock"])
         for k, v in state["obs"].items():
             self.obs[k].copy_(v)
