@@ -44,6 +44,9 @@ def test_task_trains_writes_the_artefact_and_resumes(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["progress"] == {"encoder": 2, "decoders": {"trot": 2, "bound": 2}}
     assert [h["epoch"] for h in summary["final"].values()] == [2, 2, 2]
+    # per-epoch losses of the whole run, the resumed epochs after the first
+    assert [[h["epoch"] for h in v] for v in summary["history"].values()] == [[1, 2], [1, 2], [1, 2]]
+    assert all("val_loss" in h and h["loss"] > 0 for v in summary["history"].values() for h in v)
 
 
 def test_paper_preset_numbers():

@@ -271,6 +271,7 @@ class TVAERunner:
             "windows": {"train": len(self.train_w), "val": len(self.val_w)},
             "progress": payload["progress"],
             **report,
+            "history": self.history,  # every epoch's train and validation losses, per stage
         }
         with open(artifact_path.with_name("summary.json"), "w") as f:
             json.dump(summary, f, indent=2)
