@@ -147,13 +147,16 @@ def test_reset_of_a_subset_leaves_the_others_untouched():
     for k in range(5):
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))
+    before = b._wp["lidar"].numpy().copy()
     b._reset(torch.tensor([True, False, False, False]))
-    # the reset re-scans only world 0's LiDAR; every row must still be the scan of the current state
+    # the reset re-scans world 0's LiDAR at its new pose and leaves the other worlds' profiles alone
     fresh = Lidar2D(N, device="cpu")
     out = wp.zeros((N, fresh.cfg.num_bins), dtype=wp.float32, device="cpu")
     fresh.launch(b.grid, b.sim.base_pos_wp, b.sim.base_quat_wp, out)
-    assert np.array_equal(out.numpy(), b._wp["lidar"].numpy())
-    assert not np.array_equal(out.numpy()[0], a._wp["lidar"].numpy()[0])  # world 0 did move
+    after = b._wp["lidar"].numpy()
+    assert np.array_equal(out.numpy()[0], after[0])
+    assert np.array_equal(before[1:], after[1:])
+    assert not np.array_equal(after[0], a._wp["lidar"].numpy()[0])  # world 0 did move
     for k in range(5, 10):
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))
