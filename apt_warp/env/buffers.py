@@ -103,7 +103,7 @@ class EnvBuffers:
         for buf in (self.qd_hist, self.torque_hist, self.qdd, self.v_avg, self.latent_hist, self.aux_hist,
                     self.psi, self.psi_hist, self.air_time, self.stance_time, self.first_contact, self.foot_vel,
                     self.episode_sums, self.commanded_distance, self.gait_out_hist):
-            buf.copy_(_where(m, torch.zeros_like(buf), buf))
-        self.contact.copy_(_where(m, torch.ones_like(self.contact), self.contact))  # spawned standing
+            buf.masked_fill_(m.view(-1, *([1] * (buf.dim() - 1))), 0)  # one kernel per buffer
+        self.contact.masked_fill_(m.view(-1, *([1] * (self.contact.dim() - 1))), 1)  # spawned standing
         self.foot_pos_prev.copy_(_where(m, foot_pos, self.foot_pos_prev))
         self.fresh |= m
