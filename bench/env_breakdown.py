@@ -7,8 +7,11 @@
 Each phase of the step (decoders, the captured physics+sensor graph, terminations, rewards,
 logging, resets, observations, ...) is wrapped so that the device is synchronised before and
 after it, and its wall time is summed; "rest of step" is what no wrapper covers (action split,
-gait bookkeeping, torch glue). The synchronisation removes the overlap between host and device
-that the plain step enjoys, so the sum exceeds the unwrapped step time, which is also reported:
+gait bookkeeping, torch glue). An untimed pass first counts each phase's torch ops (those that
+launch a kernel) and Warp launches: on a GPU each costs host time whatever the world count, so
+their sum bounds how fast a step can be at small world counts. The synchronisation removes the
+overlap between host and device that the plain step enjoys, so the sum exceeds the unwrapped step
+time, which is also reported:
 the table says where the time goes, `bench/env_throughput.py` how fast the step is.
 """
 
@@ -47,6 +50,7 @@ class PhaseTimer:
         self.totals: dict[str, float] = {}
         self.enabled = False
         self.depth = 0
+        self.current = REST  # the outermost phase running now (read by OpCounter)
 
     def wrap(self, label: str, fn):
         self.totals[label] = 0.0
@@ -57,15 +61,67 @@ class PhaseTimer:
             self.sync()
             t0 = time.perf_counter()
             self.depth += 1
+            self.current = label
             try:
                 out = fn(*args, **kwargs)
             finally:
                 self.depth -= 1
+                self.current = REST
             self.sync()
             self.totals[label] += time.perf_counter() - t0
             return out
 
         return timed
+
+
+REST = "rest of step"
+# torch ops that only make views or allocate: no kernel launch on a GPU
+NO_KERNEL_OPS = frozenset({"view", "_unsafe_view", "as_strided", "select", "slice", "expand", "unsqueeze", "squeeze",
+                           "reshape", "_reshape_alias", "alias", "t", "transpose", "permute", "detach", "unbind",
+                           "split", "chunk", "lift_fresh", "empty", "empty_strided", "empty_like"})
+
+
+class OpCounter:
+    """Counts, per phase of ``timer``, the torch ops that launch a kernel (every op the dispatcher
+    runs, views and bare allocations excepted) and the Warp launches and graph replays. On a GPU
+    each is a kernel launch with a few microseconds of host time, whatever the world count."""
+
+    def __init__(self, timer: PhaseTimer):
+        self.timer = timer
+        self.torch_ops: dict[str, int] = {}
+        self.warp_launches: dict[str, int] = {}
+
+    def count(self, fn, steps: int) -> None:
+        import torch.utils._python_dispatch as dispatch
+        import warp as wp
+
+        counter = self
+
+        class Mode(dispatch.TorchDispatchMode):
+            def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+                if func.__name__.split(".")[0] not in NO_KERNEL_OPS:
+                    label = counter.timer.current
+                    counter.torch_ops[label] = counter.torch_ops.get(label, 0) + 1
+                return func(*args, **(kwargs or {}))
+
+        def counted(orig):
+            def launch(*args, **kwargs):
+                label = counter.timer.current
+                counter.warp_launches[label] = counter.warp_launches.get(label, 0) + 1
+                return orig(*args, **kwargs)
+            return launch
+
+        saved = wp.launch, wp.capture_launch
+        wp.launch, wp.capture_launch = counted(wp.launch), counted(wp.capture_launch)
+        try:
+            with Mode():
+                for _ in range(steps):
+                    fn()
+        finally:
+            wp.launch, wp.capture_launch = saved
+        for d in (self.torch_ops, self.warp_launches):
+            for k in d:
+                d[k] /= steps
 
 
 def instrument(env, timer: PhaseTimer) -> None:
@@ -87,6 +143,9 @@ def run(n: int, device: str, preset: str, steps: int, warmup: int) -> dict:
     timer = PhaseTimer(sync)
     instrument(env, timer)
     timer.enabled = True
+    ops = OpCounter(timer)  # an untimed pass first: counting slows the host down
+    ops.count(lambda: env.step(actions), steps=5)
+    timer.totals = dict.fromkeys(timer.totals, 0.0)
     sync()
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -94,14 +153,19 @@ def run(n: int, device: str, preset: str, steps: int, warmup: int) -> dict:
     sync()
     wrapped_s = (time.perf_counter() - t0) / steps
     rows = [{"phase": k, "ms_per_step": 1e3 * v / steps} for k, v in timer.totals.items()]
-    rows.append({"phase": "rest of step", "ms_per_step": 1e3 * wrapped_s - sum(r["ms_per_step"] for r in rows)})
+    rows.append({"phase": REST, "ms_per_step": 1e3 * wrapped_s - sum(r["ms_per_step"] for r in rows)})
     for r in rows:
         r["share"] = r["ms_per_step"] / (1e3 * wrapped_s)
+        r["torch_ops_per_step"] = ops.torch_ops.get(r["phase"], 0.0)
+        r["warp_launches_per_step"] = ops.warp_launches.get(r["phase"], 0.0)
     return {"worlds": n, "preset": preset, "timed_steps": steps, "plain_step_ms": 1e3 * plain_s,
-            "synchronised_step_ms": 1e3 * wrapped_s, "phases": rows}
+            "synchronised_step_ms": 1e3 * wrapped_s, "phases": rows,
+            "torch_ops_per_step": sum(r["torch_ops_per_step"] for r in rows),
+            "warp_launches_per_step": sum(r["warp_launches_per_step"] for r in rows)}
 
 
-COLUMNS = [("phase", "phase", "s"), ("ms_per_step", "ms/step", ".3f"), ("share", "share", ".1%")]
+COLUMNS = [("phase", "phase", "s"), ("ms_per_step", "ms/step", ".3f"), ("share", "share", ".1%"),
+           ("torch_ops_per_step", "torch ops", ".0f"), ("warp_launches_per_step", "warp launches", ".0f")]
 
 
 def main() -> int:
@@ -126,7 +190,8 @@ def main() -> int:
     print(f"device: {name}; {n} worlds, {res['preset']} course, {res['timed_steps']} steps, random actions")
     print_table(res["phases"], COLUMNS)
     print(f"step: {res['plain_step_ms']:.3f} ms plain, {res['synchronised_step_ms']:.3f} ms with a sync around "
-          f"each phase; wrote {out}")
+          f"each phase; {res['torch_ops_per_step']:.0f} torch ops and {res['warp_launches_per_step']:.0f} Warp launches "
+          f"or graph replays per step; wrote {out}")
     return 0
 
 
