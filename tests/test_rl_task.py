@@ -135,3 +135,37 @@ def test_policy_file_exports_the_same_actor_and_cannot_resume(tmp_path, capsys):
     capsys.readouterr()
     assert main([*common, "--max-iterations", "2", "--resume", str(policy)]) == 2
     assert "optimizer_state_dict missing" in capsys.readouterr().err
+
+
+def test_checkpoint_decoders_are_used_and_another_file_is_refused(tmp_path):
+    import hashlib
+
+    from apt_warp.cli import UsageError
+    from apt_warp.tasks.teacher import match_checkpoint_decoders
+
+    trained, other = tmp_path / "trained.pt", tmp_path / "other.pt"
+    trained.write_bytes(b"decoders the teacher saw")
+    other.write_bytes(b"retrained decoders")
+    cfg = {"decoders": str(trained), "decoders_sha256": hashlib.sha256(trained.read_bytes()).hexdigest()}
+
+    args = argparse.Namespace(decoders=None, stub_decoders=False)
+    match_checkpoint_decoders(args, cfg, "ckpt.pt")
+    assert args.decoders == str(trained)  # no --decoders: the teacher's own
+
+    args = argparse.Namespace(decoders=str(other), stub_decoders=False)
+    with pytest.raises(UsageError, match="trained with the decoders"):
+        match_checkpoint_decoders(args, cfg, "ckpt.pt")
+
+    moved = tmp_path / "moved.pt"  # same bytes elsewhere (another checkout): accepted
+    moved.write_bytes(trained.read_bytes())
+    args = argparse.Namespace(decoders=str(moved), stub_decoders=False)
+    match_checkpoint_decoders(args, cfg, "ckpt.pt")
+
+    args = argparse.Namespace(decoders=None, stub_decoders=False)
+    with pytest.raises(UsageError, match="--stub-decoders --seed 3"):
+        match_checkpoint_decoders(args, {"decoders": "stub:3", "decoders_sha256": None}, "ckpt.pt")
+    args = argparse.Namespace(decoders=None, stub_decoders=True)
+    match_checkpoint_decoders(args, {"decoders": "stub:3"}, "ckpt.pt")  # as asked
+    args = argparse.Namespace(decoders=str(other), stub_decoders=False)
+    match_checkpoint_decoders(args, {"decoders": "/gone/apt_module.pt"}, "ckpt.pt")  # no record: as before
+    assert args.decoders == str(other)

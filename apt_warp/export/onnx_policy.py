@@ -25,7 +25,6 @@ explicitly with ``torch.onnx.export(..., dynamo=False)``. The student graph (SPE
 
 from __future__ import annotations
 
-import hashlib
 import json
 import warnings
 from pathlib import Path
@@ -109,14 +108,6 @@ def policy_metadata(source: str | None = None) -> dict[str, str]:
     if source is not None:
         meta["source"] = source
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def example_inputs(num_envs: int = 2, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

@@ -57,7 +57,7 @@ def _decoders(args: argparse.Namespace):
 
 
 def _actor(args: argparse.Namespace):
-    from apt_warp.export.onnx_policy import file_sha256
+    from apt_warp.files import file_sha256
     from apt_warp.export.policy_io import load_actor, stub_actor
     from apt_warp.rl.checkpoint import CheckpointError
 
@@ -127,6 +127,11 @@ def run(args: argparse.Namespace) -> int:
         raise _fail("--student: the student encoder graph needs `train.py --task student`, which does not exist yet")
     torch.manual_seed(args.seed)
     actor, info = _actor(args)
+    if info.get("checkpoint"):
+        from apt_warp.rl.checkpoint import read_checkpoint
+        from apt_warp.tasks.teacher import match_checkpoint_decoders
+
+        match_checkpoint_decoders(args, read_checkpoint(info["checkpoint"]).get("teacher_cfg"), info["checkpoint"])
     decoders, info["decoders"] = _decoders(args)
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)

@@ -33,6 +33,39 @@ def decoders_source(args: argparse.Namespace) -> str:
     return str(DEFAULT_DECODERS)
 
 
+def decoders_fingerprint(source: str) -> str | None:
+    """sha256 of the decoders artefact ``source`` (None for stub decoders or a missing file)."""
+    from apt_warp.files import file_sha256
+
+    path = Path(source)
+    return None if source.startswith("stub:") or not path.is_file() else file_sha256(path)
+
+
+def match_checkpoint_decoders(args: argparse.Namespace, teacher_cfg: dict | None, checkpoint: str | Path) -> None:
+    """Point ``args`` at the decoders a checkpoint's teacher was trained with (the decoders are part of
+    its dynamics), unless ``--decoders`` / ``--stub-decoders`` say otherwise, and refuse a decoders file
+    whose sha256 differs from the one the checkpoint recorded (checkpoints from before the record pass)."""
+    from apt_warp.cli import UsageError
+
+    cfg = teacher_cfg or {}
+    recorded, sha = cfg.get("decoders"), cfg.get("decoders_sha256")
+    if getattr(args, "stub_decoders", False) or not recorded:
+        return
+    if recorded.startswith("stub:"):
+        if getattr(args, "decoders", None) is None:
+            raise UsageError(f"{checkpoint} was trained with stub decoders ({recorded}): pass --stub-decoders "
+                             f"--seed {recorded.split(':', 1)[1]}, or --decoders PATH to override")
+        return
+    if getattr(args, "decoders", None) is None and Path(recorded).is_file():
+        args.decoders = recorded
+    source = decoders_source(args)
+    got = decoders_fingerprint(source)
+    if sha and got and got != sha:
+        raise UsageError(f"{checkpoint} was trained with the decoders {recorded} (sha256 {sha[:12]}...), but "
+                         f"{source} is another file (sha256 {got[:12]}...). Pass --decoders with the teacher's "
+                         f"artefact; its tau_dec is part of what the policy learned")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from apt_warp.env.config import REWARD_COMPOSITIONS
 
@@ -146,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from apt_warp.cli import UsageError
-    from apt_warp.rl.checkpoint import CheckpointError
+    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
     from apt_warp.rl.runner import AptRunner, CurriculumSchedule
 
     try:
@@ -154,6 +187,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     device, rank = distributed_device(args.device)
+    if getattr(args, "resume", None):  # the decoders are part of the env's dynamics: keep the run's own
+        try:
+            match_checkpoint_decoders(args, read_checkpoint(args.resume).get("teacher_cfg"), args.resume)
+        except CheckpointError as e:
+            raise UsageError(str(e)) from None
     decoders = load_decoders(args, device)  # before the per-rank seed: every rank gets the same decoders
     source = decoders_source(args)
     base_seed = args.seed
@@ -165,8 +203,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     # What exports and evaluations need to rebuild the same setting, stored in every checkpoint.
-    run_info = {**cfg.to_dict(), "decoders": source, "seed": base_seed,
-                "env_preset": getattr(args, "env_preset", None) or args.preset}
+    run_info = {**cfg.to_dict(), "decoders": source, "decoders_sha256": decoders_fingerprint(source),
+                "seed": base_seed, "env_preset": getattr(args, "env_preset", None) or args.preset}
     schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
     runner = AptRunner(env, cfg.train_cfg(run_name=out.name), log_dir=str(out), device=device,
                        curriculum=schedule, teacher_cfg=run_info)

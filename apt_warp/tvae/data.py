@@ -9,7 +9,6 @@ row (``t + k mod length``): every row starts exactly one window. With ``wrap=Fal
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -138,12 +137,10 @@ def split_trajectories(
 
 def file_fingerprint(path: str | Path, data: MotionTensors | None = None) -> dict:
     """sha256 of the file plus sizes, to tie an artefact to the dataset that trained it."""
+    from apt_warp.files import file_sha256
+
     path = Path(path)
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 22), b""):
-            h.update(chunk)
-    out = {"path": str(path), "sha256": h.hexdigest(), "bytes": path.stat().st_size}
+    out = {"path": str(path), "sha256": file_sha256(path), "bytes": path.stat().st_size}
     if data is not None:
         out.update(tensor_summary(data))
     return out
