@@ -48,3 +48,20 @@ def or_into_kernel(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32))
     """dst[w] |= src[w]: collects the solver's per-substep overflow bitmask over a policy step."""
     w = wp.tid()
     dst[w] = dst[w] | src[w]
+
+
+@wp.kernel
+def roll_pitch_yaw_kernel(
+    base_quat_w: wp.array(dtype=wp.quat),  # [N] xyzw
+    roll: wp.array(dtype=wp.float32),  # [N] [rad] (output)
+    pitch: wp.array(dtype=wp.float32),  # [N] [rad] (output)
+    yaw: wp.array(dtype=wp.float32),  # [N] [rad] (output)
+):
+    """Z-Y-X Euler angles of the base (yaw about world z, then pitch, then roll)."""
+    w = wp.tid()
+    q = base_quat_w[w]
+    x, y, z, s = q[0], q[1], q[2], q[3]
+    roll[w] = wp.atan2(2.0 * (s * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch[w] = wp.asin(wp.clamp(2.0 * (s * y - z * x), -1.0, 1.0))
+    yaw[w] = wp.atan2(2.0 * (s * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+

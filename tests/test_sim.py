@@ -131,3 +131,22 @@ def test_reset_subset_restores_default_pose(sim, spec):
     assert torch.equal(sim.joint_q[[0, 1, 3]], others)
     assert torch.allclose(sim.joint_q[2], target[2])
     assert torch.all(sim.tau_dec[2] == 0) and torch.all(sim.a_aux[2] == 0)
+
+
+def test_roll_pitch_yaw_kernel_inverts_zyx_euler_angles():
+    import warp as wp
+
+    from kernels.robot_state import roll_pitch_yaw_kernel
+
+    rng = np.random.default_rng(0)
+    n = 64
+    r, p, y = rng.uniform(-1.5, 1.5, n), rng.uniform(-1.4, 1.4, n), rng.uniform(-3.1, 3.1, n)
+    # q = q_z(yaw) * q_y(pitch) * q_x(roll), xyzw
+    cr, sr, cp, sp, cy, sy = np.cos(r / 2), np.sin(r / 2), np.cos(p / 2), np.sin(p / 2), np.cos(y / 2), np.sin(y / 2)
+    q = np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+                  cr * cp * cy + sr * sp * sy], axis=1).astype(np.float32)
+    out = [wp.zeros(n, dtype=wp.float32, device="cpu") for _ in range(3)]
+    wp.launch(roll_pitch_yaw_kernel, dim=n, inputs=[wp.array(q, dtype=wp.quat, device="cpu")], outputs=out,
+              device="cpu")
+    for got, want in zip(out, (r, p, y)):
+        np.testing.assert_allclose(got.numpy(), want, atol=2e-4)

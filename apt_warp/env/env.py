@@ -30,8 +30,9 @@ from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
 from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
 from kernels.lidar import Lidar2D
-from kernels.sensor_layout import scan_phases
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
+from kernels.robot_state import roll_pitch_yaw_kernel
+from kernels.sensor_layout import scan_phases
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import load_robot_spec
 from terrains.config import TYPE_ID
@@ -42,15 +43,6 @@ except ImportError:  # pragma: no cover
     VecEnv = object
 
 CONTACT_THRESHOLD_N = 1.0
-
-
-def _quat_roll_pitch_yaw(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Roll, pitch, yaw [rad] of xyzw quaternions [N, 4]."""
-    x, y, z, w = q.unbind(-1)
-    roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = torch.asin(torch.clamp(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 class AptEnv(VecEnv):
@@ -174,6 +166,7 @@ class AptEnv(VecEnv):
             "qdd": f(b.qdd), "q_rel": f(b.q_rel), "terminated": f(b.terminated_f), "psi_hist": f(b.psi_hist),
             "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
             "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
+            "pitch": f(b.pitch), "yaw": f(b.yaw),
             "standing": f(b.standing_f), "terms": f(b.terms), "body_clearance": f(b.body_clearance),
             "scan_due": f(self._scan_due, dtype=wp.bool),
         }
@@ -238,6 +231,8 @@ class AptEnv(VecEnv):
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
         self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], active)
         self._launch_terrain_heights()
+        wp.launch(roll_pitch_yaw_kernel, dim=self.num_envs, inputs=[sim.base_quat_wp],
+                  outputs=[self._wp["roll"], self._wp["pitch"], self._wp["yaw"]], device=sim.device)
         self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"])
 
     def _launch_terrain_heights(self) -> None:
@@ -258,11 +253,7 @@ class AptEnv(VecEnv):
         b.q_rel.copy_(sim.q - b.q_default)
         b.foot_force.copy_(sim.foot_force_w.norm(dim=-1))
         b.foot_force_z.copy_(sim.foot_force_w[..., 2])
-        roll, pitch, yaw = _quat_roll_pitch_yaw(sim.base_quat_w)
-        b.roll.copy_(roll)
-        b.pitch.copy_(pitch)
-        b.yaw.copy_(yaw)
-        self.commands.update_yaw_rate(yaw)
+        self.commands.update_yaw_rate(b.yaw)  # b.roll, b.pitch, b.yaw: roll_pitch_yaw_kernel
         b.command.copy_(self.commands.vel)
         b.standing_f.copy_(self.commands.standing_mode().float())
 
