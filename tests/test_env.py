@@ -264,6 +264,9 @@ def test_state_dict_round_trip_continues_the_same_episodes():
         oa, ra, *_ = a.step(_actions(seed=20 + k))
         ob, rb, *_ = b.step(_actions(seed=20 + k))
     assert torch.equal(oa["policy"], ob["policy"]) and torch.equal(ra, rb)
+    # the LiDAR scan clocks and the command-curriculum tally came along: same scans, same extero
+    assert torch.equal(a._scan_clock, b._scan_clock) and torch.equal(oa["extero"], ob["extero"])
+    assert torch.equal(a.commands.vx_max, b.commands.vx_max) and a._policy_steps == b._policy_steps
 
 
 def test_curriculum_cap_holds_envs_on_the_flat_levels():
