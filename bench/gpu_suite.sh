@@ -13,6 +13,10 @@
 #                                     fixed over a run: the decoders are part of the env's dynamics);
 #                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts
 # SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
+# dataset, tvae and tvae-bench need no Warp: only torch (on the device) and mujoco (the dataset reads
+# the MJCF). One call with just the mujoco wheel (26.6 MB) carried does them all:
+#   python3 -m pip install -q --no-index --no-deps --target /tmp/site <dir>/mujoco-*.whl &&
+#   PYTHONPATH=/tmp/site:$PWD bash bench/gpu_suite.sh dataset tvae tvae-bench
 # The device has no GitPython, which rsl-rl's logger imports (teacher stage): carry a copy of the
 # git, gitdb and smmap packages with the last wheel part and put it on PYTHONPATH. Mind the
 # 64 MiB carry limit: wheel part + GitPython + the tracked tree (about 6 MB) must fit together.
@@ -33,8 +37,10 @@ for stage in "$@"; do
     breakdown) timeout 300 python bench/env_breakdown.py --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
            | grep -v '^Module' | tee "$res/breakdown.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
-    tvae-bench) timeout 300 python bench/tvae_throughput.py --device cuda --label "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" \
-           2>&1 | tee "$res/tvae_bench.log" ;;
+    tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
+           tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")
+           timeout 300 python bench/tvae_throughput.py --device cuda --label "$card" \
+           --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")
       timeout 400 "${pin[@]}" python train.py --task dataset --preset paper --workers 12 --no-plots ${DATASET_ARGS:-} \
            --out "$art/dataset" 2>&1 | grep -v '%|' | tee "$res/dataset.log" ;;
