@@ -33,6 +33,7 @@ from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
 from kernels.sensor_layout import scan_phases
+from kernels.terminations import termination_kernel, termination_limits
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import load_robot_spec
 from terrains.config import TYPE_ID
@@ -87,6 +88,9 @@ class AptEnv(VecEnv):
             "critic": torch.zeros(n, CRITIC.dim, device=self.device),
             "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
         }
+        self._termination_limits = termination_limits(cfg.terminations)
+        self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
@@ -169,6 +173,9 @@ class AptEnv(VecEnv):
             "pitch": f(b.pitch), "yaw": f(b.yaw),
             "standing": f(b.standing_f), "terms": f(b.terms), "body_clearance": f(b.body_clearance),
             "scan_due": f(self._scan_due, dtype=wp.bool),
+            "joint_q": f(self.sim.joint_q), "joint_qd": f(self.sim.joint_qd),
+            "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
+            "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
         }
 
     # ------------------------------------------------------------------ VecEnv
@@ -268,20 +275,16 @@ class AptEnv(VecEnv):
         b.v_avg.lerp_(now, alpha)
 
     def _terminations(self) -> tuple[torch.Tensor, torch.Tensor]:
-        b, t, sim = self.b, self.cfg.terminations, self.sim
-        thigh = sim.thigh_force_w.norm(dim=-1).max(dim=1).values
-        body_contact = (sim.base_force_w.norm(dim=-1) > t.contact_force_N) | (thigh > t.contact_force_N)
-        body_contact |= b.body_clearance.min(dim=1).values < t.body_clearance_m
-        tilt = (b.roll.abs() > t.max_roll_rad) | (b.pitch.abs() > t.max_pitch_rad)
-        q = sim.q
-        margin = t.joint_limit_margin_rad
-        limits = ((q < b.q_lower - margin) | (q > b.q_upper + margin)).any(dim=1)
-        low = b.base_height < t.min_base_height_m
-        nonfinite = ~(torch.isfinite(sim.joint_q).all(dim=1) & torch.isfinite(sim.joint_qd).all(dim=1))
-        nonfinite |= (sim.qd.abs().amax(dim=1) > t.max_joint_speed_rad_s) | (
-            sim.base_lin_vel_w.norm(dim=1) > t.max_base_speed_m_s)  # blown up, if still finite
-        b.nonfinite_count += nonfinite.sum()
-        return body_contact | tilt | limits | low | nonfinite, nonfinite
+        """(terminated, non-finite) [N] bool, from one kernel (kernels/terminations.py); valid until the next step."""
+        w, sim = self._wp, self.sim
+        feet, thighs = sim.foot_force_w.shape[1], sim.thigh_force_w.shape[1]  # CONTACT_SHAPES: feet, trunk, thighs
+        wp.launch(termination_kernel, dim=self.num_envs,
+                  inputs=[self._termination_limits, w["joint_q"], w["joint_qd"], w["contact_force"], feet, feet + 1,
+                          thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"], w["q_lower"],
+                          w["q_upper"]],
+                  outputs=[w["terminated_now"], w["nonfinite_now"]], device=sim.device)
+        self.b.nonfinite_count += self._nonfinite_now.sum()
+        return self._terminated_now, self._nonfinite_now
 
     def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
         b, w = self.b, self._wp

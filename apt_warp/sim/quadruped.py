@@ -217,6 +217,8 @@ class QuadrupedSim:
         self.foot_pos_w = t(self._foot_pos_w)
         """[N, 4, 3] foot-sphere centres [m]."""
         forces = t(self._contact_force_w).view(n, len(CONTACT_SHAPES), 3)
+        self.contact_force_w = forces
+        """[N, C, 3] contact force on each sensed shape (CONTACT_SHAPES order: feet, trunk, thighs) [N]."""
         self.foot_force_w = forces[:, : len(LEGS)]
         """[N, 4, 3] total contact force on each foot on the last substep [N] (zeros if sensing is off)."""
         self.base_force_w = forces[:, len(LEGS)]
