@@ -88,7 +88,6 @@ class AptEnv(VecEnv):
             "critic": torch.zeros(n, CRITIC.dim, device=self.device),
             "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
         }
-        self._termination_limits = termination_limits(cfg.terminations)
         self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
@@ -275,11 +274,12 @@ class AptEnv(VecEnv):
         b.v_avg.lerp_(now, alpha)
 
     def _terminations(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(terminated, non-finite) [N] bool, from one kernel (kernels/terminations.py); valid until the next step."""
+        """(terminated, non-finite) [N] bool, from one kernel (kernels/terminations.py); valid until the next step.
+        The limits are read from ``cfg.terminations`` at every call, so a change takes effect at once."""
         w, sim = self._wp, self.sim
         feet, thighs = sim.foot_force_w.shape[1], sim.thigh_force_w.shape[1]  # CONTACT_SHAPES: feet, trunk, thighs
         wp.launch(termination_kernel, dim=self.num_envs,
-                  inputs=[self._termination_limits, w["joint_q"], w["joint_qd"], w["contact_force"], feet, feet + 1,
+                  inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"], feet, feet + 1,
                           thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"], w["q_lower"],
                           w["q_upper"]],
                   outputs=[w["terminated_now"], w["nonfinite_now"]], device=sim.device)
