@@ -96,7 +96,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
 
     from kernels.height_samples import HeightSampler, grid_from_terrain
     from kernels.lidar import Lidar2D, LidarConfig
-    from kernels.sensor_layout import scan_phases, scans_due
+    from kernels.sensor_layout import advance_scan_clocks, scan_phases
     from terrains import TERRAIN_PRESETS, generate_terrain
 
     t0 = time.perf_counter()
@@ -129,7 +129,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
     per_step = c.scans_per_step(POLICY_DT_S)
     due = None
     if per_step is not None:  # the env's schedule: the worlds whose scan clock wraps at one policy step
-        due = scans_due(scan_phases(n), per_step)
+        due = advance_scan_clocks(scan_phases(n), per_step)
         active = wp.array(due, dtype=wp.bool, device=device)
         row(f"lidar raycast at {c.scan_rate_hz:g} Hz: cast + bins ({int(due.sum())} of {n} worlds due)",
             lambda: lidar.launch(grid, pos, quat, bins, active), int(due.sum()) * c.num_rays, "rays")

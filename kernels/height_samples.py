@@ -69,9 +69,6 @@ def grid_from_terrain(terrain) -> HeightGrid:
     return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m)
 
 
-
-
-
 @wp.func
 def grid_height(grid: HeightGrid, x: float, y: float) -> float:
     """Bilinear height of the vertex grid at world (x, y), clamped to the grid [m]."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from kernels.height_samples import yaw_of
+
 
 @wp.kernel
 def base_state_kernel(
@@ -63,5 +65,5 @@ def roll_pitch_yaw_kernel(
     x, y, z, s = q[0], q[1], q[2], q[3]
     roll[w] = wp.atan2(2.0 * (s * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch[w] = wp.asin(wp.clamp(2.0 * (s * y - z * x), -1.0, 1.0))
-    yaw[w] = wp.atan2(2.0 * (s * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    yaw[w] = yaw_of(q)
 

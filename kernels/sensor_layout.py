@@ -77,6 +77,10 @@ def scan_phases(num_worlds: int) -> np.ndarray:
     return np.mod(np.arange(num_worlds) * 0.6180339887498949, 1.0).astype(np.float32)
 
 
-def scans_due(phase: np.ndarray, per_step: float) -> np.ndarray:
-    """(W,) bool: the worlds whose clock (``phase``, advanced by ``per_step``) wraps at this step."""
-    return phase + per_step >= 1.0
+def advance_scan_clocks(clock, per_step: float):
+    """Advance the worlds' scan clocks (numpy array or torch tensor, in place) by one policy step;
+    returns the (W,) bool of the worlds whose clock wrapped, i.e. that scan at this step."""
+    clock += per_step
+    due = clock >= 1.0
+    clock -= due * 1.0
+    return due

@@ -32,7 +32,7 @@ from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
-from kernels.sensor_layout import scan_phases
+from kernels.sensor_layout import advance_scan_clocks, scan_phases
 from kernels.terminations import termination_kernel, termination_limits
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import load_robot_spec
@@ -205,9 +205,7 @@ class AptEnv(VecEnv):
             self.sim.tau_dec.copy_(self.decoders(latent, b.psi.long()))
         self.sim.a_aux.copy_(aux)
         if self._scans_per_step is not None:  # which worlds' LiDAR scans at the end of this step
-            self._scan_clock += self._scans_per_step
-            torch.ge(self._scan_clock, 1.0, out=self._scan_due)
-            self._scan_clock -= self._scan_due.float()
+            self._scan_due.copy_(advance_scan_clocks(self._scan_clock, self._scans_per_step))
 
         self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
         self._read_sensors(launch=False)
@@ -220,11 +218,12 @@ class AptEnv(VecEnv):
         rewards = self._rewards(nonfinite)
         done = terminated | time_out | nonfinite
         extras = {"time_outs": time_out & ~terminated & ~nonfinite, "log": self._log(done, nonfinite)}
-        self.commands.record_episodes(done, b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]] / self._lin_weight,
-                                      self.episode_length_buf.float() * cfg.policy_dt_s)
         self._policy_steps += 1
-        if self._policy_steps % self._vx_curriculum_every == 0:
-            self.commands.update_vx_curriculum()
+        if cfg.commands.vx_curriculum:
+            self.commands.record_episodes(done, b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]] / self._lin_weight,
+                                          self.episode_length_buf.float() * cfg.policy_dt_s)
+            if self._policy_steps % self._vx_curriculum_every == 0:
+                self.commands.update_vx_curriculum()
         self._reset(done)
         self._compute_observations()
         return self.get_observations(), rewards, done, extras
@@ -279,9 +278,9 @@ class AptEnv(VecEnv):
         w, sim = self._wp, self.sim
         feet, thighs = sim.foot_force_w.shape[1], sim.thigh_force_w.shape[1]  # CONTACT_SHAPES: feet, trunk, thighs
         wp.launch(termination_kernel, dim=self.num_envs,
-                  inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"], feet, feet + 1,
-                          thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"], w["q_lower"],
-                          w["q_upper"]],
+                  inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"],
+                          feet, feet + 1, thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"],
+                          w["q_lower"], w["q_upper"]],
                   outputs=[w["terminated_now"], w["nonfinite_now"]], device=sim.device)
         self.b.nonfinite_count += self._nonfinite_now.sum()
         return self._terminated_now, self._nonfinite_now

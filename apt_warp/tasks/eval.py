@@ -123,14 +123,11 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     from apt_warp.eval.metrics import G_M_S2, summarize_run
     from apt_warp.eval.plots import plot_eval
     from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env, rollout
-    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_decoders
+    from apt_warp.rl.checkpoint import CheckpointError
+    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
 
     torch.manual_seed(args.seed)
-    try:
-        match_checkpoint_decoders(args, read_checkpoint(ckpt).get("teacher_cfg"), ckpt)
-    except CheckpointError as e:
-        raise UsageError(str(e)) from None
+    match_checkpoint_file_decoders(args, ckpt)
     decoders = load_decoders(args, device)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)

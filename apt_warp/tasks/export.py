@@ -128,10 +128,9 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(args.seed)
     actor, info = _actor(args)
     if info.get("checkpoint"):
-        from apt_warp.rl.checkpoint import read_checkpoint
-        from apt_warp.tasks.teacher import match_checkpoint_decoders
+        from apt_warp.tasks.teacher import match_checkpoint_file_decoders
 
-        match_checkpoint_decoders(args, read_checkpoint(info["checkpoint"]).get("teacher_cfg"), info["checkpoint"])
+        match_checkpoint_file_decoders(args, info["checkpoint"])
     decoders, info["decoders"] = _decoders(args)
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)

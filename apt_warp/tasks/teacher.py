@@ -66,6 +66,19 @@ def match_checkpoint_decoders(args: argparse.Namespace, teacher_cfg: dict | None
                          f"artefact; its tau_dec is part of what the policy learned")
 
 
+def match_checkpoint_file_decoders(args: argparse.Namespace, checkpoint: str | Path) -> None:
+    """:func:`match_checkpoint_decoders` with the teacher config read from ``checkpoint`` (file or run
+    directory); an unreadable checkpoint is a UsageError naming it."""
+    from apt_warp.cli import UsageError
+    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
+
+    try:
+        teacher_cfg = read_checkpoint(checkpoint).get("teacher_cfg")
+    except CheckpointError as e:
+        raise UsageError(str(e)) from None
+    match_checkpoint_decoders(args, teacher_cfg, checkpoint)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from apt_warp.env.config import REWARD_COMPOSITIONS
 
@@ -179,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from apt_warp.cli import UsageError
-    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
+    from apt_warp.rl.checkpoint import CheckpointError
     from apt_warp.rl.runner import AptRunner, CurriculumSchedule
 
     try:
@@ -188,10 +201,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     device, rank = distributed_device(args.device)
     if getattr(args, "resume", None):  # the decoders are part of the env's dynamics: keep the run's own
-        try:
-            match_checkpoint_decoders(args, read_checkpoint(args.resume).get("teacher_cfg"), args.resume)
-        except CheckpointError as e:
-            raise UsageError(str(e)) from None
+        match_checkpoint_file_decoders(args, args.resume)
     decoders = load_decoders(args, device)  # before the per-rank seed: every rank gets the same decoders
     source = decoders_source(args)
     base_seed = args.seed
