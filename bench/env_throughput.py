@@ -4,7 +4,8 @@
     python bench/env_throughput.py --device cpu      # N = 16 on the small course
 
 Rows: 'env' = AptEnv.step (decoders, PD law, physics on the heightfield, sensors, rewards, resets,
-observations); 'bare sim, plane' = QuadrupedSim.step on a ground plane (the foundation bench);
+observations); on a GPU also 'env, CUDA graphs' = the same env with ``EnvConfig.cuda_graphs`` on (the
+torch parts of the step replayed as graphs); 'bare sim, plane' = QuadrupedSim.step on a ground plane (the foundation bench);
 'bare sim, course' = QuadrupedSim.step on the same heightfield, so the terrain's own cost shows.
 """
 
@@ -39,6 +40,20 @@ def run_row(n, device, preset, steps, warmup):
     wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
     rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
              "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
+    if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
+        from apt_warp.env.graphs import StepGraphs
+
+        env.graphs = StepGraphs(True, env.device)
+        before = int(env.b.nonfinite_count)
+        try:
+            wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
+            rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
+                         "policy_steps_per_s": n * steps / wall,
+                         "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured})
+        except Exception as exc:  # report and go on with the bare-sim rows
+            print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
+            rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
+                         "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
     terrain = env.terrain
     sim_cfg = env.cfg.sim
     env = None  # free the worlds before the bare-sim rows
@@ -58,9 +73,10 @@ def run_row(n, device, preset, steps, warmup):
         rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
                      "nonfinite_resets": nonfinite})
         sim = None
+    plane = next(r for r in rows if r["variant"] == "bare sim, plane")
     for r in rows:
         r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
-        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / rows[1]["policy_steps_per_s"]
+        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane["policy_steps_per_s"]
     return rows
 
 
@@ -87,7 +103,7 @@ def main() -> int:
     out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
     for n in worlds:
         rows += run_row(n, args.device, preset, steps, args.warmup)
-        print_table(rows[-3:], COLUMNS)
+        print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         # written after every world count: a run cut short by a time limit keeps its rows
         write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
     print(f"device: {name}; {steps} timed policy steps per row, random actions")

@@ -5,6 +5,7 @@
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches
+#   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
 #   tvae                              paper TVAE on the GPU for TVAE_MIN minutes (default 3.5) -> $OUT/apt_module.pt
@@ -36,6 +37,7 @@ for stage in "$@"; do
            | grep -v '^Module' | tee "$res/env.log" ;;
     breakdown) timeout 300 python bench/env_breakdown.py --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
            | grep -v '^Module' | tee "$res/breakdown.log" ;;
+    graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
            tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")

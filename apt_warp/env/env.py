@@ -23,6 +23,7 @@ from tensordict import TensorDict
 from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import CommandSampler
 from apt_warp.env.config import EnvConfig
+from apt_warp.env.graphs import StepGraphs
 from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_extero, pack_policy, sanitize_
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
@@ -81,7 +82,11 @@ class AptEnv(VecEnv):
         self._policy_steps = 0
         self._vx_curriculum_every = max(1, round(cfg.commands.vx_curriculum_interval_s / cfg.policy_dt_s))
         self._composed = torch.tensor([float(k != "termination") for k, _ in REWARD_TERMS], device=self.device)
+        self._term_scale = torch.zeros_like(self._weights)
+        self._update_term_scale()
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self._actions = torch.zeros(n, self.num_actions, device=self.device)
+        self.graphs = StepGraphs(cfg.cuda_graphs, self.device)
         self.obs = {
             "policy": torch.zeros(n, POLICY.dim, device=self.device),
             "extero": torch.zeros(n, EXTERO.dim, device=self.device),
@@ -182,8 +187,19 @@ class AptEnv(VecEnv):
         return TensorDict(dict(self.obs), batch_size=[self.num_envs], device=self.device)
 
     def set_training_iteration(self, iteration: int) -> None:
-        """The gait-diversity and gait-change coefficients decay with the training iteration (S3)."""
+        """The gait-diversity and gait-change coefficients decay with the training iteration (S3), and the
+        penalty curriculum grows with it."""
         self.training_iteration = int(iteration)
+        self._update_term_scale()
+
+    def _update_term_scale(self) -> None:
+        """Per-term factor of this iteration (weight, schedules, policy dt) into a persistent tensor:
+        the step reads it on the device, so graphed steps follow the schedules too."""
+        c_gd, c_gc = self.gait_coefficients()
+        scale = torch.where(self._curriculum_penalty, self._weights * self.penalty_scale(), self._weights)
+        scale[TERM_INDEX["gait_diversity"]] *= c_gd
+        scale[TERM_INDEX["gait_change"]] *= c_gc
+        self._term_scale.copy_(scale * self.cfg.policy_dt_s)
 
     def gait_coefficients(self) -> tuple[float, float]:
         x = min(self.training_iteration / self.cfg.rewards.gait_schedule_iterations, 1.0)
@@ -194,8 +210,25 @@ class AptEnv(VecEnv):
         return self.cfg.rewards.penalty_scale(self.training_iteration)
 
     def step(self, actions: torch.Tensor):
+        self._actions.copy_(actions)  # the graphed segments read persistent tensors only
+        self.graphs.run("pre_physics", self._pre_physics)
+        self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
+        self.graphs.run("post_physics", self._post_physics)
+        rewards, done, time_out, nonfinite = self._step_out
+        extras = {"time_outs": time_out, "log": self._log(done, nonfinite)}
+        self._policy_steps += 1
+        if self.cfg.commands.vx_curriculum and self._policy_steps % self._vx_curriculum_every == 0:
+            self.commands.update_vx_curriculum()
+        self._reset(done)
+        self.graphs.run("observations", self._compute_observations)
+        if self.graphs.enabled:  # the graphs rewrite these buffers at the next step
+            rewards, done, extras["time_outs"] = rewards.clone(), done.clone(), time_out.clone()
+        return self.get_observations(), rewards, done, extras
+
+    def _pre_physics(self) -> None:
+        """Actions to the decoder torques and the gait schedule; the LiDAR worlds due this step."""
         b, cfg = self.b, self.cfg
-        actions = torch.nan_to_num(actions.to(self.device), nan=0.0).clamp(-10.0, 10.0)
+        actions = torch.nan_to_num(self._actions, nan=0.0).clamp(-10.0, 10.0)
         latent, aux, logit = actions[:, ACTION["latent"]], actions[:, ACTION["aux"]], actions[:, ACTION["gait_logit"]]
         b.gait_out.copy_(torch.sigmoid(logit).view(-1))
         b.is_switch.copy_(self.episode_length_buf % cfg.gait_switch_period_steps == 0)
@@ -207,26 +240,22 @@ class AptEnv(VecEnv):
         if self._scans_per_step is not None:  # which worlds' LiDAR scans at the end of this step
             self._scan_due.copy_(advance_scan_clocks(self._scan_clock, self._scans_per_step))
 
-        self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
+    def _post_physics(self) -> None:
+        """Readout, histories, terminations, rewards; leaves (rewards, done, time_out, nonfinite) in
+        ``_step_out``."""
+        b, cfg = self.b, self.cfg
         self._read_sensors(launch=False)
         self._advance_histories()
         self.episode_length_buf += 1
-
         terminated, nonfinite = self._terminations()
         time_out = self.episode_length_buf >= self.max_episode_length
         b.terminated_f.copy_((terminated & ~nonfinite).float())
         rewards = self._rewards(nonfinite)
         done = terminated | time_out | nonfinite
-        extras = {"time_outs": time_out & ~terminated & ~nonfinite, "log": self._log(done, nonfinite)}
-        self._policy_steps += 1
         if cfg.commands.vx_curriculum:
             self.commands.record_episodes(done, b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]] / self._lin_weight,
                                           self.episode_length_buf.float() * cfg.policy_dt_s)
-            if self._policy_steps % self._vx_curriculum_every == 0:
-                self.commands.update_vx_curriculum()
-        self._reset(done)
-        self._compute_observations()
-        return self.get_observations(), rewards, done, extras
+        self._step_out = (rewards, done, time_out & ~terminated & ~nonfinite, nonfinite)
 
     # ------------------------------------------------------------------ per-step physics readout
     def _launch_sensors(self, active: wp.array | None = None) -> None:
@@ -274,7 +303,8 @@ class AptEnv(VecEnv):
 
     def _terminations(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(terminated, non-finite) [N] bool, from one kernel (kernels/terminations.py); valid until the next step.
-        The limits are read from ``cfg.terminations`` at every call, so a change takes effect at once."""
+        The limits are read from ``cfg.terminations`` at every call, so a change takes effect at once
+        (with ``cfg.cuda_graphs``, at the next ``graphs.reset()``)."""
         w, sim = self._wp, self.sim
         feet, thighs = sim.foot_force_w.shape[1], sim.thigh_force_w.shape[1]  # CONTACT_SHAPES: feet, trunk, thighs
         wp.launch(termination_kernel, dim=self.num_envs,
@@ -297,11 +327,7 @@ class AptEnv(VecEnv):
                     float(torque_coef)],
             outputs=[w["terms"]], device=self.sim.device,
         )
-        c_gd, c_gc = self.gait_coefficients()
-        scale = torch.where(self._curriculum_penalty, self._weights * self.penalty_scale(), self._weights)
-        scale[TERM_INDEX["gait_diversity"]] *= c_gd
-        scale[TERM_INDEX["gait_change"]] *= c_gc
-        weighted = torch.nan_to_num(b.terms, nan=0.0) * scale * self.cfg.policy_dt_s
+        weighted = torch.nan_to_num(b.terms, nan=0.0) * self._term_scale
         weighted = torch.where(nonfinite.view(-1, 1), torch.zeros_like(weighted), weighted)
         b.episode_sums += weighted
         term = weighted[:, TERM_INDEX["termination"]]
@@ -422,7 +448,7 @@ class AptEnv(VecEnv):
             raise ValueError("checkpoint and env disagree on whether a terrain curriculum is used")
         if state["joint_q"].shape != self.sim.joint_q.shape:
             raise ValueError(f"checkpoint env state is for {state['joint_q'].shape[0]} envs, not {self.num_envs}")
-        self.training_iteration = int(state["training_iteration"])
+        self.set_training_iteration(int(state["training_iteration"]))
         self.gen.set_state(state["generator"])
         if self.curriculum is not None:
             self.curriculum.load_state_dict(state["curriculum"])
