@@ -100,10 +100,12 @@ class LaneCurriculum:
         return self.env_level.float().mean()
 
     # ------------------------------------------------------------------ the rule
-    def update(self, env_ids: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor) -> torch.Tensor:
+    def update(self, env_ids: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+               wrap_u: torch.Tensor | None = None) -> torch.Tensor:
         """Apply the rule to the envs being reset; returns their new spawn origins (n, 3).
 
-        ``distance_m`` and ``commanded_distance_m`` are per entry of ``env_ids`` [m].
+        ``distance_m`` and ``commanded_distance_m`` are per entry of ``env_ids`` [m]. ``wrap_u``: uniform
+        [0, 1) draws for the wrap's random level, per entry (default: from the curriculum's generator).
         """
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
         d = torch.as_tensor(distance_m, device=self.device, dtype=torch.float32)
@@ -112,19 +114,23 @@ class LaneCurriculum:
         up = (d >= self.cfg.promote_ratio * c) & (c >= self.min_command_m)
         down = (d < self.cfg.demote_ratio * c) & ~up
         level = self.env_level[env_ids] + up.long() - down.long()
-        wrap = torch.randint(0, self.num_levels, level.shape, device=self.device, generator=self.generator)
+        if wrap_u is None:
+            wrap = torch.randint(0, self.num_levels, level.shape, device=self.device, generator=self.generator)
+        else:
+            wrap = (wrap_u * self.num_levels).long().clamp(max=self.num_levels - 1)
         level = torch.where(level >= self.num_levels, wrap, torch.clamp(level, min=0))
         self.env_level[env_ids] = level
         return self.origins(env_ids)
 
-    def update_masked(self, reset: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor) -> None:
+    def update_masked(self, reset: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+                      wrap_u: torch.Tensor | None = None) -> None:
         """The same rule for the envs where the bool ``reset[num_envs]`` is set; inputs are per env.
 
         No indexing by a variable number of envs: no host synchronisation, CUDA-graph friendly.
         """
         all_envs = torch.arange(self.num_envs, device=self.device)
         old = self.env_level.clone()
-        self.update(all_envs, distance_m, commanded_distance_m)
+        self.update(all_envs, distance_m, commanded_distance_m, wrap_u)
         self.env_level.copy_(torch.where(torch.as_tensor(reset, device=self.device), self.env_level, old))
 
     # ------------------------------------------------------------------ checkpoints
@@ -145,7 +151,6 @@ class LaneCurriculum:
                 raise ValueError(f"curriculum checkpoint has {key}={state[key]}, this terrain has {getattr(self, key)}")
         if state["env_level"].shape[0] != self.num_envs:
             raise ValueError(f"curriculum checkpoint is for {state['env_level'].shape[0]} envs, not {self.num_envs}")
-        self.env_type = state["env_type"].to(self.device).clone()
-        self.env_level = state["env_level"].to(self.device).clone()
-        self.env_replica = state["env_replica"].to(self.device).clone()
+        for key in ("env_type", "env_level", "env_replica"):  # in place: CUDA-graphed resets hold these tensors
+            getattr(self, key).copy_(state[key])
         self.generator.set_state(state["generator"].cpu() if hasattr(state["generator"], "cpu") else state["generator"])

@@ -9,8 +9,7 @@ import torch
 from apt_warp.env.config import CommandConfig
 
 
-def _uniform(lo: float, hi: float, n: int, gen: torch.Generator, device) -> torch.Tensor:
-    return lo + (hi - lo) * torch.rand(n, generator=gen, device=device)
+RESAMPLE_DRAWS = 6  # uniform draws per env that one resample consumes (vx, stairs vx, vy, heading x 2, standing)
 
 
 class CommandSampler:
@@ -30,19 +29,23 @@ class CommandSampler:
         self.tracked_s = torch.zeros((), device=device)
         self.episode_s = torch.zeros((), device=device)
 
-    def resample(self, mask: torch.Tensor, high_stairs: torch.Tensor | None = None) -> None:
-        """New commands where ``mask`` is true; ``high_stairs`` [N] bool limits vx on high stairs."""
-        c, n, dev, g = self.cfg, mask.shape[0], self.device, self.gen
-        lo = c.vx_range_m_s[0]
-        vx = lo + (self.vx_max - lo) * torch.rand(n, generator=g, device=dev)
+    def resample(self, mask: torch.Tensor, high_stairs: torch.Tensor | None = None,
+                 u: torch.Tensor | None = None) -> None:
+        """New commands where ``mask`` is true; ``high_stairs`` [N] bool limits vx on high stairs.
+        ``u``: [N, RESAMPLE_DRAWS] uniform [0, 1) draws to use (default: from the generator)."""
+        c, n = self.cfg, mask.shape[0]
+        if u is None:
+            u = torch.rand(n, RESAMPLE_DRAWS, generator=self.gen, device=self.device)
+        uniform = lambda k, lo, hi: lo + (hi - lo) * u[:, k]  # noqa: E731
+        vx = uniform(0, c.vx_range_m_s[0], self.vx_max)
         if high_stairs is not None:
-            vx = torch.where(high_stairs, _uniform(*c.high_stairs_vx_range_m_s, n, g, dev), vx)
-        vy = _uniform(*c.vy_range_m_s, n, g, dev)
-        heading = _uniform(*c.heading_range_rad, n, g, dev)
+            vx = torch.where(high_stairs, uniform(1, *c.high_stairs_vx_range_m_s), vx)
+        vy = uniform(2, *c.vy_range_m_s)
+        heading = uniform(3, *c.heading_range_rad)
         fast = vx > c.fast_vx_m_s
         vy = torch.where(fast, torch.zeros_like(vy), vy)
-        heading = torch.where(fast, _uniform(*c.fast_heading_range_rad, n, g, dev), heading)
-        stand = torch.rand(n, generator=g, device=dev) < c.standing_probability
+        heading = torch.where(fast, uniform(4, *c.fast_heading_range_rad), heading)
+        stand = u[:, 5] < c.standing_probability
         vx = torch.where(stand, torch.zeros_like(vx), vx)
         vy = torch.where(stand, torch.zeros_like(vy), vy)
         self.vel[:, 0] = torch.where(mask, vx, self.vel[:, 0])

@@ -21,7 +21,7 @@ import warp as wp
 from tensordict import TensorDict
 
 from apt_warp.env.buffers import EnvBuffers
-from apt_warp.env.commands import CommandSampler
+from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig
 from apt_warp.env.graphs import StepGraphs
 from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_extero, pack_policy, sanitize_
@@ -36,7 +36,7 @@ from kernels.robot_state import roll_pitch_yaw_kernel
 from kernels.sensor_layout import advance_scan_clocks, scan_phases
 from kernels.terminations import termination_kernel, termination_limits
 from kernels.terrain_heights import terrain_heights_kernel
-from robots import load_robot_spec
+from robots import NUM_JOINTS, load_robot_spec
 from terrains.config import TYPE_ID
 
 try:  # rsl-rl is a dependency; the env is usable without it for tests of its own
@@ -45,6 +45,11 @@ except ImportError:  # pragma: no cover
     VecEnv = object
 
 CONTACT_THRESHOLD_N = 1.0
+# uniform draws per env at every reset (AptEnv._reset), by use
+U_WRAP, U_COMMANDS, U_YAW = 0, slice(1, 1 + RESAMPLE_DRAWS), 1 + RESAMPLE_DRAWS
+U_JOINT_NOISE = slice(U_YAW + 1, U_YAW + 1 + NUM_JOINTS)
+U_BASE_VEL = slice(U_JOINT_NOISE.stop, U_JOINT_NOISE.stop + 2)
+RESET_DRAWS = U_BASE_VEL.stop
 
 
 class AptEnv(VecEnv):
@@ -99,6 +104,10 @@ class AptEnv(VecEnv):
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
         self._scan_due = torch.ones(n, dtype=torch.bool, device=self.device)
+        self._reset_u = torch.zeros(n, RESET_DRAWS, device=self.device)
+        self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)
+        levels = self.curriculum.num_levels if self.curriculum is not None else 1
+        self._level_cap = torch.tensor(levels - 1, dtype=torch.long, device=self.device)  # set_curriculum_max_level
         self._wp_views()
         self.sim.add_post_step(lambda: self._launch_sensors(self._wp["scan_due"]))
         self.sim.capture()
@@ -343,34 +352,42 @@ class AptEnv(VecEnv):
 
     # ------------------------------------------------------------------ resets
     def _reset(self, mask: torch.Tensor, first: bool = False) -> None:
-        b, cfg, n = self.b, self.cfg, self.num_envs
-        r = cfg.randomization
-        if self.curriculum is not None:
-            if not first:
-                travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
-                self.curriculum.update_masked(mask, travelled, b.commanded_distance)
-                if self.curriculum_max_level is not None:
-                    self.curriculum.env_level.clamp_(max=self.curriculum_max_level)
-            origins = self.curriculum.origins()
+        """Reset the envs where ``mask`` [N] bool is true (``first``: the constructor's reset of all,
+        which has no episode to score). The random numbers are drawn here, the rest is graphable."""
+        torch.rand(self.num_envs, RESET_DRAWS, generator=self.gen, device=self.device, out=self._reset_u)
+        self._reset_mask.copy_(mask)
+        if first:
+            self._reset_masked(score=False)
         else:
-            origins = torch.zeros(n, 3, device=self.device)
+            self.graphs.run("reset", self._reset_masked)
+
+    def _reset_masked(self, score: bool = True) -> None:
+        """Curriculum (``score``: move the envs' levels by their episode), commands, pose of the envs in
+        ``_reset_mask``, from the draws in ``_reset_u``; then their sensors and fresh buffers."""
+        b, cfg, n, mask, u = self.b, self.cfg, self.num_envs, self._reset_mask, self._reset_u
+        r = cfg.randomization
         high_stairs = None
         if self.curriculum is not None:
+            if score:
+                travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
+                self.curriculum.update_masked(mask, travelled, b.commanded_distance, u[:, U_WRAP])
+                self.curriculum.env_level.clamp_(max=self._level_cap)
+            origins = self.curriculum.origins()
             high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (
                 self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
-        self.commands.resample(mask, high_stairs)
+        else:
+            origins = torch.zeros(n, 3, device=self.device)
+        self.commands.resample(mask, high_stairs, u[:, U_COMMANDS])
 
-        g = self.gen
         q = self.sim.default_joint_q.expand(n, -1).clone()
         q[:, :3] = origins
         q[:, 2] += self.spec.nominal_base_height_m
-        yaw = r.init_yaw_range_rad[0] + (r.init_yaw_range_rad[1] - r.init_yaw_range_rad[0]) * torch.rand(
-            n, generator=g, device=self.device)
+        yaw = r.init_yaw_range_rad[0] + (r.init_yaw_range_rad[1] - r.init_yaw_range_rad[0]) * u[:, U_YAW]
         q[:, 3:7] = torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2), torch.cos(yaw / 2)], 1)
-        noise = r.init_joint_noise_rad * (2 * torch.rand(n, 12, generator=g, device=self.device) - 1)
+        noise = r.init_joint_noise_rad * (2 * u[:, U_JOINT_NOISE] - 1)
         q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
         qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
-        qd[:, :2] = r.init_base_vel_noise_m_s * (2 * torch.rand(n, 2, generator=g, device=self.device) - 1)
+        qd[:, :2] = r.init_base_vel_noise_m_s * (2 * u[:, U_BASE_VEL] - 1)
         # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
         self.sim.place(mask, q)
         self._launch_terrain_heights()
@@ -418,8 +435,10 @@ class AptEnv(VecEnv):
     def set_curriculum_max_level(self, level: int | None) -> None:
         """Cap the terrain level an env may hold (the staged schedule's flat stage); None lifts the cap."""
         self.curriculum_max_level = None if level is None else int(level)
-        if self.curriculum is not None and level is not None:
-            self.curriculum.env_level.clamp_(max=int(level))
+        if self.curriculum is not None:
+            top = self.curriculum.num_levels - 1
+            self._level_cap.fill_(top if level is None else min(int(level), top))
+            self.curriculum.env_level.clamp_(max=self._level_cap)
 
     def state_dict(self) -> dict:
         """Everything a resumed run needs to continue the same episodes: robots, buffers, commands,
@@ -452,7 +471,7 @@ class AptEnv(VecEnv):
         self.gen.set_state(state["generator"])
         if self.curriculum is not None:
             self.curriculum.load_state_dict(state["curriculum"])
-        self.curriculum_max_level = state["curriculum_max_level"]
+        self.set_curriculum_max_level(state["curriculum_max_level"])
         dev = self.device
         everyone = torch.ones(self.num_envs, dtype=torch.bool, device=dev)
         self.sim.reset_worlds(everyone, state["joint_q"].to(dev), state["joint_qd"].to(dev))
