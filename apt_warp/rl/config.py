@@ -66,6 +66,8 @@ class TeacherConfig:
     # command curriculum: the top of the vx range grows from 1.5 m/s to the paper's 7 m/s as tracking
     # allows (apt_warp.env.config.CommandConfig.vx_curriculum; not in the paper; docs/teacher.md)
     vx_curriculum: bool = True
+    # replay the env step's torch parts as CUDA graphs (EnvConfig.cuda_graphs; GPU only)
+    cuda_graphs: bool = False
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends

@@ -104,6 +104,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vx-curriculum", action=argparse.BooleanOptionalAction, default=None,
                         help="grow the top of the commanded vx range from 1.5 m/s to 7 m/s as tracking allows "
                              "(default on; --no-vx-curriculum samples the paper's -1..7 m/s from the start)")
+    parser.add_argument("--cuda-graphs", action=argparse.BooleanOptionalAction, default=None,
+                        help="replay the env step's torch parts as CUDA graphs (GPU only; far fewer host launches "
+                             "per step, see bench/env_graph_check.py)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
@@ -124,6 +127,7 @@ def make_config(args: argparse.Namespace):
         reward_composition=getattr(args, "reward_composition", None),
         exp_temperature_per_s=getattr(args, "exp_temperature", None),
         vx_curriculum=getattr(args, "vx_curriculum", None),
+        cuda_graphs=getattr(args, "cuda_graphs", None),
     )
 
 
@@ -165,6 +169,7 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
         raise UsageError(f"--env-preset: {e}") from None
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
     env_cfg.commands = dataclasses.replace(env_cfg.commands, vx_curriculum=cfg.vx_curriculum)
+    env_cfg.cuda_graphs = cfg.cuda_graphs
     return AptEnv(env_cfg, decoders=decoders)
 
 
