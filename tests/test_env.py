@@ -328,3 +328,22 @@ def test_reward_config_rejects_bad_values(bad):
 
     with pytest.raises(ValueError, match=next(iter(bad))):
         RewardConfig(**bad)
+
+
+def test_running_episodes_get_new_commands_every_resample_interval():
+    from dataclasses import replace
+
+    from apt_warp.env.config import CommandConfig
+
+    cmds = replace(CommandConfig(), resample_s=0.05)  # every 5 policy steps of 10 ms
+    e = AptEnv(EnvConfig.preset("default", num_envs=N, seed=3, commands=cmds))
+    zero = torch.zeros(N, ACTION.dim)
+    for _ in range(12):
+        before = e.commands.heading.clone()
+        _, _, done, _ = e.step(zero)
+        length = e.episode_length_buf  # after the step (0 where reset)
+        changed = e.commands.heading != before
+        due = (length % 5 == 0) & (length > 0)
+        assert torch.equal(changed, due | done), (length, changed)
+    with pytest.raises(ValueError, match="resample_s"):
+        replace(CommandConfig(), resample_s=0.0)

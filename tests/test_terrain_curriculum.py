@@ -60,6 +60,16 @@ def test_masked_update_touches_only_reset_envs(terrain):
     assert torch.all(a.env_level[~reset] == 4) and len(set(a.env_level[reset].tolist())) == 3  # 3, 4 and 5
 
 
+def test_top_level_wrap_takes_its_level_from_the_given_draws(terrain):
+    cur = LaneCurriculum(terrain, 4, seed=0)
+    top = cur.num_levels - 1
+    cur.env_level[:] = top
+    u = torch.tensor([0.0, 0.2, 0.55, 0.9999])  # uniform [0, 1) draws -> floor(u * levels)
+    cur.update(torch.arange(4), torch.full((4,), 20.0), torch.full((4,), 20.0), wrap_u=u)
+    expected = [int(x * cur.num_levels) for x in u.tolist()]
+    assert cur.env_level.tolist() == expected and max(expected) == top
+
+
 def test_type_ids_follow_the_course_types(terrain):
     from terrains.config import TYPE_ID
 

@@ -24,7 +24,7 @@ class CommandConfig:
     max_yaw_rate_rad_s: float = 1.5
     standing_probability: float = 0.1  # share of commands that are exactly zero (standing mode)
     standing_speed_m_s: float = 0.2  # |v_cmd_xy| below this (and no yaw) is standing mode
-    resample_s: float = 10.0
+    resample_s: float | None = 10.0  # [s] new commands for running episodes this often (legged_gym); None: per episode
     # vx curriculum (legged_gym's command curriculum; not in the paper, which samples -1..7 m/s from the
     # first iteration): the top of the vx range starts at vx_curriculum_init_max_m_s and rises by
     # vx_curriculum_step_m_s, at most once per vx_curriculum_interval_s of simulated time, whenever the
@@ -42,6 +42,8 @@ class CommandConfig:
         lo, hi = self.vx_range_m_s
         if not lo <= hi:
             raise ValueError(f"vx_range_m_s must be (low, high) with low <= high, got {self.vx_range_m_s}")
+        if self.resample_s is not None and not self.resample_s > 0:
+            raise ValueError(f"resample_s must be > 0 seconds, or None (commands per episode only), got {self.resample_s}")
         if self.vx_curriculum:
             if not lo <= self.vx_curriculum_init_max_m_s <= hi:
                 raise ValueError(f"vx_curriculum_init_max_m_s must lie in vx_range_m_s {self.vx_range_m_s}, "

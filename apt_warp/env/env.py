@@ -86,6 +86,8 @@ class AptEnv(VecEnv):
         self._lin_weight = max(float(self._weights[TERM_INDEX["lin_vel_tracking"]]), 1e-12)
         self._policy_steps = 0
         self._vx_curriculum_every = max(1, round(cfg.commands.vx_curriculum_interval_s / cfg.policy_dt_s))
+        rs = cfg.commands.resample_s
+        self._resample_steps = None if rs is None else max(1, round(rs / cfg.policy_dt_s))
         self._composed = torch.tensor([float(k != "termination") for k, _ in REWARD_TERMS], device=self.device)
         self._term_scale = torch.zeros_like(self._weights)
         self._update_term_scale()
@@ -378,6 +380,9 @@ class AptEnv(VecEnv):
         else:
             origins = torch.zeros(n, 3, device=self.device)
         self.commands.resample(mask, high_stairs, u[:, U_COMMANDS])
+        if self._resample_steps is not None:  # running episodes get new commands every resample_s
+            due = (self.episode_length_buf % self._resample_steps == 0) & (self.episode_length_buf > 0) & ~mask
+            self.commands.resample(due, high_stairs, u[:, U_COMMANDS])  # rows disjoint from the resets'
 
         q = self.sim.default_joint_q.expand(n, -1).clone()
         q[:, :3] = origins
