@@ -59,7 +59,7 @@ def run(n: int, device: str, warm_steps: int, trials: int) -> dict:
     rows = [{"output": k, "graphed_vs_plain": max(d[k] for d in graphed_vs_plain),
              "plain_vs_plain": max(d[k] for d in plain_vs_plain)} for k in graphed_vs_plain[0]]
     return {"worlds": n, "trials": trials, "resets_in_checked_steps": resets, "captured": env.graphs.captured,
-            "rows": rows}
+            "capture_failure": env.graphs.failure, "rows": rows}
 
 
 def main() -> int:
@@ -77,7 +77,8 @@ def main() -> int:
     out = Path(args.out) if args.out else RESULTS_DIR / f"env_graph_check_{card_tag(args.device)}.json"
     write_json(out, res)
     print(f"device: {res['device']}; {res['worlds']} worlds, {res['trials']} checked steps with "
-          f"{res['resets_in_checked_steps']} resets; captured segments: {res['captured']}")
+          f"{res['resets_in_checked_steps']} resets; captured segments: {res['captured']}"
+          + (f"; CAPTURE FAILED: {res['capture_failure']}" if res["capture_failure"] else ""))
     print_table(res["rows"], [("output", "output", "s"), ("graphed_vs_plain", "graphed vs plain", ".3g"),
                               ("plain_vs_plain", "plain vs plain", ".3g")])
     return 0

@@ -49,7 +49,8 @@ def run_row(n, device, preset, steps, warmup):
             wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
             rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
                          "policy_steps_per_s": n * steps / wall,
-                         "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured})
+                         "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured,
+                         "capture_failure": env.graphs.failure})
         except Exception as exc:  # report and go on with the bare-sim rows
             print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
             rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,

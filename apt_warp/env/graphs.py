@@ -18,6 +18,7 @@ The sim's own Warp graph stays outside: a graph cannot be launched into a captur
 
 from __future__ import annotations
 
+import warnings
 from typing import Callable
 
 import torch
@@ -36,6 +37,7 @@ class StepGraphs:
         self._calls: dict[str, int] = {}
         self._graphs: dict[str, torch.cuda.CUDAGraph] = {}
         self._pool = None
+        self.failure: str | None = None  # why capture failed, if it did (graphs are then off)
 
     @property
     def enabled(self) -> bool:
@@ -67,8 +69,17 @@ class StepGraphs:
         if self._pool is None:  # one pool for all segments: they replay in the order they were captured
             self._pool = torch.cuda.graph_pool_handle()
         stream = torch.cuda.current_stream()  # Warp's stream: the segment's Warp launches go to it too
-        with torch.cuda.graph(graph, pool=self._pool, stream=stream, capture_error_mode="thread_local"):
-            fn()
+        try:
+            with torch.cuda.graph(graph, pool=self._pool, stream=stream, capture_error_mode="thread_local"):
+                fn()
+        except Exception as exc:  # noqa: BLE001 - any capture failure: say so once, go on without graphs
+            self.failure = f"segment {name!r}: {type(exc).__name__}: {exc}"
+            warnings.warn(f"CUDA-graph capture failed ({self.failure}); the env steps without graphs from now on",
+                          RuntimeWarning, stacklevel=2)
+            self.reset()
+            self.enabled = False
+            fn()  # a failed capture ran nothing on the device
+            return
         self._graphs[name] = graph
         graph.replay()  # capture records without running
 
