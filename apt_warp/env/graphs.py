@@ -65,11 +65,11 @@ class StepGraphs:
         if calls <= self.warmup_calls:
             fn()
             return
-        graph = torch.cuda.CUDAGraph()
-        if self._pool is None:  # one pool for all segments: they replay in the order they were captured
-            self._pool = torch.cuda.graph_pool_handle()
-        stream = torch.cuda.current_stream()  # Warp's stream: the segment's Warp launches go to it too
         try:
+            graph = torch.cuda.CUDAGraph()
+            if self._pool is None:  # one pool for all segments: they replay in the order they were captured
+                self._pool = torch.cuda.graph_pool_handle()
+            stream = torch.cuda.current_stream()  # Warp's stream: the segment's Warp launches go to it too
             with torch.cuda.graph(graph, pool=self._pool, stream=stream, capture_error_mode="thread_local"):
                 fn()
         except Exception as exc:  # noqa: BLE001 - any capture failure: say so once, go on without graphs
