@@ -102,6 +102,9 @@ class AptEnv(VecEnv):
         }
         self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._rewards_out = torch.zeros(n, device=self.device)
+        self._done_out = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._time_out = torch.zeros(n, dtype=torch.bool, device=self.device)
         # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
@@ -225,16 +228,15 @@ class AptEnv(VecEnv):
         self.graphs.run("pre_physics", self._pre_physics)
         self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
         self.graphs.run("post_physics", self._post_physics)
-        rewards, done, time_out, nonfinite = self._step_out
-        extras = {"time_outs": time_out, "log": self._log(done, nonfinite)}
+        done, nonfinite = self._done_out, self._nonfinite_now
+        extras = {"time_outs": self._time_out.clone(), "log": self._log(done, nonfinite)}
         self._policy_steps += 1
         if self.cfg.commands.vx_curriculum and self._policy_steps % self._vx_curriculum_every == 0:
             self.commands.update_vx_curriculum()
         self._reset(done)
         self.graphs.run("observations", self._compute_observations)
-        if self.graphs.enabled:  # the graphs rewrite these buffers at the next step
-            rewards, done, extras["time_outs"] = rewards.clone(), done.clone(), time_out.clone()
-        return self.get_observations(), rewards, done, extras
+        # copies: the step's buffers are rewritten by the next step (callers may keep these)
+        return self.get_observations(), self._rewards_out.clone(), done.clone(), extras
 
     def _pre_physics(self) -> None:
         """Actions to the decoder torques and the gait schedule; the LiDAR worlds due this step."""
@@ -252,8 +254,9 @@ class AptEnv(VecEnv):
             self._scan_due.copy_(advance_scan_clocks(self._scan_clock, self._scans_per_step))
 
     def _post_physics(self) -> None:
-        """Readout, histories, terminations, rewards; leaves (rewards, done, time_out, nonfinite) in
-        ``_step_out``."""
+        """Readout, histories, terminations, rewards; the step's results go to persistent buffers
+        (``_rewards_out``, ``_done_out``, ``_time_out``, ``_nonfinite_now``) so that graphed and plain
+        calls leave them in the same place."""
         b, cfg = self.b, self.cfg
         self._read_sensors(launch=False)
         self._advance_histories()
@@ -266,7 +269,9 @@ class AptEnv(VecEnv):
         if cfg.commands.vx_curriculum:
             self.commands.record_episodes(done, b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]] / self._lin_weight,
                                           self.episode_length_buf.float() * cfg.policy_dt_s)
-        self._step_out = (rewards, done, time_out & ~terminated & ~nonfinite, nonfinite)
+        self._rewards_out.copy_(rewards)
+        self._done_out.copy_(done)
+        self._time_out.copy_(time_out & ~terminated & ~nonfinite)
 
     # ------------------------------------------------------------------ per-step physics readout
     def _launch_sensors(self, active: wp.array | None = None) -> None:
