@@ -35,7 +35,7 @@ PHASES = (
     ("histories", "", "_advance_histories"),
     ("terminations", "", "_terminations"),
     ("rewards", "", "_rewards"),
-    ("logging", "", "_log"),
+    ("logging", "", "_log_values"),
     ("resets", "", "_reset"),
     ("observations", "", "_compute_observations"),
 )

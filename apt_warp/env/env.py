@@ -105,6 +105,12 @@ class AptEnv(VecEnv):
         self._rewards_out = torch.zeros(n, device=self.device)
         self._done_out = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._time_out = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._log_keys = [f"Episode_Reward/{name}" for name, _ in REWARD_TERMS] + [
+            "Gait/bound_fraction", "Torque/decoder_share", "Env/nonfinite_resets_total", "Env/terminated_fraction",
+            "Env/solver_overflow_fraction", "Curriculum/command_vx_max_m_s"]
+        if self.curriculum is not None:
+            self._log_keys.append("Curriculum/terrain_mean_level")
+        self._log_vec = torch.zeros(len(self._log_keys), device=self.device)
         # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
@@ -228,8 +234,8 @@ class AptEnv(VecEnv):
         self.graphs.run("pre_physics", self._pre_physics)
         self.sim.step()  # physics, contact sensing, base state and the sensor kernels: one graph
         self.graphs.run("post_physics", self._post_physics)
-        done, nonfinite = self._done_out, self._nonfinite_now
-        extras = {"time_outs": self._time_out.clone(), "log": self._log(done, nonfinite)}
+        done = self._done_out
+        extras = {"time_outs": self._time_out.clone(), "log": self._log()}
         self._policy_steps += 1
         if self.cfg.commands.vx_curriculum and self._policy_steps % self._vx_curriculum_every == 0:
             self.commands.update_vx_curriculum()
@@ -272,6 +278,7 @@ class AptEnv(VecEnv):
         self._rewards_out.copy_(rewards)
         self._done_out.copy_(done)
         self._time_out.copy_(time_out & ~terminated & ~nonfinite)
+        self._log_values(done)
 
     # ------------------------------------------------------------------ per-step physics readout
     def _launch_sensors(self, active: wp.array | None = None) -> None:
@@ -409,27 +416,35 @@ class AptEnv(VecEnv):
         b.reset(mask, self.sim.q, self.sim.foot_pos_w)
         self.episode_length_buf.masked_fill_(mask, 0)
 
-    def _log(self, done: torch.Tensor, nonfinite: torch.Tensor) -> dict:
-        """Episode means of every reward term (per second of episode), updated when episodes end."""
+    def _log_values(self, done: torch.Tensor) -> None:
+        """The step's log scalars into ``_log_vec`` (names: ``_log_keys``), on the device: part of the
+        graphed post-physics segment. Episode means of every reward term are per second of episode and
+        change only when episodes end."""
         b = self.b
         count = done.float().sum()
         seconds = torch.clamp(self.episode_length_buf.float() * self.cfg.policy_dt_s, min=self.cfg.policy_dt_s)
         per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
         b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
-        log = {f"Episode_Reward/{name}": b.episode_term_means[k] for k, (name, _) in enumerate(REWARD_TERMS)}
-        log["Gait/bound_fraction"] = b.psi.mean()
-        log["Curriculum/penalty_scale"] = self.penalty_scale()
         # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
         tau_dec = self.sim.tau_dec.abs().sum(dim=1)
         tau_rest = (self.sim.torque - self.sim.tau_dec).abs().sum(dim=1)
-        log["Torque/decoder_share"] = (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean()
-        log["Env/nonfinite_resets_total"] = b.nonfinite_count.float()
-        log["Env/terminated_fraction"] = b.terminated_f.mean()
-        # worlds whose last policy step dropped contacts or hit a solver limit (SimConfig.print_solver_warnings)
-        log["Env/solver_overflow_fraction"] = (self.sim.overflow_mask != 0).float().mean()
+        scalars = [
+            b.psi.mean(),  # Gait/bound_fraction
+            (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean(),  # Torque/decoder_share
+            b.nonfinite_count.float(),  # Env/nonfinite_resets_total
+            b.terminated_f.mean(),  # Env/terminated_fraction
+            # worlds whose last policy step dropped contacts or hit a solver limit (SimConfig.print_solver_warnings)
+            (self.sim.overflow_mask != 0).float().mean(),  # Env/solver_overflow_fraction
+            self.commands.vx_max,  # Curriculum/command_vx_max_m_s
+        ]
         if self.curriculum is not None:
-            log["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
-        log["Curriculum/command_vx_max_m_s"] = self.commands.vx_max
+            scalars.append(self.curriculum.mean_level())  # Curriculum/terrain_mean_level
+        self._log_vec.copy_(torch.cat([b.episode_term_means, torch.stack(scalars)]))
+
+    def _log(self) -> dict:
+        """``extras["log"]``: this step's scalars, as views of one fresh copy (the logger keeps every step's)."""
+        log = dict(zip(self._log_keys, self._log_vec.clone().unbind()))
+        log["Curriculum/penalty_scale"] = self.penalty_scale()
         return log
 
     def _compute_observations(self) -> None:
