@@ -391,10 +391,11 @@ class AptEnv(VecEnv):
                 self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
         else:
             origins = torch.zeros(n, 3, device=self.device)
-        self.commands.resample(mask, high_stairs, u[:, U_COMMANDS])
+        new_commands = mask
         if self._resample_steps is not None:  # running episodes get new commands every resample_s
-            due = (self.episode_length_buf % self._resample_steps == 0) & (self.episode_length_buf > 0) & ~mask
-            self.commands.resample(due, high_stairs, u[:, U_COMMANDS])  # rows disjoint from the resets'
+            due = (self.episode_length_buf % self._resample_steps == 0) & (self.episode_length_buf > 0)
+            new_commands = mask | due
+        self.commands.resample(new_commands, high_stairs, u[:, U_COMMANDS])
 
         q = self.sim.default_joint_q.expand(n, -1).clone()
         q[:, :3] = origins
