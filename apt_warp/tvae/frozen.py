@@ -52,10 +52,10 @@ def _stack(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
     return torch.stack([t.detach().double() for t in tensors]).float().contiguous()
 
 
-def _unit_ln(x: torch.Tensor) -> torch.Tensor:
-    mean = x.mean(-1, keepdim=True)
-    var = (x - mean).square().mean(-1, keepdim=True)
-    return (x - mean) / torch.sqrt(var + LN_EPS)
+def _unit_ln(x: torch.Tensor, d: int) -> torch.Tensor:
+    """LayerNorm without affine (folded into the next layer) over the last dim ``d``: one fused kernel.
+    ``d`` is passed as a Python int so that ONNX tracing sees a constant."""
+    return torch.nn.functional.layer_norm(x, (d,), eps=LN_EPS)
 
 
 class FrozenDecoders(nn.Module):
@@ -109,12 +109,12 @@ class FrozenDecoders(nn.Module):
         """Per-gait linear layer on x [G, N, K, in]: one [G]-batched matmul over all N*K tokens."""
         w, b = getattr(self, f"{name}_w"), getattr(self, f"{name}_b")
         g, n, k, _ = x.shape
-        return (x.reshape(g, n * k, -1) @ w + b).view(g, n, k, -1)
+        return torch.baddbmm(b, x.reshape(g, n * k, -1), w).view(g, n, k, -1)
 
     def _block(self, layer: int, x: torch.Tensor, last: bool) -> torch.Tensor:
         g, n, k, d = x.shape
         h, dh = self.num_heads, d // self.num_heads
-        qkv = self._lin(f"l{layer}_qkv", _unit_ln(x)).view(g, n, k, 3, h, dh)
+        qkv = self._lin(f"l{layer}_qkv", _unit_ln(x, self.cfg.d_model)).view(g, n, k, 3, h, dh)
         q, kk, v = qkv.unbind(3)  # [G, N, K, H, dh]
         if last:  # only token 0 is read out
             q, x = q[:, :, :1], x[:, :, :1]
@@ -122,15 +122,15 @@ class FrozenDecoders(nn.Module):
         att = (q.unsqueeze(3) * kk.unsqueeze(2)).sum(-1) * (1.0 / math.sqrt(dh))
         y = (att.softmax(3).unsqueeze(-1) * v.unsqueeze(2)).sum(3)  # [G, N, Kq, H, dh]
         x = x + self._lin(f"l{layer}_out", y.reshape(g, n, q.shape[2], d))
-        ff = torch.nn.functional.gelu(self._lin(f"l{layer}_ff1", _unit_ln(x)))
+        ff = torch.nn.functional.gelu(self._lin(f"l{layer}_ff1", _unit_ln(x, self.cfg.d_model)))
         return x + self._lin(f"l{layer}_ff2", ff)
 
     def _all_gaits(self, latent: torch.Tensor) -> torch.Tensor:
         """[G, N, 12] N m, HAA exactly 0."""
-        x = (latent @ self.w_in).unsqueeze(2) + self.b_tok  # [G, N, K, d]
+        x = (latent @ self.w_in).unsqueeze(2) + self.b_tok  # [G, N, K, d]; latent [N, 16] is shared by the G gaits
         for layer in range(self.num_layers):
             x = self._block(layer, x, last=layer == self.num_layers - 1)
-        tau = self._lin("head", _unit_ln(x[:, :, 0:1])).squeeze(2)  # [G, N, 12]
+        tau = self._lin("head", _unit_ln(x[:, :, 0:1], self.cfg.d_model)).squeeze(2)  # [G, N, 12]
         return torch.where(self.mask, tau, torch.zeros_like(tau))
 
     def forward(self, latent: torch.Tensor, gait: torch.Tensor) -> torch.Tensor:
