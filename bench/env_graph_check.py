@@ -44,6 +44,7 @@ def run(n: int, device: str, warm_steps: int, trials: int) -> dict:
     graphed_vs_plain, plain_vs_plain, resets = [], [], 0
     for _ in range(trials):
         actions, saved = draw(), env.state_dict()
+        env.load_state_dict(saved)  # all three steps start from a loaded state
         graphed = step_outputs(env, actions)
         env.graphs.enabled = False
         env.load_state_dict(saved)
