@@ -1,0 +1,134 @@
+"""The env's graphed segments, checked on the CPU by emulating CUDA-graph semantics.
+
+A CUDA graph records the kernels of one call and replays exactly those later: the same tensors, the
+same Warp launch arguments, Python-side values frozen, no host syncs and no RNG possible. Here the
+"capture" records every torch op (at the dispatcher) and Warp launch of a segment's call, and a
+"replay" re-executes the recorded ops on the recorded tensors without running the Python code.
+An env stepped this way must match a plain env exactly, across resets, schedule changes of the
+training iteration and a change of the terrain-level cap.
+"""
+
+import pytest
+import torch
+import torch.utils._python_dispatch as dispatch
+import warp as wp
+from torch.utils._pytree import tree_flatten
+
+from apt_warp.env import AptEnv, EnvConfig
+from apt_warp.layouts import ACTION
+
+HOST_SYNC_OPS = ("_local_scalar_dense", "nonzero", "item")
+RNG_OPS = ("rand", "normal", "uniform", "bernoulli", "multinomial", "randperm", "exponential")
+
+
+class _Recorder(dispatch.TorchDispatchMode):
+    def __init__(self, tape: list, name: str):
+        super().__init__()
+        self.tape, self.name = tape, name
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        op = func.__name__.split(".")[0]
+        if op in HOST_SYNC_OPS:
+            raise AssertionError(f"segment {self.name!r}: host sync ({op}) cannot be captured")
+        if any(r in op for r in RNG_OPS):
+            raise AssertionError(f"segment {self.name!r}: RNG op {op} would replay the same numbers")
+        out = func(*args, **kwargs)
+        returns = func._schema.returns
+        aliases = [r.alias_info for r in returns]
+        is_view = any(a is not None and not a.is_write for a in aliases)
+        if not is_view and not op.startswith(("empty", "lift_fresh")):
+            self.tape.append(("torch", func, args, kwargs, out))
+        return out
+
+
+class EmulatedGraphs:
+    """Drop-in for :class:`apt_warp.env.graphs.StepGraphs` that captures on the CPU."""
+
+    def __init__(self, warmup_calls: int = 2):
+        self.enabled, self.warmup_calls, self.failure = True, warmup_calls, None
+        self._calls: dict[str, int] = {}
+        self._tapes: dict[str, list] = {}
+
+    @property
+    def captured(self):
+        return list(self._tapes)
+
+    def reset(self):
+        self._tapes.clear()
+        self._calls.clear()
+
+    def run(self, name, fn):
+        if name in self._tapes:
+            self._replay(self._tapes[name])
+            return
+        self._calls[name] = self._calls.get(name, 0) + 1
+        if self._calls[name] <= self.warmup_calls:
+            fn()
+            return
+        tape: list = []
+        launch = wp.launch
+
+        def recording_launch(*args, **kwargs):
+            tape.append(("warp", launch, args, kwargs, None))
+            return launch(*args, **kwargs)
+
+        wp.launch = recording_launch
+        try:
+            with _Recorder(tape, name):
+                fn()
+        finally:
+            wp.launch = launch
+        self._tapes[name] = tape
+
+    @staticmethod
+    def _replay(tape):
+        for kind, func, args, kwargs, out in tape:
+            res = func(*args, **kwargs)
+            if kind == "torch":
+                for r, o in zip(tree_flatten(res)[0], tree_flatten(out)[0]):
+                    if isinstance(o, torch.Tensor) and r is not o:
+                        o.copy_(r)
+
+
+def _env(seed=2):
+    cfg = EnvConfig.preset("obstacles", num_envs=6, seed=seed, episode_length_s=0.15)
+    cfg.commands.resample_s = 0.05
+    return AptEnv(cfg)
+
+
+def test_replayed_segments_match_the_plain_step():
+    torch.set_num_threads(1)
+    plain, graphed = _env(), _env()
+    graphed.graphs = EmulatedGraphs()
+    g = torch.Generator().manual_seed(0)
+    resets = 0
+    for k in range(40):
+        if k == 15:  # the schedules move with the iteration; the level cap is lifted
+            for e in (plain, graphed):
+                e.set_training_iteration(400)
+                e.set_curriculum_max_level(None)
+        if k == 5:
+            for e in (plain, graphed):
+                e.set_curriculum_max_level(0)
+        a = 0.8 * torch.randn(6, ACTION.dim, generator=g)
+        obs_p, rew_p, done_p, ext_p = plain.step(a)
+        obs_g, rew_g, done_g, ext_g = graphed.step(a)
+        for key in obs_p.keys():
+            assert torch.equal(obs_p[key], obs_g[key]), (k, key)
+        assert torch.equal(rew_p, rew_g) and torch.equal(done_p, done_g), k
+        assert torch.equal(ext_p["time_outs"], ext_g["time_outs"]), k
+        for key, v in ext_p["log"].items():
+            assert torch.equal(torch.as_tensor(v), torch.as_tensor(ext_g["log"][key])), (k, key)
+        resets += int(done_p.sum())
+    assert sorted(graphed.graphs.captured) == ["observations", "post_physics", "pre_physics", "reset"]
+    assert resets >= 6  # episodes of 15 steps: every world reset at least once while replaying
+    assert torch.equal(plain.curriculum.env_level, graphed.curriculum.env_level)
+
+
+def test_the_recorder_refuses_host_syncs_and_rng():
+    x = torch.ones(3)
+    for fn, what in ((lambda: x.sum().item(), "host sync"), (lambda: torch.rand(3), "RNG")):
+        graphs = EmulatedGraphs(warmup_calls=0)
+        with pytest.raises(AssertionError, match=what):
+            graphs.run("bad", fn)
