@@ -62,12 +62,17 @@ def check_device(device: str) -> None:
     """Fail early, with a clear message, when a CUDA device is asked for but not available."""
     if device == "cpu":
         return
-    import warp as wp
+    try:
+        import warp as wp
+    except ImportError:  # the torch-only stages (dataset, tvae) run without Warp: ask torch
+        import torch
 
-    from apt_warp.warp_init import init_warp
+        names = [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+    else:
+        from apt_warp.warp_init import init_warp
 
-    init_warp()
-    names = [str(d) for d in wp.get_cuda_devices()]
+        init_warp()
+        names = [str(d) for d in wp.get_cuda_devices()]
     wanted = "cuda:0" if device == "cuda" else device
     if wanted not in names:
         have = ", ".join(names) or "none"
