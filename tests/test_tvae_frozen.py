@@ -103,3 +103,11 @@ def test_onnx_export_matches_onnxruntime(tmp_path):
         assert got.shape == (n, 12)
         assert np.abs(got - want).max() <= 1e-5 * max(1.0, np.abs(want).max())
         assert np.all(got[:, HAA] == 0)
+
+
+def test_folding_happens_on_the_decoders_device():
+    """The TVAE stage folds decoders that live on the GPU; the 'meta' device stands in for it here (a
+    CPU-made mask once met GPU weights there, and the paper run on the H100 failed at its very end)."""
+    decs = [TorqueDecoder(TVAENetConfig()).to("meta") for _ in range(2)]
+    frozen = FrozenDecoders(decs)
+    assert {b.device.type for b in frozen.buffers()} == {"meta"}

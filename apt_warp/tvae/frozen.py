@@ -94,7 +94,7 @@ class FrozenDecoders(nn.Module):
             w, b = _fold_linear_after_ln(n.trunk.ln_f, n.head)  # normalised torque
             std, mean = d.torque_norm.std.double(), d.torque_norm.mean.double()
             heads.append((w * std[None, :], b * std + mean))  # N m
-        mask = haa_mask(cfg.torque_dim)
+        mask = haa_mask(cfg.torque_dim).to(nets[0].from_latent.weight.device)  # folded on the decoders' device
         heads = [(w * mask[None, :], b * mask) for w, b in heads]
         self._put("head", heads)
         self.register_buffer("mask", mask.view(1, -1))
