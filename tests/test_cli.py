@@ -55,3 +55,18 @@ def test_sim_check_runs_and_reports(tmp_path, capsys):
     report = json.loads(out.read_text())
     assert report["num_worlds"] == 4 and report["worlds_non_finite"] == 0
     assert "policy steps/s" in capsys.readouterr().out
+
+
+def test_cuda_check_needs_no_warp(monkeypatch):
+    """The torch-only stages (dataset, tvae) run on machines without Warp: the device check asks torch."""
+    import sys
+
+    import torch
+
+    from apt_warp.cli import UsageError, check_device
+
+    monkeypatch.setitem(sys.modules, "warp", None)  # import warp -> ImportError
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    check_device("cuda")  # cuda:0 exists
+    with pytest.raises(UsageError, match=r"--device cuda:1: no such CUDA device \(available: cuda:0\)"):
+        check_device("cuda:1")
