@@ -9,6 +9,10 @@ One policy step (:meth:`AptEnv.step`), all on the device, no host synchronisatio
 3. height samples, LiDAR and terrain heights (Warp kernels), contact timers and averages (torch);
 4. the fused S3 reward kernel (kernels/rewards.py), terminations, time-outs, the NaN guard;
 5. masked resets (curriculum, commands, pose), then the post-reset observation groups.
+
+The torch parts run as four segments (pre-physics, post-physics, reset, observations) through
+``self.graphs``; with ``cfg.cuda_graphs`` on a GPU each is replayed as a CUDA graph
+(apt_warp/env/graphs.py), so they touch persistent tensors only and draw no random numbers.
 """
 
 from __future__ import annotations
