@@ -220,6 +220,10 @@ class AptRunner(OnPolicyRunner):
         extra = {"num_envs": self.env.num_envs, "world_size": self.gpu_world_size,
                  "num_steps_per_env": self.cfg["num_steps_per_env"], "completed_iterations": self.completed_iterations,
                  "teacher_cfg": to_plain(self.teacher_cfg)}
+        graphs = getattr(self.env, "graphs", None)  # AptEnv's CUDA-graph segments: were they replayed?
+        if graphs is not None:
+            extra["env_cuda_graphs"] = {"enabled": graphs.enabled, "captured": graphs.captured,
+                                        "failure": graphs.failure}
         path = Path(self.logger.log_dir) / self.SUMMARY_FILE
         path.write_text(json.dumps(self.logger.summary.to_dict(str(self.device), extra), indent=2))
         return path
