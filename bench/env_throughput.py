@@ -41,7 +41,7 @@ def run_row(n, device, preset, steps, warmup):
     rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
              "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
     if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
-        from apt_warp.env.graphs import StepGraphs
+        from apt_warp.graphs import StepGraphs
 
         env.graphs = StepGraphs(True, env.device)
         before = int(env.b.nonfinite_count)

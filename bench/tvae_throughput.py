@@ -43,6 +43,33 @@ def _best(args, batch_size: int, device, fn) -> float:
     return best
 
 
+def graphed_call(frozen, z, gait, repeats: int) -> dict:
+    """The same decoder call replayed as a CUDA graph through ``apt_warp.graphs.StepGraphs`` (as the env's
+    pre-physics segment is), on a side stream (capture cannot use the legacy default stream)."""
+    import torch
+
+    from apt_warp.graphs import StepGraphs
+
+    device = z.device
+    out = torch.zeros(z.shape[0], 12, device=device)
+    graphs = StepGraphs(True, device)
+    call = lambda: out.copy_(frozen(z, gait))  # noqa: E731
+    best = float("inf")
+    with torch.cuda.stream(torch.cuda.Stream(device)), torch.inference_mode():
+        for _ in range(3):  # two plain calls, then the capture
+            graphs.run("decoders", call)
+        for _ in range(repeats):
+            torch.cuda.synchronize(device)
+            t = time.perf_counter()
+            for _ in range(20):
+                graphs.run("decoders", call)
+            torch.cuda.synchronize(device)
+            best = min(best, (time.perf_counter() - t) / 20)
+        diff = float((out - frozen(z, gait)).abs().max())
+    return {"graphed_ms_per_call": 1e3 * best, "graphed_max_abs_diff_Nm": diff, "graph_failure": graphs.failure,
+            "graph_captured": graphs.captured == ["decoders"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
@@ -123,7 +150,10 @@ def main(argv=None) -> int:
                     frozen(z, gait)
                 _sync(device)
                 best = min(best, (time.perf_counter() - t) / 20)
-        inference.append({"num_envs": n, "ms_per_call": 1e3 * best, "env_steps_per_s": n / best})
+        row = {"num_envs": n, "ms_per_call": 1e3 * best, "env_steps_per_s": n / best}
+        if device.type == "cuda":
+            row.update(graphed_call(frozen, z, gait, args.repeats))
+        inference.append(row)
 
     label = args.label or str(device)
     print(f"TVAE training throughput on {label} (torch {torch.__version__}, {torch.get_num_threads()} CPU threads)")
@@ -136,7 +166,12 @@ def main(argv=None) -> int:
               f"{r[f'paper_epochs_in_{args.budget_min:g}_min']:>15.2f}")
     print("FrozenDecoders forward (both gaits, one call per policy step):")
     for r in inference:
-        print(f"  {r['num_envs']:>6} envs: {r['ms_per_call']:8.3f} ms/call, {r['env_steps_per_s']:12.0f} env-steps/s")
+        line = f"  {r['num_envs']:>6} envs: {r['ms_per_call']:8.3f} ms/call, {r['env_steps_per_s']:12.0f} env-steps/s"
+        if "graphed_ms_per_call" in r:
+            line += (f"; as a CUDA graph {r['graphed_ms_per_call']:.3f} ms/call (max |diff| "
+                     f"{r['graphed_max_abs_diff_Nm']:.1e} N m)" if r["graph_failure"] is None
+                     else f"; CUDA graph failed: {r['graph_failure']}")
+        print(line)
     out = Path(args.out or Path(__file__).parent / "results" / f"tvae_throughput_{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {

@@ -43,7 +43,7 @@ class _Recorder(dispatch.TorchDispatchMode):
 
 
 class EmulatedGraphs:
-    """Drop-in for :class:`apt_warp.env.graphs.StepGraphs` that captures on the CPU."""
+    """Drop-in for :class:`apt_warp.graphs.StepGraphs` that captures on the CPU."""
 
     def __init__(self, warmup_calls: int = 2):
         self.enabled, self.warmup_calls, self.failure = True, warmup_calls, None

@@ -1,8 +1,8 @@
-"""StepGraphs (apt_warp/env/graphs.py) off a CUDA device: plain calls, exactly one per call."""
+"""StepGraphs (apt_warp/graphs.py) off a CUDA device: plain calls, exactly one per call."""
 
 import torch
 
-from apt_warp.env.graphs import StepGraphs
+from apt_warp.graphs import StepGraphs
 
 
 def test_cpu_graphs_stay_off_and_run_each_call_once():

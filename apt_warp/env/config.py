@@ -142,7 +142,7 @@ class EnvConfig:
     terrain: object | None = None  # terrains.TerrainConfig, or None for a flat plane
     curriculum: bool = True
     evaluation: bool = False  # fixed friction (eval_friction), no mass randomisation
-    # replay the torch parts of the step as CUDA graphs (GPU only, apt_warp/env/graphs.py): far fewer
+    # replay the torch parts of the step as CUDA graphs (GPU only, apt_warp/graphs.py): far fewer
     # host launches per step; config values read by those parts are frozen at capture
     cuda_graphs: bool = False
     sim: SimConfig = field(default_factory=SimConfig)

@@ -12,7 +12,7 @@ One policy step (:meth:`AptEnv.step`), all on the device, no host synchronisatio
 
 The torch parts run as four segments (pre-physics, post-physics, reset, observations) through
 ``self.graphs``; with ``cfg.cuda_graphs`` on a GPU each is replayed as a CUDA graph
-(apt_warp/env/graphs.py), so they touch persistent tensors only and draw no random numbers.
+(apt_warp/graphs.py), so they touch persistent tensors only and draw no random numbers.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from tensordict import TensorDict
 from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig
-from apt_warp.env.graphs import StepGraphs
+from apt_warp.graphs import StepGraphs
 from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_extero, pack_policy, sanitize_
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
