@@ -94,6 +94,8 @@ class EmulatedGraphs:
 def _env(seed=2):
     cfg = EnvConfig.preset("obstacles", num_envs=6, seed=seed, episode_length_s=0.15)
     cfg.commands.resample_s = 0.05
+    # the vx curriculum's tally runs inside the post-physics segment, its update outside: both covered
+    cfg.commands.vx_curriculum, cfg.commands.vx_curriculum_interval_s = True, 0.1
     return AptEnv(cfg)
 
 
@@ -124,6 +126,8 @@ def test_replayed_segments_match_the_plain_step():
     assert sorted(graphed.graphs.captured) == ["observations", "post_physics", "pre_physics", "reset"]
     assert resets >= 6  # episodes of 15 steps: every world reset at least once while replaying
     assert torch.equal(plain.curriculum.env_level, graphed.curriculum.env_level)
+    assert torch.equal(plain.commands.vx_max, graphed.commands.vx_max)
+    assert torch.equal(plain.commands.episode_s, graphed.commands.episode_s)
 
 
 def test_the_recorder_refuses_host_syncs_and_rng():
