@@ -457,7 +457,7 @@ class AptEnv(VecEnv):
         pack_policy(o["policy"], b)
         pack_estimator_target(o["estimator_target"], b)
         pack_extero(o["extero"], b)
-        pack_critic(o["critic"], o["policy"], o["estimator_target"], o["extero"], b)
+        pack_critic(o["critic"], b)
         for v in o.values():
             sanitize_(v)
 
