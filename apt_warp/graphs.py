@@ -58,7 +58,7 @@ class StepGraphs:
             return
         graph = self._graphs.get(name)
         if graph is not None:
-            graph.replay()
+            self._replay(graph)
             return
         calls = self._calls.get(name, 0) + 1
         self._calls[name] = calls
@@ -66,22 +66,31 @@ class StepGraphs:
             fn()
             return
         try:
-            graph = torch.cuda.CUDAGraph()
-            if self._pool is None:  # one pool for all segments: they replay in the order they were captured
-                self._pool = torch.cuda.graph_pool_handle()
-            stream = torch.cuda.current_stream()  # Warp's stream: the segment's Warp launches go to it too
-            with torch.cuda.graph(graph, pool=self._pool, stream=stream, capture_error_mode="thread_local"):
-                fn()
-        except Exception as exc:  # noqa: BLE001 - any capture failure: say so once, go on without graphs
+            graph = self._capture(fn)
+        except RuntimeError as exc:  # what CUDA, torch and Warp raise when a capture fails: say so once, go plain
             self.failure = f"segment {name!r}: {type(exc).__name__}: {exc}"
-            warnings.warn(f"CUDA-graph capture failed ({self.failure}); the env steps without graphs from now on",
+            warnings.warn(f"CUDA-graph capture failed ({self.failure}); running without graphs from now on",
                           RuntimeWarning, stacklevel=2)
             self.reset()
             self.enabled = False
             fn()  # a failed capture ran nothing on the device
             return
         self._graphs[name] = graph
-        graph.replay()  # capture records without running
+        self._replay(graph)  # capture records without running
+
+    def _capture(self, fn: Callable[[], None]) -> torch.cuda.CUDAGraph:
+        """Record ``fn``'s device work (without running it) on the current stream."""
+        graph = torch.cuda.CUDAGraph()
+        if self._pool is None:  # one pool for all segments: they replay in the order they were captured
+            self._pool = torch.cuda.graph_pool_handle()
+        stream = torch.cuda.current_stream()  # Warp's stream: the segment's Warp launches go to it too
+        with torch.cuda.graph(graph, pool=self._pool, stream=stream, capture_error_mode="thread_local"):
+            fn()
+        return graph
+
+    @staticmethod
+    def _replay(graph) -> None:
+        graph.replay()
 
     def reset(self) -> None:
         """Drop every captured graph (after a change of frozen values); the next calls capture anew."""

@@ -51,7 +51,7 @@ def graphed_call(frozen, z, gait, repeats: int) -> dict:
     from apt_warp.graphs import StepGraphs
 
     device = z.device
-    out = torch.zeros(z.shape[0], 12, device=device)
+    out = torch.zeros(z.shape[0], frozen.cfg.torque_dim, device=device)
     graphs = StepGraphs(True, device)
     call = lambda: out.copy_(frozen(z, gait))  # noqa: E731
     best = float("inf")

@@ -66,4 +66,3 @@ def roll_pitch_yaw_kernel(
     roll[w] = wp.atan2(2.0 * (s * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch[w] = wp.asin(wp.clamp(2.0 * (s * y - z * x), -1.0, 1.0))
     yaw[w] = yaw_of(q)
-

@@ -28,8 +28,7 @@ class TerminationLimits:
 def termination_limits(cfg) -> TerminationLimits:
     """The Warp struct of a ``TerminationConfig``."""
     s = TerminationLimits()
-    for name in ("contact_force_N", "body_clearance_m", "max_roll_rad", "max_pitch_rad", "joint_limit_margin_rad",
-                 "min_base_height_m", "max_joint_speed_rad_s", "max_base_speed_m_s"):
+    for name in TerminationLimits.vars:  # the struct's fields, named as in TerminationConfig
         setattr(s, name, float(getattr(cfg, name)))
     return s
 

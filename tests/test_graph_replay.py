@@ -15,6 +15,7 @@ import warp as wp
 from torch.utils._pytree import tree_flatten
 
 from apt_warp.env import AptEnv, EnvConfig
+from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION
 
 HOST_SYNC_OPS = ("_local_scalar_dense", "nonzero", "item")
@@ -22,17 +23,17 @@ RNG_OPS = ("rand", "normal", "uniform", "bernoulli", "multinomial", "randperm", 
 
 
 class _Recorder(dispatch.TorchDispatchMode):
-    def __init__(self, tape: list, name: str):
+    def __init__(self, tape: list):
         super().__init__()
-        self.tape, self.name = tape, name
+        self.tape = tape
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         op = func.__name__.split(".")[0]
         if op in HOST_SYNC_OPS:
-            raise AssertionError(f"segment {self.name!r}: host sync ({op}) cannot be captured")
+            raise AssertionError(f"host sync ({op}) cannot be captured")
         if any(r in op for r in RNG_OPS):
-            raise AssertionError(f"segment {self.name!r}: RNG op {op} would replay the same numbers")
+            raise AssertionError(f"RNG op {op} would replay the same numbers")
         out = func(*args, **kwargs)
         returns = func._schema.returns
         aliases = [r.alias_info for r in returns]
@@ -42,31 +43,23 @@ class _Recorder(dispatch.TorchDispatchMode):
         return out
 
 
-class EmulatedGraphs:
-    """Drop-in for :class:`apt_warp.graphs.StepGraphs` that captures on the CPU."""
+class _Tape(list):
+    """Recorded ops; ``ran``: the recording call executed them already (a real capture does not)."""
+
+    ran = True
+
+
+class EmulatedGraphs(StepGraphs):
+    """:class:`StepGraphs` (its warm-up, capture-once and fallback logic) with capture and replay done
+    on the CPU."""
 
     def __init__(self, warmup_calls: int = 2):
-        self.enabled, self.warmup_calls, self.failure = True, warmup_calls, None
-        self._calls: dict[str, int] = {}
-        self._tapes: dict[str, list] = {}
+        super().__init__(enabled=False, device=torch.device("cpu"), warmup_calls=warmup_calls)
+        self._available = True
+        self.enabled = True
 
-    @property
-    def captured(self):
-        return list(self._tapes)
-
-    def reset(self):
-        self._tapes.clear()
-        self._calls.clear()
-
-    def run(self, name, fn):
-        if name in self._tapes:
-            self._replay(self._tapes[name])
-            return
-        self._calls[name] = self._calls.get(name, 0) + 1
-        if self._calls[name] <= self.warmup_calls:
-            fn()
-            return
-        tape: list = []
+    def _capture(self, fn) -> _Tape:
+        tape = _Tape()
         launch = wp.launch
 
         def recording_launch(*args, **kwargs):
@@ -75,14 +68,17 @@ class EmulatedGraphs:
 
         wp.launch = recording_launch
         try:
-            with _Recorder(tape, name):
+            with _Recorder(tape):
                 fn()
         finally:
             wp.launch = launch
-        self._tapes[name] = tape
+        return tape
 
     @staticmethod
-    def _replay(tape):
+    def _replay(tape: _Tape) -> None:
+        if tape.ran:  # the replay that follows a capture: the recording call did the work
+            tape.ran = False
+            return
         for kind, func, args, kwargs, out in tape:
             res = func(*args, **kwargs)
             if kind == "torch":

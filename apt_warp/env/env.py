@@ -27,8 +27,8 @@ from tensordict import TensorDict
 from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig
+from apt_warp.env.observations import pack_observations, sanitize_
 from apt_warp.graphs import StepGraphs
-from apt_warp.env.observations import pack_critic, pack_estimator_target, pack_extero, pack_policy, sanitize_
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
@@ -49,6 +49,7 @@ except ImportError:  # pragma: no cover
     VecEnv = object
 
 CONTACT_THRESHOLD_N = 1.0
+EPISODE_REWARD_KEYS = tuple(f"Episode_Reward/{name}" for name, _ in REWARD_TERMS)
 # uniform draws per env at every reset (AptEnv._reset), by use
 U_WRAP, U_COMMANDS, U_YAW = 0, slice(1, 1 + RESAMPLE_DRAWS), 1 + RESAMPLE_DRAWS
 U_JOINT_NOISE = slice(U_YAW + 1, U_YAW + 1 + NUM_JOINTS)
@@ -109,12 +110,8 @@ class AptEnv(VecEnv):
         self._rewards_out = torch.zeros(n, device=self.device)
         self._done_out = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._time_out = torch.zeros(n, dtype=torch.bool, device=self.device)
-        self._log_keys = [f"Episode_Reward/{name}" for name, _ in REWARD_TERMS] + [
-            "Gait/bound_fraction", "Torque/decoder_share", "Env/nonfinite_resets_total", "Env/terminated_fraction",
-            "Env/solver_overflow_fraction", "Curriculum/command_vx_max_m_s"]
-        if self.curriculum is not None:
-            self._log_keys.append("Curriculum/terrain_mean_level")
-        self._log_vec = torch.zeros(len(self._log_keys), device=self.device)
+        self._log_keys: list[str] = []  # names of the _log_vec entries, set with them by _log_values
+        self._log_vec = torch.zeros(0, device=self.device)  # sized at the first (plain) call, before any capture
         # LiDAR scan clocks (LidarConfig.scan_rate_hz): a world scans when its clock wraps
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
@@ -433,18 +430,19 @@ class AptEnv(VecEnv):
         # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
         tau_dec = self.sim.tau_dec.abs().sum(dim=1)
         tau_rest = (self.sim.torque - self.sim.tau_dec).abs().sum(dim=1)
-        scalars = [
-            b.psi.mean(),  # Gait/bound_fraction
-            (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean(),  # Torque/decoder_share
-            b.nonfinite_count.float(),  # Env/nonfinite_resets_total
-            b.terminated_f.mean(),  # Env/terminated_fraction
+        scalars = {
+            "Gait/bound_fraction": b.psi.mean(),
+            "Torque/decoder_share": (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean(),
+            "Env/nonfinite_resets_total": b.nonfinite_count.float(),
+            "Env/terminated_fraction": b.terminated_f.mean(),
             # worlds whose last policy step dropped contacts or hit a solver limit (SimConfig.print_solver_warnings)
-            (self.sim.overflow_mask != 0).float().mean(),  # Env/solver_overflow_fraction
-            self.commands.vx_max,  # Curriculum/command_vx_max_m_s
-        ]
+            "Env/solver_overflow_fraction": (self.sim.overflow_mask != 0).float().mean(),
+            "Curriculum/command_vx_max_m_s": self.commands.vx_max,
+        }
         if self.curriculum is not None:
-            scalars.append(self.curriculum.mean_level())  # Curriculum/terrain_mean_level
-        self._log_vec.copy_(torch.cat([b.episode_term_means, torch.stack(scalars)]))
+            scalars["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
+        self._log_keys = [*EPISODE_REWARD_KEYS, *scalars]
+        torch.cat([b.episode_term_means, torch.stack(list(scalars.values()))], out=self._log_vec)
 
     def _log(self) -> dict:
         """``extras["log"]``: this step's scalars, as views of one fresh copy (the logger keeps every step's)."""
@@ -453,11 +451,8 @@ class AptEnv(VecEnv):
         return log
 
     def _compute_observations(self) -> None:
-        b, o = self.b, self.obs
-        pack_policy(o["policy"], b)
-        pack_estimator_target(o["estimator_target"], b)
-        pack_extero(o["extero"], b)
-        pack_critic(o["critic"], b)
+        o = self.obs
+        pack_observations(o, self.b)
         for v in o.values():
             sanitize_(v)
 

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import torch
 
-from apt_warp.layouts import CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.layouts import CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
 
 OBS_CLIP = 100.0
 
 
-def _cat_into(out: torch.Tensor, layout, values: dict[str, torch.Tensor]) -> None:
-    """``out`` [N, layout.dim] = the layout's fields in order, with one ``cat`` (fields absent from
-    ``values`` are zero)."""
+def _cat_into(out: torch.Tensor, layout, values: dict[str, torch.Tensor], zero: tuple[str, ...] = ()) -> None:
+    """``out`` [N, layout.dim] = the layout's fields in order, with one ``cat``; the fields in ``zero``
+    are left zero, every other one must be in ``values``."""
     n = out.shape[0]
     parts = []
     for field, size in layout.fields:
-        v = values.get(field)
-        parts.append(out.new_zeros(n, size) if v is None else (v if v.dim() == 2 else v.reshape(n, size)))
+        v = out.new_zeros(n, size) if field in zero else values[field]
+        parts.append(v if v.dim() == 2 else v.reshape(n, size))
     torch.cat(parts, dim=1, out=out)
 
 
@@ -39,25 +39,17 @@ def _estimated_truths(b) -> dict[str, torch.Tensor]:
             "foot_contact": b.contact}
 
 
-def pack_policy(out: torch.Tensor, b) -> None:
-    """``out`` [N, 171]; the estimated fields stay zero (the actor's estimator fills them)."""
-    _cat_into(out, POLICY, _policy_values(b))
-
-
-def pack_estimator_target(out: torch.Tensor, b) -> None:
-    _cat_into(out, ESTIMATOR_TARGET, _estimated_truths(b))
-
-
-def pack_extero(out: torch.Tensor, b) -> None:
-    _cat_into(out, EXTERO, {"height_samples": b.height_samples, "lidar": b.lidar})
-
-
-def pack_critic(out: torch.Tensor, b) -> None:
-    """POLICY with the truths in the estimated slots, then EXTERO and PRIVILEGED."""
-    values = {**_policy_values(b), **_estimated_truths(b), "height_samples": b.height_samples, "lidar": b.lidar,
-              "friction": b.friction, "added_mass": b.added_mass, "foot_force_z": b.foot_force_z / b.weight_N}
-    assert not set(CRITIC.names()) - set(values), "every critic field is measured"
-    _cat_into(out, CRITIC, values)
+def pack_observations(obs: dict[str, torch.Tensor], b) -> None:
+    """Fill the groups ``obs["policy"]`` [N, 171] (estimated fields zero: the actor's estimator fills
+    them), ``"estimator_target"``, ``"extero"`` and ``"critic"`` (POLICY with the truths in the estimated
+    slots, then EXTERO and PRIVILEGED), each with one ``cat``."""
+    policy, truths = _policy_values(b), _estimated_truths(b)
+    extero = {"height_samples": b.height_samples, "lidar": b.lidar}
+    privileged = {"friction": b.friction, "added_mass": b.added_mass, "foot_force_z": b.foot_force_z / b.weight_N}
+    _cat_into(obs["policy"], POLICY, policy, zero=ESTIMATED_FIELDS)
+    _cat_into(obs["estimator_target"], ESTIMATOR_TARGET, truths)
+    _cat_into(obs["extero"], EXTERO, extero)
+    _cat_into(obs["critic"], CRITIC, {**policy, **truths, **extero, **privileged})
 
 
 def sanitize_(x: torch.Tensor) -> torch.Tensor:
