@@ -46,7 +46,7 @@ for stage in "$@"; do
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")
       timeout 400 "${pin[@]}" python train.py --task dataset --preset paper --workers 12 --no-plots ${DATASET_ARGS:-} \
            --out "$art/dataset" 2>&1 | grep -v '%|' | tee "$res/dataset.log" ;;
-    tvae) timeout 420 python train.py --task tvae --preset paper --device "${DEVICE:-cuda}" --dataset "$art/dataset/motion.npz" \
+    tvae) timeout $(python -c "print(int(${TVAE_MIN:-3.5} * 60 + 60))") python train.py --task tvae --preset paper --device "${DEVICE:-cuda}" --dataset "$art/dataset/motion.npz" \
            --out "$art/tvae" --time-budget-min "${TVAE_MIN:-3.5}" --no-progress ${TVAE_ARGS:-} 2>&1 | tee "$res/tvae.log"
           cp "$art/tvae/apt_module.pt" "$out/" 2>/dev/null
           cp "$art"/tvae/*.json "$art"/tvae/*.png "$res/" 2>/dev/null ;;
