@@ -91,10 +91,11 @@ def build_mesh_kernel():
     return mesh_cast
 
 
-def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[list[dict], dict]:
+def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
+        blocks: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
     import warp as wp
 
-    from kernels.height_samples import HeightSampler, grid_from_terrain
+    from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
     from kernels.lidar import Lidar2D, LidarConfig
     from kernels.sensor_layout import advance_scan_clocks, scan_phases
     from terrains import TERRAIN_PRESETS, generate_terrain
@@ -134,6 +135,9 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool) -> tuple[
         row(f"lidar raycast at {c.scan_rate_hz:g} Hz: cast + bins ({int(due.sum())} of {n} worlds due)",
             lambda: lidar.launch(grid, pos, quat, bins, active), int(due.sum()) * c.num_rays, "rays")
     row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
+    for block in blocks:  # the ray cast's skip-block size: the best choice depends on the device
+        g = height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m, block=block)
+        row(f"lidar raycast: cast only, {block}x{block}-cell blocks", lambda g=g: lidar.cast(g, pos, quat), rays, "rays")
     extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
              "lidar_worlds_due_per_step": None if due is None else int(due.sum())}
     if with_mesh:
@@ -182,6 +186,8 @@ def main() -> int:
     p.add_argument("--preset", default=None, choices=["default", "paper"], help="course (default: paper on CUDA)")
     p.add_argument("--iters", type=int, default=None)
     p.add_argument("--no-mesh", action="store_true", help="skip the wp.mesh_query_ray comparison")
+    p.add_argument("--blocks", type=int, nargs="*", default=[8, 32, 64],
+                   help="also time the cast alone with these skip-block sizes [cells] (the default grid uses 16)")
     p.add_argument("--out", default=None, help="JSON path (default bench/results/perception_<card>.json)")
     args = p.parse_args()
 
@@ -192,7 +198,7 @@ def main() -> int:
     n = args.worlds or (4096 if gpu else 64)
     preset = args.preset or ("paper" if gpu else "default")
     iters = args.iters or (100 if gpu else 6)
-    rows, extra = run(args.device, n, preset, iters, not args.no_mesh)
+    rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks))
     step_ms = policy_step_ms(args.device, n)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
