@@ -1,0 +1,179 @@
+"""Can the frozen decoders move the robot in the sim? Open-loop replay of one dataset gait cycle.
+
+    python bench/decoder_probe.py                        # CPU, 16 flat worlds, 3 s per mode
+
+For each gait (trot at --trot-speed, bound at --bound-speed) the dataset trajectory of that gait whose
+speed is nearest is encoded window by window with the TVAE encoder (z = mu of frames t, t+1, t+2,
+the decoders' training input), and the cycle of latents is played back open loop at the policy rate,
+with the gait selected by a saturated gait logit and the command set to the trajectory's speed. Modes:
+
+- ``zero``: latent 0 and aux 0 (PD to the default pose plus the decoders' torque for z = 0);
+- ``latent``: the cycle's latents, aux 0 (the PD pulls the legs back to the default pose);
+- ``latent+aux``: the latents, and aux that moves the PD target onto the cycle's joint angles;
+- ``aux``: the same aux with tau_dec scaled to 0 (PD tracking of the cycle alone).
+
+Per mode: the share of worlds that did not terminate, the forward speed (distance along the command
+over the time survived), and the env's reward and linear-velocity-tracking term per second. This
+shows whether the APT action space can produce the dataset's motion at all, and what a policy that
+found it would be paid beside one that stands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+
+MODES = ("zero", "latent", "latent+aux", "aux")
+
+
+class RewardTally:
+    """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each world's reward and
+    linear-velocity-tracking term while it is alive (the rollout freezes a world at its first done)."""
+
+    def __init__(self, env):
+        import torch
+
+        self._env = env
+        self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+        self.reward = torch.zeros(env.num_envs, device=env.device)
+        self.lin_vel = torch.zeros(env.num_envs, device=env.device)
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+    def step(self, actions):
+        from kernels.rewards import TERM_INDEX
+
+        env = self._env
+        before = env.b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]].clone()
+        obs, rew, done, extras = env.step(actions)
+        after = env.b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]]
+        # a done world's sums were reset in step(): its last term is lost, and it is frozen anyway
+        self.lin_vel += (after - before) * (self.alive & ~done)
+        self.reward += rew * (self.alive & ~done)
+        self.alive &= ~done
+        return obs, rew, done, extras
+
+
+def cycle_of(ds, gait: str, speed: float) -> dict:
+    """The trajectory of ``gait`` nearest to ``speed``: raw states [L, 69], torques [L, 12], speed."""
+    from apt_warp.layouts import GAIT_ID
+
+    idx = np.nonzero(ds.gait == GAIT_ID[gait])[0]
+    i = idx[np.argmin(np.abs(ds.speed[idx] - speed))]
+    s, n = int(ds.start[i]), int(ds.length[i])
+    return {"states": ds.states[s:s + n], "torques": ds.torques[s:s + n], "speed": float(ds.speed[i]), "length": n}
+
+
+def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, float]:
+    """mu of every (wrapped) 3-frame window of the cycle [L, 16], and the decoders' torque RMSE on it [N m]."""
+    import torch
+
+    from apt_warp.layouts import GAIT_ID
+
+    n = cyc["length"]
+    rows = (np.arange(n)[:, None] + np.arange(3)[None, :]) % n
+    with torch.no_grad():
+        mu, _ = encoder(torch.as_tensor(cyc["states"][rows]))
+        tau = decoders(mu, torch.full((n,), GAIT_ID[gait], dtype=torch.long))
+    rmse = float(torch.sqrt(((tau - torch.as_tensor(cyc["torques"])) ** 2).mean()))
+    return mu.numpy(), rmse
+
+
+def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args) -> dict:
+    import torch
+
+    from apt_warp.eval.rollout import EvalCase, make_eval_env, rollout
+    from apt_warp.layouts import ACTION, MOTION_STATE
+
+    case = EvalCase(vx_m_s=cyc["speed"], tau_dec_scale=0.0 if mode == "aux" else 1.0)
+    env = make_eval_env(case, decoders, num_envs=args.num_envs, duration_s=args.duration_s, device="cpu",
+                        seed=args.seed)
+    q_ref = cyc["states"][:, MOTION_STATE["joint_pos"]]
+    aux = (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
+    n = cyc["length"]
+    logit = 8.0 if gait == "bound" else -8.0
+    t = [0]
+
+    def policy(_obs):
+        a = torch.zeros(env.num_envs, ACTION.dim)
+        k = t[0] % n
+        if mode in ("latent", "latent+aux"):
+            a[:, ACTION["latent"]] = torch.as_tensor(mu[k])
+        if mode in ("latent+aux", "aux"):
+            a[:, ACTION["aux"]] = torch.as_tensor(aux[k], dtype=torch.float32)
+        a[:, ACTION["gait_logit"]] = logit
+        t[0] += 1
+        return a
+
+    tally = RewardTally(env)
+    steps = int(round(args.duration_s / env.cfg.policy_dt_s))
+    out = rollout(tally, policy, case, steps)
+    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
+    return {"gait": gait, "mode": mode, "command_m_s": cyc["speed"], "survived": float(out["survived"].mean()),
+            "time_survived_s": float(out["time_survived_s"].mean()),
+            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
+            "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
+            "lin_vel_tracking_per_s": float(np.mean(tally.lin_vel.numpy() / alive_s)),
+            "tau_dec_abs_Nm": float(out["tau_dec_abs_Nm"].mean())}
+
+
+COLUMNS = [("gait", "gait", "s"), ("mode", "mode", "s"), ("command_m_s", "cmd m/s", ".2f"),
+           ("survived", "survived", ".2f"), ("time_survived_s", "alive s", ".2f"),
+           ("forward_speed_m_s", "fwd m/s", ".2f"), ("reward_per_s", "reward /s", ".3f"),
+           ("lin_vel_tracking_per_s", "lin-vel /s", ".3f"), ("tau_dec_abs_Nm", "|tau_dec| Nm", ".1f")]
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataset", default="artifacts/dataset/motion.npz")
+    p.add_argument("--decoders", default=None, help="TVAE artefact (default: the shipped one)")
+    p.add_argument("--trot-speed", type=float, default=1.0, help="[m/s]")
+    p.add_argument("--bound-speed", type=float, default=3.0, help="[m/s]")
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--duration-s", type=float, default=3.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
+    from apt_warp.tasks.teacher import SHIPPED_DECODERS
+    from apt_warp.trajopt.io import load_motion_dataset
+    from apt_warp.tvae.artifact import load_encoder
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    artefact = Path(args.decoders) if args.decoders else SHIPPED_DECODERS
+    ds = load_motion_dataset(args.dataset)
+    encoder = load_encoder(artefact)
+    decoders = FrozenDecoders.from_artifact(artefact)
+    rows, cycles = [], {}
+    for gait, speed in (("trot", args.trot_speed), ("bound", args.bound_speed)):
+        cyc = cycle_of(ds, gait, speed)
+        mu, rmse = encode_cycle(encoder, decoders, cyc, gait)
+        cycles[gait] = {"speed_m_s": cyc["speed"], "length_steps": cyc["length"], "decoder_rmse_on_cycle_Nm": rmse}
+        for mode in args.modes:
+            rows.append(run_mode(mode, gait, cyc, mu, decoders, args))
+            print(rows[-1], flush=True)
+    print(f"device: {device_name('cpu')}; {args.num_envs} flat worlds, {args.duration_s} s per mode; cycles: {cycles}")
+    print_table(rows, COLUMNS)
+    out = Path(args.out) if args.out else RESULTS_DIR / f"decoder_probe_{card_tag('cpu')}.json"
+    root = Path(__file__).resolve().parents[1]
+    shown = artefact.resolve().relative_to(root) if artefact.resolve().is_relative_to(root) else artefact
+    write_json(out, {"device": device_name("cpu"), "decoders": str(shown), "dataset": args.dataset,
+                     "num_envs": args.num_envs, "duration_s": args.duration_s, "seed": args.seed,
+                     "cycles": cycles, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
