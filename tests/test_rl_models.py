@@ -159,3 +159,28 @@ def test_fake_env_groups_follow_the_layouts():
         assert (obs["policy"][:, POLICY[f]] == 0).all()
         assert torch.equal(obs["critic"][:, POLICY[f]], obs["estimator_target"][:, ESTIMATOR_TARGET[f]])
     assert rew.shape == (4,) and done.shape == (4,) and "time_outs" in extras
+
+
+def test_aux_stance_init_shifts_only_the_aux_bias():
+    stance = [0.1 * (k + 1) for k in range(12)]
+    cfg = teacher_config("paper", aux_stance_init=True)
+    torch.manual_seed(0)
+    plain_cls, plain_cfg = resolve_class(cfg.train_cfg()["actor"])
+    plain = plain_cls(_obs(), GROUPS, "actor", ACTION.dim, **plain_cfg)
+    torch.manual_seed(0)
+    a_cls, a_cfg = resolve_class(cfg.train_cfg(stance_aux=stance)["actor"])
+    shifted = a_cls(_obs(), GROUPS, "actor", ACTION.dim, **a_cfg)
+    b0, b1 = plain.mlp[-1].bias.detach(), shifted.mlp[-1].bias.detach()
+    np.testing.assert_allclose(b1[ACTION["aux"]].numpy(), stance, rtol=1e-6)
+    keep = torch.ones(ACTION.dim, dtype=torch.bool)
+    keep[ACTION["aux"]] = False
+    assert torch.equal(b0[keep], b1[keep])
+    # the deterministic mean moves by exactly the bias change, on any input
+    obs = _obs()
+    with torch.no_grad():
+        d = shifted(obs) - plain(obs)
+    want = np.broadcast_to(np.array(stance) - b0[ACTION["aux"]].numpy(), (6, 12))
+    np.testing.assert_allclose(d[:, ACTION["aux"]].numpy(), want, atol=1e-5)
+    assert d[:, keep].abs().max() < 1e-6
+    # off (the default): no bias, whatever the env offers
+    assert teacher_config("paper").train_cfg(stance_aux=stance)["actor"]["aux_init_bias"] is None

@@ -68,6 +68,10 @@ class TeacherConfig:
     vx_curriculum: bool = True
     # replay the env step's torch parts as CUDA graphs (EnvConfig.cuda_graphs; GPU only)
     cuda_graphs: bool = False
+    # initial mean aux action = the static stance offset (apt_warp.sim.stance.stance_aux_action): the
+    # zero action stands instead of sagging. Not in the paper; off, as it trained worse in a CPU A/B
+    # (docs/teacher.md, "Initial aux action")
+    aux_stance_init: bool = False
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends
@@ -88,8 +92,9 @@ class TeacherConfig:
                        penalty_curriculum_init=self.penalty_curriculum_init,
                        penalty_curriculum_decay=self.penalty_curriculum_decay)
 
-    def train_cfg(self, run_name: str | None = None) -> dict:
-        """The rsl-rl ``OnPolicyRunner`` configuration dict."""
+    def train_cfg(self, run_name: str | None = None, stance_aux: list[float] | None = None) -> dict:
+        """The rsl-rl ``OnPolicyRunner`` configuration dict; ``stance_aux`` (12 floats, from the env's
+        robot and PD gains) becomes the actor's initial aux bias when ``aux_stance_init`` is on."""
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
@@ -119,6 +124,7 @@ class TeacherConfig:
                 "obs_normalization": self.obs_normalization,
                 "extero_hidden_dims": list(self.extero_hidden_dims),
                 "estimator_hidden_dims": list(self.estimator_hidden_dims),
+                "aux_init_bias": list(stance_aux) if self.aux_stance_init and stance_aux is not None else None,
                 "distribution_cfg": {
                     "class_name": "apt_warp.rl.distribution:AptGaussianDistribution",
                     "init_var_latent": self.init_var_latent,

@@ -23,7 +23,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP, EmpiricalNormalization, HiddenState
 from tensordict import TensorDict
 
-from apt_warp.layouts import ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, EXTERO_LATENT_DIM, POLICY
+from apt_warp.layouts import ACTION, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, EXTERO_LATENT_DIM, POLICY
 
 CONTACT_FIELD = "foot_contact"  # the estimator outputs logits there; the policy sees sigmoid(logit)
 
@@ -57,6 +57,7 @@ class AptActor(MLPModel):
         policy_group: str = "policy",
         extero_group: str = "extero",
         estimator_target_group: str = "estimator_target",
+        aux_init_bias: list[float] | None = None,
     ) -> None:
         self.policy_group, self.extero_group = policy_group, extero_group
         self.estimator_target_group = estimator_target_group
@@ -72,6 +73,10 @@ class AptActor(MLPModel):
         contact = torch.zeros(ESTIMATOR_TARGET.dim, dtype=torch.bool)
         contact[ESTIMATOR_TARGET[CONTACT_FIELD]] = True
         self.register_buffer("contact_mask", contact, persistent=False)
+        if aux_init_bias is not None:  # shift the initial mean aux action (TeacherConfig.aux_stance_init)
+            last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
+            with torch.no_grad():
+                last.bias[ACTION["aux"]] = torch.as_tensor(aux_init_bias, dtype=last.bias.dtype)
 
     # ------------------------------------------------------------------ MLPModel hooks
     def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:

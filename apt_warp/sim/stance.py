@@ -36,3 +36,10 @@ def static_stance_torque(spec: RobotSpec, q_rad: np.ndarray | None = None) -> np
         tau[3 * leg + 1] = foot_x * fz
         tau[3 * leg + 2] = (foot_x - knee_x) * fz
     return tau
+
+
+def stance_aux_action(spec: RobotSpec, kp_Nm_per_rad: float, a_scale_rad: float) -> np.ndarray:
+    """The auxiliary action (12,) whose PD target offset supplies :func:`static_stance_torque` at the
+    default pose: ``kp * a_scale * a_aux = tau_stance``. With it and no other torque the robot stands
+    (tests/test_stance_aux.py); with a_aux = 0 the paper's gains let it sag and fall."""
+    return static_stance_torque(spec) / (kp_Nm_per_rad * a_scale_rad)

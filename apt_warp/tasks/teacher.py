@@ -107,6 +107,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cuda-graphs", action=argparse.BooleanOptionalAction, default=None,
                         help="replay the env step's torch parts as CUDA graphs (GPU only; far fewer host launches "
                              "per step, see bench/env_graph_check.py)")
+    parser.add_argument("--aux-stance-init", action=argparse.BooleanOptionalAction, default=None,
+                        help="start the actor's mean aux action at the static stance offset, with which the zero "
+                             "action stands (default off: it trained worse in a CPU A/B, docs/teacher.md)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
@@ -128,6 +131,7 @@ def make_config(args: argparse.Namespace):
         exp_temperature_per_s=getattr(args, "exp_temperature", None),
         vx_curriculum=getattr(args, "vx_curriculum", None),
         cuda_graphs=getattr(args, "cuda_graphs", None),
+        aux_stance_init=getattr(args, "aux_stance_init", None),
     )
 
 
@@ -171,6 +175,16 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     env_cfg.commands = dataclasses.replace(env_cfg.commands, vx_curriculum=cfg.vx_curriculum)
     env_cfg.cuda_graphs = cfg.cuda_graphs
     return AptEnv(env_cfg, decoders=decoders)
+
+
+def env_stance_aux(env) -> list[float] | None:
+    """The aux action that holds the env's robot standing under its PD gains (None for the fake env)."""
+    sim = getattr(env, "sim", None)
+    if sim is None:
+        return None
+    from apt_warp.sim.stance import stance_aux_action
+
+    return [float(v) for v in stance_aux_action(sim.spec, sim.cfg.kp_Nm_per_rad, sim.cfg.a_scale_rad)]
 
 
 def distributed_device(device: str) -> tuple[str, int]:
@@ -221,8 +235,8 @@ def run(args: argparse.Namespace) -> int:
     run_info = {**cfg.to_dict(), "decoders": source, "decoders_sha256": decoders_fingerprint(source),
                 "seed": base_seed, "env_preset": getattr(args, "env_preset", None) or args.preset}
     schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
-    runner = AptRunner(env, cfg.train_cfg(run_name=out.name), log_dir=str(out), device=device,
-                       curriculum=schedule, teacher_cfg=run_info)
+    train_cfg = cfg.train_cfg(run_name=out.name, stance_aux=env_stance_aux(env))
+    runner = AptRunner(env, train_cfg, log_dir=str(out), device=device, curriculum=schedule, teacher_cfg=run_info)
     runner.add_git_repo_to_log(str(Path(__file__).resolve()))
     if getattr(args, "resume", None):
         try:
