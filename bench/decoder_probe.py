@@ -1,6 +1,6 @@
 """Can the frozen decoders move the robot in the sim? Open-loop replay of one dataset gait cycle.
 
-    python bench/decoder_probe.py                        # CPU, 16 flat worlds, 3 s per mode
+    python bench/decoder_probe.py --cycle-start          # CPU, 16 flat worlds, 3 s per mode
 
 For each gait (trot at --trot-speed, bound at --bound-speed) the dataset trajectory of that gait whose
 speed is nearest is encoded window by window with the TVAE encoder (z = mu of frames t, t+1, t+2,
@@ -11,6 +11,10 @@ with the gait selected by a saturated gait logit and the command set to the traj
 - ``latent``: the cycle's latents, aux 0 (the PD pulls the legs back to the default pose);
 - ``latent+aux``: the latents, and aux that moves the PD target onto the cycle's joint angles;
 - ``aux``: the same aux with tau_dec scaled to 0 (PD tracking of the cycle alone).
+
+Each mode starts from the env's reset (the default stance at rest); ``--cycle-start`` adds the two aux
+modes started instead from the cycle's first frame (joint angles and rates, body height, pitch and
+body velocities of the dataset), so that no transient from standing precedes the replay.
 
 Per mode: the share of worlds that did not terminate, the forward speed (distance along the command
 over the time survived), and the env's reward and linear-velocity-tracking term per second. This
@@ -87,7 +91,31 @@ def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, f
     return mu.numpy(), rmse
 
 
-def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args) -> dict:
+def start_from_cycle(env, frame: np.ndarray) -> None:
+    """Put every world in the state of one dataset frame (69-d, MOTION_STATE): body height above the
+    ground under it, pitch from the projected gravity (roll and yaw 0), body-frame velocities rotated
+    to the world, joint angles and rates."""
+    import torch
+
+    from apt_warp.layouts import MOTION_STATE
+
+    sim = env.sim
+    g = frame[MOTION_STATE["projected_gravity"]]
+    pitch = float(np.arctan2(g[0], -g[2]))  # g_b = (sin p, 0, -cos p) for a pitch p about y
+    c, s_ = np.cos(pitch), np.sin(pitch)
+    rot = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    q = sim.joint_q.clone()
+    q[:, 2] = float(frame[MOTION_STATE["base_height"]][0])  # eval ground is flat at z = 0
+    q[:, 3:7] = torch.tensor([0.0, np.sin(pitch / 2), 0.0, np.cos(pitch / 2)], dtype=q.dtype)
+    q[:, 7:] = torch.as_tensor(frame[MOTION_STATE["joint_pos"]], dtype=q.dtype)
+    qd = torch.zeros_like(sim.joint_qd)
+    qd[:, 0:3] = torch.as_tensor(rot @ frame[MOTION_STATE["base_lin_vel_b"]], dtype=qd.dtype)
+    qd[:, 3:6] = torch.as_tensor(rot @ frame[MOTION_STATE["base_ang_vel_b"]], dtype=qd.dtype)
+    qd[:, 6:] = torch.as_tensor(frame[MOTION_STATE["joint_vel"]], dtype=qd.dtype)
+    sim.reset_worlds(torch.ones(env.num_envs, dtype=torch.bool, device=env.device), q, qd)
+
+
+def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cycle_start: bool = False) -> dict:
     import torch
 
     from apt_warp.eval.rollout import EvalCase, make_eval_env, rollout
@@ -113,11 +141,13 @@ def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args) ->
         t[0] += 1
         return a
 
+    if cycle_start:
+        start_from_cycle(env, cyc["states"][0])
     tally = RewardTally(env)
     steps = int(round(args.duration_s / env.cfg.policy_dt_s))
     out = rollout(tally, policy, case, steps)
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
-    return {"gait": gait, "mode": mode, "command_m_s": cyc["speed"], "survived": float(out["survived"].mean()),
+    return {"gait": gait, "mode": mode, "start": "cycle" if cycle_start else "stance", "command_m_s": cyc["speed"], "survived": float(out["survived"].mean()),
             "time_survived_s": float(out["time_survived_s"].mean()),
             "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
             "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
@@ -125,7 +155,7 @@ def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args) ->
             "tau_dec_abs_Nm": float(out["tau_dec_abs_Nm"].mean())}
 
 
-COLUMNS = [("gait", "gait", "s"), ("mode", "mode", "s"), ("command_m_s", "cmd m/s", ".2f"),
+COLUMNS = [("gait", "gait", "s"), ("mode", "mode", "s"), ("start", "start", "s"), ("command_m_s", "cmd m/s", ".2f"),
            ("survived", "survived", ".2f"), ("time_survived_s", "alive s", ".2f"),
            ("forward_speed_m_s", "fwd m/s", ".2f"), ("reward_per_s", "reward /s", ".3f"),
            ("lin_vel_tracking_per_s", "lin-vel /s", ".3f"), ("tau_dec_abs_Nm", "|tau_dec| Nm", ".1f")]
@@ -141,6 +171,8 @@ def main() -> int:
     p.add_argument("--duration-s", type=float, default=3.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
+    p.add_argument("--cycle-start", action="store_true",
+                   help="also run the aux modes from the cycle's first frame instead of the default stance")
     p.add_argument("--out", default=None)
     args = p.parse_args()
 
@@ -161,8 +193,11 @@ def main() -> int:
         cyc = cycle_of(ds, gait, speed)
         mu, rmse = encode_cycle(encoder, decoders, cyc, gait)
         cycles[gait] = {"speed_m_s": cyc["speed"], "length_steps": cyc["length"], "decoder_rmse_on_cycle_Nm": rmse}
-        for mode in args.modes:
-            rows.append(run_mode(mode, gait, cyc, mu, decoders, args))
+        runs = [(mode, False) for mode in args.modes]
+        if args.cycle_start:
+            runs += [(mode, True) for mode in ("latent+aux", "aux") if mode in args.modes]
+        for mode, cycle_start in runs:
+            rows.append(run_mode(mode, gait, cyc, mu, decoders, args, cycle_start))
             print(rows[-1], flush=True)
     print(f"device: {device_name('cpu')}; {args.num_envs} flat worlds, {args.duration_s} s per mode; cycles: {cycles}")
     print_table(rows, COLUMNS)
