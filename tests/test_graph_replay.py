@@ -87,17 +87,31 @@ class EmulatedGraphs(StepGraphs):
                         o.copy_(r)
 
 
-def _env(seed=2):
+def _reference_frames():
+    """Two dataset-like frames (one slower than the vx curriculum's 1.5 m/s start, one faster)."""
+    from apt_warp.env.reference import ReferenceFrames
+    from robots import load_robot_spec
+
+    q = torch.as_tensor(load_robot_spec().q_default_rad, dtype=torch.float32) + 0.05
+    two = lambda v: torch.as_tensor(v, dtype=torch.float32).expand(2, -1).clone()  # noqa: E731
+    return ReferenceFrames(joint_pos=two(q), joint_vel=two([0.3] * 12), base_height=torch.tensor([0.5, 0.52]),
+                           pitch=torch.tensor([0.05, -0.05]), lin_vel_b=two([1.0, 0.0, 0.1]),
+                           ang_vel_b=two([0.0, 0.2, 0.0]), speed=torch.tensor([1.0, 3.0]))
+
+
+def _env(seed=2, reference_share=0.0):
     cfg = EnvConfig.preset("obstacles", num_envs=6, seed=seed, episode_length_s=0.15)
     cfg.commands.resample_s = 0.05
     # the vx curriculum's tally runs inside the post-physics segment, its update outside: both covered
     cfg.commands.vx_curriculum, cfg.commands.vx_curriculum_interval_s = True, 0.1
-    return AptEnv(cfg)
+    cfg.randomization.reference_init_share = reference_share
+    return AptEnv(cfg, reference=_reference_frames() if reference_share else None)
 
 
-def test_replayed_segments_match_the_plain_step():
+@pytest.mark.parametrize("reference_share", [0.0, 0.5], ids=["stance-resets", "reference-resets"])
+def test_replayed_segments_match_the_plain_step(reference_share):
     torch.set_num_threads(1)
-    plain, graphed = _env(), _env()
+    plain, graphed = _env(reference_share=reference_share), _env(reference_share=reference_share)
     graphed.graphs = EmulatedGraphs()
     g = torch.Generator().manual_seed(0)
     resets = 0

@@ -127,6 +127,9 @@ class RandomizationConfig:
     # out at hundreds of rad/s (seen on the CPU: 4.3 kN on one foot, 190 rad/s a step later). Each
     # reset world is lifted until its lowest foot clears the terrain by this much [m].
     spawn_foot_clearance_m: float = 0.005
+    # Share of resets that start from a motion-dataset frame (apt_warp/env/reference.py; not in the
+    # paper; needs AptEnv(reference=...)). 0 = every reset starts from the default stance.
+    reference_init_share: float = 0.0
     init_yaw_range_rad: tuple[float, float] = (-0.3, 0.3)
     randomize_friction: bool = True
     randomize_mass: bool = True

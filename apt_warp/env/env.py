@@ -28,6 +28,7 @@ from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig
 from apt_warp.env.observations import pack_observations, sanitize_
+from apt_warp.env.reference import body_to_world, yaw_pitch_quat
 from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
@@ -55,12 +56,20 @@ U_WRAP, U_COMMANDS, U_YAW = 0, slice(1, 1 + RESAMPLE_DRAWS), 1 + RESAMPLE_DRAWS
 U_JOINT_NOISE = slice(U_YAW + 1, U_YAW + 1 + NUM_JOINTS)
 U_BASE_VEL = slice(U_JOINT_NOISE.stop, U_JOINT_NOISE.stop + 2)
 RESET_DRAWS = U_BASE_VEL.stop
+U_REF, U_REF_FRAME = RESET_DRAWS, RESET_DRAWS + 1  # drawn only with reference frames (the default stream stays)
 
 
 class AptEnv(VecEnv):
-    def __init__(self, cfg: EnvConfig, decoders: torch.nn.Module | None = None):
+    def __init__(self, cfg: EnvConfig, decoders: torch.nn.Module | None = None, reference=None):
+        """``reference``: :class:`~apt_warp.env.reference.ReferenceFrames` for the resets of
+        ``cfg.randomization.reference_init_share``."""
         init_warp()
         self.cfg = cfg
+        share = cfg.randomization.reference_init_share
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"randomization.reference_init_share must be in [0, 1], got {share}")
+        if share > 0 and reference is None:
+            raise ValueError("randomization.reference_init_share > 0 needs reference frames (AptEnv(reference=...))")
         self.spec = load_robot_spec()
         self.num_envs = n = cfg.num_envs
         self.num_actions = ACTION.dim
@@ -116,7 +125,8 @@ class AptEnv(VecEnv):
         self._scans_per_step = self.lidar.cfg.scans_per_step(cfg.policy_dt_s)
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
         self._scan_due = torch.ones(n, dtype=torch.bool, device=self.device)
-        self._reset_u = torch.zeros(n, RESET_DRAWS, device=self.device)
+        self._reference = None if share == 0 else reference.to(self.device)
+        self._reset_u = torch.zeros(n, RESET_DRAWS + (2 if self._reference is not None else 0), device=self.device)
         self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)
         levels = self.curriculum.num_levels if self.curriculum is not None else 1
         self._level_cap = torch.tensor(levels - 1, dtype=torch.long, device=self.device)  # set_curriculum_max_level
@@ -369,7 +379,7 @@ class AptEnv(VecEnv):
     def _reset(self, mask: torch.Tensor, first: bool = False) -> None:
         """Reset the envs where ``mask`` [N] bool is true (``first``: the constructor's reset of all,
         which has no episode to score). The random numbers are drawn here, the rest is graphable."""
-        torch.rand(self.num_envs, RESET_DRAWS, generator=self.gen, device=self.device, out=self._reset_u)
+        torch.rand(self._reset_u.shape, generator=self.gen, device=self.device, out=self._reset_u)
         self._reset_mask.copy_(mask)
         if first:
             self._reset_masked(score=False)
@@ -407,6 +417,8 @@ class AptEnv(VecEnv):
         q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
         qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
         qd[:, :2] = r.init_base_vel_noise_m_s * (2 * u[:, U_BASE_VEL] - 1)
+        if self._reference is not None:
+            self._reference_state(mask, u, yaw, origins, q, qd, b)
         # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
         self.sim.place(mask, q)
         self._launch_terrain_heights()
@@ -417,6 +429,26 @@ class AptEnv(VecEnv):
         self._read_sensors(active=self.sim.reset_mask_wp)  # the others' scans are this step's already
         b.reset(mask, self.sim.q, self.sim.foot_pos_w)
         self.episode_length_buf.masked_fill_(mask, 0)
+
+    def _reference_state(self, mask, u, yaw, origins, q, qd, b) -> None:
+        """The share ``reference_init_share`` of the reset worlds starts from a random dataset frame
+        (those whose frame is faster than the command range allows keep the default stance); their
+        command becomes the frame's speed, straight ahead."""
+        f, c = self._reference, self.commands
+        k = (u[:, U_REF_FRAME] * f.count).long().clamp(max=f.count - 1)
+        speed = f.speed[k]
+        ref = mask & (u[:, U_REF] < self.cfg.randomization.reference_init_share) & (speed <= c.vx_max)
+        pitch = f.pitch[k]
+        ref_q = torch.cat([origins[:, :2], (origins[:, 2] + f.base_height[k]).unsqueeze(1), yaw_pitch_quat(yaw, pitch),
+                           torch.clamp(f.joint_pos[k], b.q_lower, b.q_upper)], dim=1)
+        ref_qd = torch.cat([body_to_world(f.lin_vel_b[k], yaw, pitch), body_to_world(f.ang_vel_b[k], yaw, pitch),
+                            f.joint_vel[k]], dim=1)
+        q.copy_(torch.where(ref.view(-1, 1), ref_q, q))
+        qd.copy_(torch.where(ref.view(-1, 1), ref_qd, qd))
+        c.vel[:, 0] = torch.where(ref, speed, c.vel[:, 0])
+        c.vel[:, 1] = torch.where(ref, torch.zeros_like(speed), c.vel[:, 1])
+        c.heading.copy_(torch.where(ref, yaw, c.heading))
+        c.standing.copy_(c.standing & ~ref)
 
     def _log_values(self, done: torch.Tensor) -> None:
         """The step's log scalars into ``_log_vec`` (names: ``_log_keys``), on the device: part of the

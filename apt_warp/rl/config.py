@@ -72,6 +72,10 @@ class TeacherConfig:
     # zero action stands instead of sagging. Not in the paper; off, as it trained worse in a CPU A/B
     # (docs/teacher.md, "Initial aux action")
     aux_stance_init: bool = False
+    # share of resets that start from a motion-dataset frame, commanded at its speed (reference state
+    # initialisation; apt_warp/env/reference.py; not in the paper; docs/teacher.md)
+    reference_init_share: float = 0.0
+    reference_frames_per_gait: int = 4096
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends
@@ -82,6 +86,8 @@ class TeacherConfig:
         if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
             raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
         self.rewards()  # RewardConfig checks the reward fields
+        if not 0.0 <= self.reference_init_share <= 1.0:
+            raise ValueError(f"reference_init_share must be in [0, 1], got {self.reference_init_share}")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
             raise ValueError("flat_iterations must be >= 0 and num_flat_levels >= 1")
 

@@ -110,6 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--aux-stance-init", action=argparse.BooleanOptionalAction, default=None,
                         help="start the actor's mean aux action at the static stance offset, with which the zero "
                              "action stands (default off: it trained worse in a CPU A/B, docs/teacher.md)")
+    parser.add_argument("--reference-init", type=float, default=None, metavar="SHARE",
+                        help="start this share of resets from a frame of the motion dataset, commanded at its "
+                             "speed (default 0; docs/teacher.md, 'Reference state initialisation')")
+    parser.add_argument("--reference-dataset", default="artifacts/dataset/motion.npz",
+                        help="motion dataset for --reference-init (from --task dataset)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
@@ -132,6 +137,7 @@ def make_config(args: argparse.Namespace):
         vx_curriculum=getattr(args, "vx_curriculum", None),
         cuda_graphs=getattr(args, "cuda_graphs", None),
         aux_stance_init=getattr(args, "aux_stance_init", None),
+        reference_init_share=getattr(args, "reference_init", None),
     )
 
 
@@ -174,7 +180,19 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
     env_cfg.commands = dataclasses.replace(env_cfg.commands, vx_curriculum=cfg.vx_curriculum)
     env_cfg.cuda_graphs = cfg.cuda_graphs
-    return AptEnv(env_cfg, decoders=decoders)
+    reference = None
+    if cfg.reference_init_share > 0:
+        from apt_warp.env.reference import ReferenceFrames
+        from apt_warp.trajopt.io import MotionDatasetError, load_motion_dataset
+
+        try:
+            ds = load_motion_dataset(getattr(args, "reference_dataset", "artifacts/dataset/motion.npz"))
+        except (FileNotFoundError, MotionDatasetError) as e:
+            raise UsageError(f"--reference-init: {e}") from None
+        reference = ReferenceFrames.from_dataset(ds, cfg.reference_frames_per_gait, seed=args.seed, device=device)
+        env_cfg.randomization = dataclasses.replace(env_cfg.randomization,
+                                                    reference_init_share=cfg.reference_init_share)
+    return AptEnv(env_cfg, decoders=decoders, reference=reference)
 
 
 def env_stance_aux(env) -> list[float] | None:
