@@ -94,25 +94,24 @@ def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, f
 def start_from_cycle(env, frame: np.ndarray) -> None:
     """Put every world in the state of one dataset frame (69-d, MOTION_STATE): body height above the
     ground under it, pitch from the projected gravity (roll and yaw 0), body-frame velocities rotated
-    to the world, joint angles and rates."""
+    to the world, joint angles and rates (the env's reference-frame reset does the same)."""
     import torch
 
+    from apt_warp.env.reference import body_to_world, pitch_of_gravity, yaw_pitch_quat
     from apt_warp.layouts import MOTION_STATE
 
-    sim = env.sim
-    g = frame[MOTION_STATE["projected_gravity"]]
-    pitch = float(np.arctan2(g[0], -g[2]))  # g_b = (sin p, 0, -cos p) for a pitch p about y
-    c, s_ = np.cos(pitch), np.sin(pitch)
-    rot = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    sim, n = env.sim, env.num_envs
+    f = {k: torch.as_tensor(frame[MOTION_STATE[k]], dtype=torch.float32).expand(n, -1)
+         for k in ("base_height", "joint_pos", "joint_vel", "base_lin_vel_b", "base_ang_vel_b")}
+    yaw = torch.zeros(n)
+    pitch = torch.full((n,), float(pitch_of_gravity(frame[MOTION_STATE["projected_gravity"]])))
     q = sim.joint_q.clone()
-    q[:, 2] = float(frame[MOTION_STATE["base_height"]][0])  # eval ground is flat at z = 0
-    q[:, 3:7] = torch.tensor([0.0, np.sin(pitch / 2), 0.0, np.cos(pitch / 2)], dtype=q.dtype)
-    q[:, 7:] = torch.as_tensor(frame[MOTION_STATE["joint_pos"]], dtype=q.dtype)
-    qd = torch.zeros_like(sim.joint_qd)
-    qd[:, 0:3] = torch.as_tensor(rot @ frame[MOTION_STATE["base_lin_vel_b"]], dtype=qd.dtype)
-    qd[:, 3:6] = torch.as_tensor(rot @ frame[MOTION_STATE["base_ang_vel_b"]], dtype=qd.dtype)
-    qd[:, 6:] = torch.as_tensor(frame[MOTION_STATE["joint_vel"]], dtype=qd.dtype)
-    sim.reset_worlds(torch.ones(env.num_envs, dtype=torch.bool, device=env.device), q, qd)
+    q[:, 2] = f["base_height"][:, 0]  # eval ground is flat at z = 0
+    q[:, 3:7] = yaw_pitch_quat(yaw, pitch)
+    q[:, 7:] = f["joint_pos"]
+    qd = torch.cat([body_to_world(f["base_lin_vel_b"], yaw, pitch), body_to_world(f["base_ang_vel_b"], yaw, pitch),
+                    f["joint_vel"]], dim=1)
+    sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=env.device), q, qd)
 
 
 def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cycle_start: bool = False) -> dict:
