@@ -32,6 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET  # noqa: E402
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
 
 MODES = ("zero", "latent", "latent+aux", "aux")
@@ -162,7 +163,7 @@ COLUMNS = [("gait", "gait", "s"), ("mode", "mode", "s"), ("start", "start", "s")
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dataset", default="artifacts/dataset/motion.npz")
+    p.add_argument("--dataset", default=str(DEFAULT_DATASET))
     p.add_argument("--decoders", default=None, help="TVAE artefact (default: the shipped one)")
     p.add_argument("--trot-speed", type=float, default=1.0, help="[m/s]")
     p.add_argument("--bound-speed", type=float, default=3.0, help="[m/s]")

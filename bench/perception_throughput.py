@@ -36,9 +36,12 @@ def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     pos = terrain.lane_origins[lanes].astype(np.float64)
     pos[:, 0] += rng.uniform(0.0, terrain.config.lane_course_length_m - terrain.config.spawn_length_m, n)
     pos[:, 2] = terrain.height_at(pos[:, 0], pos[:, 1]) + 0.48
+    import torch
+
+    from apt_warp.env.reference import yaw_pitch_quat
+
     yaw, pitch = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.1, 0.1, n)
-    cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
-    quat = np.stack([-sp * sy, sp * cy, cp * sy, cp * cy], axis=1)  # yaw then pitch, xyzw
+    quat = yaw_pitch_quat(torch.as_tensor(yaw), torch.as_tensor(pitch)).numpy()  # yaw then pitch, xyzw
     return pos.astype(np.float32), quat.astype(np.float32)
 
 
@@ -95,7 +98,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
         blocks: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
     import warp as wp
 
-    from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
+    from kernels.height_samples import HeightSampler, grid_from_terrain
     from kernels.lidar import Lidar2D, LidarConfig
     from kernels.sensor_layout import advance_scan_clocks, scan_phases
     from terrains import TERRAIN_PRESETS, generate_terrain
@@ -136,7 +139,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
             lambda: lidar.launch(grid, pos, quat, bins, active), int(due.sum()) * c.num_rays, "rays")
     row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
     for block in blocks:  # the ray cast's skip-block size: the best choice depends on the device
-        g = height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m, block=block)
+        g = grid_from_terrain(terrain, block)
         row(f"lidar raycast: cast only, {block}x{block}-cell blocks", lambda g=g: lidar.cast(g, pos, quat), rays, "rays")
     extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
              "lidar_worlds_due_per_step": None if due is None else int(due.sum())}
@@ -187,7 +190,8 @@ def main() -> int:
     p.add_argument("--iters", type=int, default=None)
     p.add_argument("--no-mesh", action="store_true", help="skip the wp.mesh_query_ray comparison")
     p.add_argument("--blocks", type=int, nargs="*", default=[8, 32, 64],
-                   help="also time the cast alone with these skip-block sizes [cells] (the default grid uses 16)")
+                   help="also time the cast alone with these skip-block sizes [cells] "
+                        "(the default grid uses kernels.height_samples.DEFAULT_BLOCK)")
     p.add_argument("--out", default=None, help="JSON path (default bench/results/perception_<card>.json)")
     args = p.parse_args()
 

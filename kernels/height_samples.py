@@ -45,7 +45,10 @@ def _block_max_kernel(heights: wp.array2d(dtype=wp.float32), block: int, out: wp
     out[bj, bi] = m
 
 
-def height_grid(heights: wp.array, origin_xy, resolution_m: float, block: int = 16) -> HeightGrid:
+DEFAULT_BLOCK = 16  # cells per side of a ray-cast skip block
+
+
+def height_grid(heights: wp.array, origin_xy, resolution_m: float, block: int = DEFAULT_BLOCK) -> HeightGrid:
     """Build the kernel-side grid from a ``wp.array2d`` of heights [m] (rows <-> y, columns <-> x).
 
     Launches one small kernel (block maxima) and reads their maximum back: call it once per
@@ -64,9 +67,9 @@ def height_grid(heights: wp.array, origin_xy, resolution_m: float, block: int = 
     return g
 
 
-def grid_from_terrain(terrain) -> HeightGrid:
+def grid_from_terrain(terrain, block: int = DEFAULT_BLOCK) -> HeightGrid:
     """Duck-typed: anything with ``heights`` (wp.array2d), ``origin_xy`` and ``resolution_m``."""
-    return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m)
+    return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m, block)
 
 
 @wp.func

@@ -418,7 +418,7 @@ class AptEnv(VecEnv):
         qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
         qd[:, :2] = r.init_base_vel_noise_m_s * (2 * u[:, U_BASE_VEL] - 1)
         if self._reference is not None:
-            self._reference_state(mask, u, yaw, origins, q, qd, b)
+            self._reference_state(mask, u, yaw, origins, q, qd)
         # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
         self.sim.place(mask, q)
         self._launch_terrain_heights()
@@ -430,11 +430,11 @@ class AptEnv(VecEnv):
         b.reset(mask, self.sim.q, self.sim.foot_pos_w)
         self.episode_length_buf.masked_fill_(mask, 0)
 
-    def _reference_state(self, mask, u, yaw, origins, q, qd, b) -> None:
+    def _reference_state(self, mask, u, yaw, origins, q, qd) -> None:
         """The share ``reference_init_share`` of the reset worlds starts from a random dataset frame
         (those whose frame is faster than the command range allows keep the default stance); their
         command becomes the frame's speed, straight ahead."""
-        f, c = self._reference, self.commands
+        f, c, b = self._reference, self.commands, self.b
         k = (u[:, U_REF_FRAME] * f.count).long().clamp(max=f.count - 1)
         speed = f.speed[k]
         ref = mask & (u[:, U_REF] < self.cfg.randomization.reference_init_share) & (speed <= c.vx_max)

@@ -113,7 +113,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference-init", type=float, default=None, metavar="SHARE",
                         help="start this share of resets from a frame of the motion dataset, commanded at its "
                              "speed (default 0; docs/teacher.md, 'Reference state initialisation')")
-    parser.add_argument("--reference-dataset", default="artifacts/dataset/motion.npz",
+    from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET
+
+    parser.add_argument("--reference-dataset", default=str(DEFAULT_DATASET),
                         help="motion dataset for --reference-init (from --task dataset)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
@@ -183,10 +185,10 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     reference = None
     if cfg.reference_init_share > 0:
         from apt_warp.env.reference import ReferenceFrames
-        from apt_warp.trajopt.io import MotionDatasetError, load_motion_dataset
+        from apt_warp.trajopt.io import DEFAULT_PATH, MotionDatasetError, load_motion_dataset
 
         try:
-            ds = load_motion_dataset(getattr(args, "reference_dataset", "artifacts/dataset/motion.npz"))
+            ds = load_motion_dataset(getattr(args, "reference_dataset", DEFAULT_PATH))
         except (FileNotFoundError, MotionDatasetError) as e:
             raise UsageError(f"--reference-init: {e}") from None
         reference = ReferenceFrames.from_dataset(ds, cfg.reference_frames_per_gait, seed=args.seed, device=device)
