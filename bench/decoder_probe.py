@@ -179,6 +179,9 @@ def main() -> int:
     from apt_warp.warp_init import init_warp
 
     init_warp()
+    import torch
+
+    from apt_warp.layouts import GAIT_ID
     from apt_warp.tasks.teacher import SHIPPED_DECODERS
     from apt_warp.trajopt.io import load_motion_dataset
     from apt_warp.tvae.artifact import load_encoder
@@ -192,7 +195,10 @@ def main() -> int:
     for gait, speed in (("trot", args.trot_speed), ("bound", args.bound_speed)):
         cyc = cycle_of(ds, gait, speed)
         mu, rmse = encode_cycle(encoder, decoders, cyc, gait)
-        cycles[gait] = {"speed_m_s": cyc["speed"], "length_steps": cyc["length"], "decoder_rmse_on_cycle_Nm": rmse}
+        with torch.no_grad():  # what the untrained head's mean latent decodes to
+            tau0 = decoders(torch.zeros(1, mu.shape[1]), torch.full((1,), GAIT_ID[gait], dtype=torch.long))[0]
+        cycles[gait] = {"speed_m_s": cyc["speed"], "length_steps": cyc["length"], "decoder_rmse_on_cycle_Nm": rmse,
+                        "tau_dec_at_zero_latent_Nm": [round(float(v), 3) for v in tau0]}
         runs = [(mode, False) for mode in args.modes]
         if args.cycle_start:
             runs += [(mode, True) for mode in ("latent+aux", "aux") if mode in args.modes]
