@@ -93,19 +93,21 @@ def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, f
 
 
 def start_from_cycle(env, frame: np.ndarray) -> None:
-    """Put every world in the state of one dataset frame (69-d, MOTION_STATE): body height above the
-    ground under it, pitch from the projected gravity (roll and yaw 0), body-frame velocities rotated
-    to the world, joint angles and rates (the env's reference-frame reset does the same)."""
+    """Put the worlds in the state of dataset frames (69-d, MOTION_STATE; one frame [69] for all worlds or
+    one per world [N, 69]): body height above the ground under it, pitch from the projected gravity
+    (roll and yaw 0), body-frame velocities rotated to the world, joint angles and rates (the env's
+    reference-frame reset does the same)."""
     import torch
 
     from apt_warp.env.reference import body_to_world, pitch_of_gravity, yaw_pitch_quat
     from apt_warp.layouts import MOTION_STATE
 
     sim, n = env.sim, env.num_envs
-    f = {k: torch.as_tensor(frame[MOTION_STATE[k]], dtype=torch.float32).expand(n, -1)
+    frames = np.broadcast_to(np.asarray(frame, dtype=np.float32), (n, frame.shape[-1]))
+    f = {k: torch.as_tensor(np.ascontiguousarray(frames[:, MOTION_STATE[k]]))
          for k in ("base_height", "joint_pos", "joint_vel", "base_lin_vel_b", "base_ang_vel_b")}
     yaw = torch.zeros(n)
-    pitch = torch.full((n,), float(pitch_of_gravity(frame[MOTION_STATE["projected_gravity"]])))
+    pitch = torch.as_tensor(pitch_of_gravity(frames[:, MOTION_STATE["projected_gravity"]]), dtype=torch.float32)
     q = sim.joint_q.clone()
     q[:, 2] = f["base_height"][:, 0]  # eval ground is flat at z = 0
     q[:, 3:7] = yaw_pitch_quat(yaw, pitch)

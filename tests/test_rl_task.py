@@ -169,3 +169,34 @@ def test_checkpoint_decoders_are_used_and_another_file_is_refused(tmp_path):
     args = argparse.Namespace(decoders=str(other), stub_decoders=False)
     match_checkpoint_decoders(args, {"decoders": "/gone/apt_module.pt"}, "ckpt.pt")  # no record: as before
     assert args.decoders == str(other)
+
+
+def test_init_policy_copies_the_actor_weights_but_keeps_the_configured_std(tmp_path):
+    from apt_warp.cli import UsageError
+    from apt_warp.export.policy_io import build_actor
+    from apt_warp.rl.config import teacher_config
+    from apt_warp.tasks.teacher import load_init_policy
+
+    out = tmp_path / "teacher"
+    assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out),
+                 "--max-iterations", "1"]) == 0
+    saved = read_checkpoint(out / "model_0.pt")["actor_state_dict"]
+    torch.manual_seed(7)
+    actor = build_actor(teacher_config("default", init_var_latent=0.04, init_var_aux=0.09).train_cfg())
+    log_std_before = actor.state_dict()["distribution.log_std_param"].clone()
+    load_init_policy(actor, str(out / "model_0.pt"))
+    state = actor.state_dict()
+    for k, v in saved.items():
+        if not k.startswith("distribution."):
+            assert torch.equal(state[k], v), k
+    assert torch.equal(state["distribution.log_std_param"], log_std_before)
+    # the configured variances, not the file's (1 and 1)
+    assert torch.allclose(torch.exp(2 * log_std_before[:16]), torch.full((16,), 0.04))
+    assert torch.allclose(torch.exp(2 * log_std_before[16:28]), torch.full((12,), 0.09))
+    other = build_actor(teacher_config("default", actor_hidden_dims=(64, 32)).train_cfg())
+    with pytest.raises(UsageError, match="does not fit this actor"):
+        load_init_policy(other, str(out / "model_0.pt"))
+    with pytest.raises(UsageError, match="--init-policy"):
+        load_init_policy(actor, str(tmp_path / "missing.pt"))
+    with pytest.raises(ValueError, match="init_var"):
+        teacher_config("default", init_var_aux=0.0)

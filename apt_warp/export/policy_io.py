@@ -20,7 +20,7 @@ def _dummy_obs():
     return TensorDict({"policy": torch.zeros(1, POLICY.dim), "extero": torch.zeros(1, EXTERO.dim)}, batch_size=[1])
 
 
-def _build_actor(train_cfg: dict):
+def build_actor(train_cfg: dict):
     from rsl_rl.utils import resolve_class
 
     cls, kwargs = resolve_class(train_cfg["actor"])
@@ -34,7 +34,7 @@ def stub_actor(seed: int = 0, preset: str = "default"):
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        actor = _build_actor(teacher_config(preset).train_cfg())
+        actor = build_actor(teacher_config(preset).train_cfg())
     return actor.as_onnx().eval()
 
 
@@ -58,7 +58,7 @@ def load_actor(path: str | Path) -> tuple[torch.nn.Module, dict]:
     if not isinstance(train_cfg, dict) or "actor" not in train_cfg or not isinstance(state, dict):
         raise CheckpointError(f"{file}: no actor configuration or actor_state_dict in this checkpoint")
     try:
-        actor = _build_actor(train_cfg)
+        actor = build_actor(train_cfg)
         actor.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError, ValueError, TypeError, ImportError, AttributeError) as e:
         msg = str(e).splitlines()[0] if str(e) else ""

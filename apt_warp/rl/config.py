@@ -76,6 +76,9 @@ class TeacherConfig:
     # initialisation; apt_warp/env/reference.py; not in the paper; docs/teacher.md)
     reference_init_share: float = 0.0
     reference_frames_per_gait: int = 4096
+    # actor weights to start from (a teacher policy file or checkpoint, e.g. the behaviour-cloned trot of
+    # bench/bc_probe.py); the action std still starts at init_var_*, the critic fresh. Not in the paper
+    init_policy: str | None = None
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends
@@ -88,6 +91,8 @@ class TeacherConfig:
         self.rewards()  # RewardConfig checks the reward fields
         if not 0.0 <= self.reference_init_share <= 1.0:
             raise ValueError(f"reference_init_share must be in [0, 1], got {self.reference_init_share}")
+        if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
+            raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
             raise ValueError("flat_iterations must be >= 0 and num_flat_levels >= 1")
 

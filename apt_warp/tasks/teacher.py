@@ -117,6 +117,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--reference-dataset", default=str(DEFAULT_DATASET),
                         help="motion dataset for --reference-init (from --task dataset)")
+    parser.add_argument("--init-policy", default=None, metavar="PATH",
+                        help="start the actor from this policy file or checkpoint's weights (e.g. bench/bc_probe.py's "
+                             "cloned trot); the action std starts at --init-var-*, the critic fresh")
+    parser.add_argument("--init-var-latent", type=float, default=None, help="initial variance of the latent action (paper 1)")
+    parser.add_argument("--init-var-aux", type=float, default=None, help="initial variance of the aux action (paper 1)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
     parser.add_argument("--fake-env", action="store_true",
@@ -140,6 +145,9 @@ def make_config(args: argparse.Namespace):
         cuda_graphs=getattr(args, "cuda_graphs", None),
         aux_stance_init=getattr(args, "aux_stance_init", None),
         reference_init_share=getattr(args, "reference_init", None),
+        init_policy=getattr(args, "init_policy", None),
+        init_var_latent=getattr(args, "init_var_latent", None),
+        init_var_aux=getattr(args, "init_var_aux", None),
     )
 
 
@@ -207,6 +215,27 @@ def env_stance_aux(env) -> list[float] | None:
     return [float(v) for v in stance_aux_action(sim.spec, sim.cfg.kp_Nm_per_rad, sim.cfg.a_scale_rad)]
 
 
+def load_init_policy(actor, path: str) -> None:
+    """Copy the actor weights (networks and normalisers) of a policy file or checkpoint into ``actor``,
+    leaving its action distribution (the configured initial std) as it is."""
+    from apt_warp.cli import UsageError
+    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
+
+    try:
+        state = read_checkpoint(path).get("actor_state_dict")
+    except CheckpointError as e:
+        raise UsageError(f"--init-policy: {e}") from None
+    if not isinstance(state, dict):
+        raise UsageError(f"--init-policy: {path} holds no actor_state_dict")
+    own = actor.state_dict()
+    keep = {k: v for k, v in state.items() if not k.startswith("distribution.")}
+    want = {k for k in own if not k.startswith("distribution.")}
+    bad = sorted(want ^ set(keep)) + [k for k in keep if k in own and keep[k].shape != own[k].shape]
+    if bad:
+        raise UsageError(f"--init-policy: {path} does not fit this actor (first mismatches: {bad[:4]})")
+    actor.load_state_dict(keep, strict=False)
+
+
 def distributed_device(device: str) -> tuple[str, int]:
     """Under ``torchrun`` (WORLD_SIZE > 1) each rank takes ``cuda:LOCAL_RANK`` (or stays on the CPU)."""
     import os
@@ -264,6 +293,9 @@ def run(args: argparse.Namespace) -> int:
         except CheckpointError as e:
             raise UsageError(str(e)) from None
         print(f"[teacher] resumed {args.resume} after {runner.completed_iterations} iterations")
+    elif cfg.init_policy:
+        load_init_policy(runner.alg._raw_actor, cfg.init_policy)
+        print(f"[teacher] actor initialised from {cfg.init_policy}")
     (out / "teacher_config.json").write_text(json.dumps(run_info, indent=2))
     todo = cfg.max_iterations - runner.completed_iterations
     print(f"[teacher] preset {args.preset}: {cfg.num_envs} envs x {cfg.num_steps_per_env} steps, curriculum "
