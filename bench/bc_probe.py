@@ -39,7 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET  # noqa: E402
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-from bench.decoder_probe import RewardTally, cycle_of, encode_cycle, start_from_cycle  # noqa: E402
+from bench.decoder_probe import (RewardTally, cycle_aux, cycle_of, encode_cycle, rollout_row,  # noqa: E402
+                                 start_from_cycle)
 
 WARM_STEPS = 3  # open-loop steps after a start: the 2-steps-ago observation entries are real by then
 TROT_LOGIT = -3.0  # sigmoid(-3) = 0.05 < 0.5: trot at every switch instant
@@ -51,14 +52,12 @@ class Replay:
     def __init__(self, cyc: dict, mu: np.ndarray, env, phase0: np.ndarray) -> None:
         import torch
 
-        from apt_warp.layouts import ACTION, MOTION_STATE
+        from apt_warp.layouts import ACTION
 
-        q_ref = cyc["states"][:, MOTION_STATE["joint_pos"]]
-        aux = (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
         n = cyc["length"]
         table = np.zeros((n, ACTION.dim), dtype=np.float32)
         table[:, ACTION["latent"]] = mu
-        table[:, ACTION["aux"]] = aux
+        table[:, ACTION["aux"]] = cycle_aux(cyc, env)
         table[:, ACTION["gait_logit"]] = TROT_LOGIT
         self.table = torch.as_tensor(table)
         self.phase0 = torch.as_tensor(phase0, dtype=torch.long)
@@ -88,8 +87,8 @@ def collect(speed: float, ds, encoder, decoders, args, gen) -> dict:
     from apt_warp.eval.rollout import hold_commands
     from apt_warp.layouts import ACTION
 
-    steps = int(round(args.collect_s / 0.01))
     env, case, replay = start_worlds("trot", speed, ds, encoder, decoders, args.num_envs, args.collect_s, args.seed)
+    steps = int(round(args.collect_s / env.cfg.policy_dt_s))
     noisy = torch.zeros(ACTION.dim, dtype=torch.bool)
     noisy[ACTION["latent"]] = True
     noisy[ACTION["aux"]] = True
@@ -183,12 +182,8 @@ def evaluate(speed: float, start: str, driver: str, actor, ds, encoder, decoders
 
     tally = RewardTally(env)
     out = rollout(tally, policy, case, int(round(args.eval_s / env.cfg.policy_dt_s)))
-    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     return {"speed_m_s": round(float(case.vx_m_s), 3), "start": start, "driver": driver,
-            "survived": float(out["survived"].mean()), "time_survived_s": float(out["time_survived_s"].mean()),
-            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
-            "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
-            "lin_vel_tracking_per_s": float(np.mean(tally.lin_vel.numpy() / alive_s))}
+            **rollout_row(env, tally, out)}
 
 
 def save_policy(actor, train_cfg: dict, path: Path, meta: dict) -> None:

@@ -94,40 +94,49 @@ def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, f
 
 def start_from_cycle(env, frame: np.ndarray) -> None:
     """Put the worlds in the state of dataset frames (69-d, MOTION_STATE; one frame [69] for all worlds or
-    one per world [N, 69]): body height above the ground under it, pitch from the projected gravity
-    (roll and yaw 0), body-frame velocities rotated to the world, joint angles and rates (the env's
-    reference-frame reset does the same)."""
+    one per world [N, 69]), as the env's reference-frame reset does: body height above the flat eval
+    ground (z = 0), pitch from the projected gravity, roll and yaw 0, body-frame velocities rotated to
+    the world, joint angles and rates."""
     import torch
 
-    from apt_warp.env.reference import body_to_world, pitch_of_gravity, yaw_pitch_quat
+    from apt_warp.env.reference import ReferenceFrames
+
+    n = env.num_envs
+    frames = np.broadcast_to(np.asarray(frame, dtype=np.float32), (n, frame.shape[-1]))
+    ref = ReferenceFrames.from_states(frames, np.zeros(n))
+    origins = env.sim.joint_q[:, :3].clone()
+    origins[:, 2] = 0.0
+    q, qd = ref.sim_state(torch.arange(n), torch.zeros(n), origins)
+    env.sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=env.device), q, qd)
+
+
+def cycle_aux(cyc: dict, env) -> np.ndarray:
+    """The aux action [L, 12] that moves the PD target onto the cycle's joint angles."""
     from apt_warp.layouts import MOTION_STATE
 
-    sim, n = env.sim, env.num_envs
-    frames = np.broadcast_to(np.asarray(frame, dtype=np.float32), (n, frame.shape[-1]))
-    f = {k: torch.as_tensor(np.ascontiguousarray(frames[:, MOTION_STATE[k]]))
-         for k in ("base_height", "joint_pos", "joint_vel", "base_lin_vel_b", "base_ang_vel_b")}
-    yaw = torch.zeros(n)
-    pitch = torch.as_tensor(pitch_of_gravity(frames[:, MOTION_STATE["projected_gravity"]]), dtype=torch.float32)
-    q = sim.joint_q.clone()
-    q[:, 2] = f["base_height"][:, 0]  # eval ground is flat at z = 0
-    q[:, 3:7] = yaw_pitch_quat(yaw, pitch)
-    q[:, 7:] = f["joint_pos"]
-    qd = torch.cat([body_to_world(f["base_lin_vel_b"], yaw, pitch), body_to_world(f["base_ang_vel_b"], yaw, pitch),
-                    f["joint_vel"]], dim=1)
-    sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=env.device), q, qd)
+    q_ref = cyc["states"][:, MOTION_STATE["joint_pos"]]
+    return (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
+
+
+def rollout_row(env, tally, out: dict) -> dict:
+    """Share alive, time alive, forward speed, reward and linear-velocity tracking per second of a rollout."""
+    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
+    return {"survived": float(out["survived"].mean()), "time_survived_s": float(out["time_survived_s"].mean()),
+            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
+            "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
+            "lin_vel_tracking_per_s": float(np.mean(tally.lin_vel.numpy() / alive_s))}
 
 
 def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cycle_start: bool = False) -> dict:
     import torch
 
     from apt_warp.eval.rollout import EvalCase, make_eval_env, rollout
-    from apt_warp.layouts import ACTION, MOTION_STATE
+    from apt_warp.layouts import ACTION
 
     case = EvalCase(vx_m_s=cyc["speed"], tau_dec_scale=0.0 if mode == "aux" else 1.0)
     env = make_eval_env(case, decoders, num_envs=args.num_envs, duration_s=args.duration_s, device="cpu",
                         seed=args.seed)
-    q_ref = cyc["states"][:, MOTION_STATE["joint_pos"]]
-    aux = (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
+    aux = cycle_aux(cyc, env)
     n = cyc["length"]
     logit = 8.0 if gait == "bound" else -8.0
     t = [0]
@@ -148,13 +157,8 @@ def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cy
     tally = RewardTally(env)
     steps = int(round(args.duration_s / env.cfg.policy_dt_s))
     out = rollout(tally, policy, case, steps)
-    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
-    return {"gait": gait, "mode": mode, "start": "cycle" if cycle_start else "stance", "command_m_s": cyc["speed"], "survived": float(out["survived"].mean()),
-            "time_survived_s": float(out["time_survived_s"].mean()),
-            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
-            "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
-            "lin_vel_tracking_per_s": float(np.mean(tally.lin_vel.numpy() / alive_s)),
-            "tau_dec_abs_Nm": float(out["tau_dec_abs_Nm"].mean())}
+    return {"gait": gait, "mode": mode, "start": "cycle" if cycle_start else "stance", "command_m_s": cyc["speed"],
+            **rollout_row(env, tally, out), "tau_dec_abs_Nm": float(out["tau_dec_abs_Nm"].mean())}
 
 
 COLUMNS = [("gait", "gait", "s"), ("mode", "mode", "s"), ("start", "start", "s"), ("command_m_s", "cmd m/s", ".2f"),

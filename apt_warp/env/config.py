@@ -115,6 +115,13 @@ class TerminationConfig:
     max_base_speed_m_s: float = 30.0
 
 
+def check_reference_init_share(share: float) -> float:
+    """``RandomizationConfig.reference_init_share`` must be a share in [0, 1]; returns it."""
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"reference_init_share must be in [0, 1], got {share}")
+    return share
+
+
 @dataclass
 class RandomizationConfig:
     friction_range: tuple[float, float] = (0.5, 1.25)

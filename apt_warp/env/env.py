@@ -26,9 +26,8 @@ from tensordict import TensorDict
 
 from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
-from apt_warp.env.config import EnvConfig
+from apt_warp.env.config import EnvConfig, check_reference_init_share
 from apt_warp.env.observations import pack_observations, sanitize_
-from apt_warp.env.reference import body_to_world, yaw_pitch_quat
 from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
@@ -57,6 +56,7 @@ U_JOINT_NOISE = slice(U_YAW + 1, U_YAW + 1 + NUM_JOINTS)
 U_BASE_VEL = slice(U_JOINT_NOISE.stop, U_JOINT_NOISE.stop + 2)
 RESET_DRAWS = U_BASE_VEL.stop
 U_REF, U_REF_FRAME = RESET_DRAWS, RESET_DRAWS + 1  # drawn only with reference frames (the default stream stays)
+RESET_DRAWS_WITH_REFERENCE = U_REF_FRAME + 1
 
 
 class AptEnv(VecEnv):
@@ -65,9 +65,7 @@ class AptEnv(VecEnv):
         ``cfg.randomization.reference_init_share``."""
         init_warp()
         self.cfg = cfg
-        share = cfg.randomization.reference_init_share
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"randomization.reference_init_share must be in [0, 1], got {share}")
+        share = check_reference_init_share(cfg.randomization.reference_init_share)
         if share > 0 and reference is None:
             raise ValueError("randomization.reference_init_share > 0 needs reference frames (AptEnv(reference=...))")
         self.spec = load_robot_spec()
@@ -126,7 +124,8 @@ class AptEnv(VecEnv):
         self._scan_clock = torch.as_tensor(scan_phases(n), device=self.device)
         self._scan_due = torch.ones(n, dtype=torch.bool, device=self.device)
         self._reference = None if share == 0 else reference.to(self.device)
-        self._reset_u = torch.zeros(n, RESET_DRAWS + (2 if self._reference is not None else 0), device=self.device)
+        draws = RESET_DRAWS if self._reference is None else RESET_DRAWS_WITH_REFERENCE
+        self._reset_u = torch.zeros(n, draws, device=self.device)
         self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)
         levels = self.curriculum.num_levels if self.curriculum is not None else 1
         self._level_cap = torch.tensor(levels - 1, dtype=torch.long, device=self.device)  # set_curriculum_max_level
@@ -438,11 +437,8 @@ class AptEnv(VecEnv):
         k = (u[:, U_REF_FRAME] * f.count).long().clamp(max=f.count - 1)
         speed = f.speed[k]
         ref = mask & (u[:, U_REF] < self.cfg.randomization.reference_init_share) & (speed <= c.vx_max)
-        pitch = f.pitch[k]
-        ref_q = torch.cat([origins[:, :2], (origins[:, 2] + f.base_height[k]).unsqueeze(1), yaw_pitch_quat(yaw, pitch),
-                           torch.clamp(f.joint_pos[k], b.q_lower, b.q_upper)], dim=1)
-        ref_qd = torch.cat([body_to_world(f.lin_vel_b[k], yaw, pitch), body_to_world(f.ang_vel_b[k], yaw, pitch),
-                            f.joint_vel[k]], dim=1)
+        ref_q, ref_qd = f.sim_state(k, yaw, origins)
+        ref_q[:, 7:] = torch.clamp(ref_q[:, 7:], b.q_lower, b.q_upper)
         q.copy_(torch.where(ref.view(-1, 1), ref_q, q))
         qd.copy_(torch.where(ref.view(-1, 1), ref_qd, qd))
         c.vel[:, 0] = torch.where(ref, speed, c.vel[:, 0])

@@ -56,7 +56,12 @@ class ReferenceFrames:
             pick = rng.choice(traj, frames_per_gait)
             rows.append(ds.start[pick] + (rng.random(frames_per_gait) * ds.length[pick]).astype(np.int64))
             speed.append(ds.speed[pick])
-        s = np.asarray(ds.states[np.concatenate(rows)], dtype=np.float32)
+        return cls.from_states(ds.states[np.concatenate(rows)], np.concatenate(speed), device)
+
+    @classmethod
+    def from_states(cls, states: np.ndarray, speed: np.ndarray, device="cpu") -> ReferenceFrames:
+        """Frames from raw dataset states [F, 69] (MOTION_STATE) and their trajectory speeds [F] [m/s]."""
+        s = np.asarray(states, dtype=np.float32)
 
         def t(x):
             return torch.as_tensor(np.ascontiguousarray(x, dtype=np.float32), device=device)
@@ -65,7 +70,17 @@ class ReferenceFrames:
                    base_height=t(s[:, MOTION_STATE["base_height"]][:, 0]),
                    pitch=t(pitch_of_gravity(s[:, MOTION_STATE["projected_gravity"]])),
                    lin_vel_b=t(s[:, MOTION_STATE["base_lin_vel_b"]]), ang_vel_b=t(s[:, MOTION_STATE["base_ang_vel_b"]]),
-                   speed=t(np.concatenate(speed)))
+                   speed=t(speed))
+
+    def sim_state(self, k: torch.Tensor, yaw: torch.Tensor, origins: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Generalised coordinates [N, 19] and velocities [N, 18] of frames ``k`` [N] placed at ``origins``
+        [N, 3] (the base at the frame's height above it) with heading ``yaw`` [N] [rad] and roll 0."""
+        pitch = self.pitch[k]
+        q = torch.cat([origins[:, :2], (origins[:, 2] + self.base_height[k]).unsqueeze(1), yaw_pitch_quat(yaw, pitch),
+                       self.joint_pos[k]], dim=1)
+        qd = torch.cat([body_to_world(self.lin_vel_b[k], yaw, pitch), body_to_world(self.ang_vel_b[k], yaw, pitch),
+                        self.joint_vel[k]], dim=1)
+        return q, qd
 
 
 def yaw_pitch_quat(yaw: torch.Tensor, pitch: torch.Tensor) -> torch.Tensor:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-from apt_warp.env.config import RewardConfig
+from apt_warp.env.config import RewardConfig, check_reference_init_share
 
 _REWARDS = RewardConfig()  # the env's reward defaults, so the two configs cannot drift apart
 
@@ -89,8 +89,7 @@ class TeacherConfig:
         if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
             raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
         self.rewards()  # RewardConfig checks the reward fields
-        if not 0.0 <= self.reference_init_share <= 1.0:
-            raise ValueError(f"reference_init_share must be in [0, 1], got {self.reference_init_share}")
+        check_reference_init_share(self.reference_init_share)
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
