@@ -40,29 +40,36 @@ MODES = ("zero", "latent", "latent+aux", "aux")
 
 class RewardTally:
     """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each world's reward and
-    linear-velocity-tracking term while it is alive (the rollout freezes a world at its first done)."""
+    weighted S3 terms (``terms`` [N, K], order of ``REWARD_TERMS``, per policy step as the env adds
+    them) while it is alive (the rollout freezes a world at its first done)."""
 
     def __init__(self, env):
         import torch
 
+        from kernels.rewards import NUM_REWARD_TERMS
+
         self._env = env
         self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
         self.reward = torch.zeros(env.num_envs, device=env.device)
-        self.lin_vel = torch.zeros(env.num_envs, device=env.device)
+        self.terms = torch.zeros(env.num_envs, NUM_REWARD_TERMS, device=env.device)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
 
-    def step(self, actions):
+    @property
+    def lin_vel(self):
         from kernels.rewards import TERM_INDEX
 
+        return self.terms[:, TERM_INDEX["lin_vel_tracking"]]
+
+    def step(self, actions):
         env = self._env
-        before = env.b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]].clone()
+        before = env.b.episode_sums.clone()
         obs, rew, done, extras = env.step(actions)
-        after = env.b.episode_sums[:, TERM_INDEX["lin_vel_tracking"]]
-        # a done world's sums were reset in step(): its last term is lost, and it is frozen anyway
-        self.lin_vel += (after - before) * (self.alive & ~done)
-        self.reward += rew * (self.alive & ~done)
+        # a done world's sums were reset in step(): its last terms are lost, and it is frozen anyway
+        ok = (self.alive & ~done).float()
+        self.terms += (env.b.episode_sums - before) * ok.view(-1, 1)
+        self.reward += rew * ok
         self.alive &= ~done
         return obs, rew, done, extras
 
