@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-from apt_warp.env.config import RewardConfig, check_reference_init_share
+from apt_warp.env.config import CommandConfig, RewardConfig, check_reference_init_share
 
 _REWARDS = RewardConfig()  # the env's reward defaults, so the two configs cannot drift apart
+_COMMANDS = CommandConfig()
 
 CURRICULA = ("staged", "full", "flat")
 """staged: the two flat levels only for ``flat_iterations``, then the full curriculum (one command);
@@ -66,6 +67,7 @@ class TeacherConfig:
     # command curriculum: the top of the vx range grows from 1.5 m/s to the paper's 7 m/s as tracking
     # allows (apt_warp.env.config.CommandConfig.vx_curriculum; not in the paper; docs/teacher.md)
     vx_curriculum: bool = True
+    vx_curriculum_start_m_s: float = _COMMANDS.vx_curriculum_init_max_m_s  # top of the vx range at the start [m/s]
     # replay the env step's torch parts as CUDA graphs (EnvConfig.cuda_graphs; GPU only)
     cuda_graphs: bool = False
     # initial mean aux action = the static stance offset (apt_warp.sim.stance.stance_aux_action): the
@@ -90,6 +92,7 @@ class TeacherConfig:
             raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
         self.rewards()  # RewardConfig checks the reward fields
         check_reference_init_share(self.reference_init_share)
+        self.commands(CommandConfig())  # CommandConfig checks the vx curriculum fields
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
@@ -101,6 +104,10 @@ class TeacherConfig:
                        exp_temperature_per_s=self.exp_temperature_per_s,
                        penalty_curriculum_init=self.penalty_curriculum_init,
                        penalty_curriculum_decay=self.penalty_curriculum_decay)
+
+    def commands(self, base: CommandConfig) -> CommandConfig:
+        """``base`` with this run's vx curriculum."""
+        return replace(base, vx_curriculum=self.vx_curriculum, vx_curriculum_init_max_m_s=self.vx_curriculum_start_m_s)
 
     def train_cfg(self, run_name: str | None = None, stance_aux: list[float] | None = None) -> dict:
         """The rsl-rl ``OnPolicyRunner`` configuration dict; ``stance_aux`` (12 floats, from the env's

@@ -104,6 +104,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vx-curriculum", action=argparse.BooleanOptionalAction, default=None,
                         help="grow the top of the commanded vx range from 1.5 m/s to 7 m/s as tracking allows "
                              "(default on; --no-vx-curriculum samples the paper's -1..7 m/s from the start)")
+    parser.add_argument("--vx-curriculum-start", type=float, default=None, metavar="M_S",
+                        help="top of the commanded vx range at the start of --vx-curriculum [m/s] (default 1.5)")
     parser.add_argument("--cuda-graphs", action=argparse.BooleanOptionalAction, default=None,
                         help="replay the env step's torch parts as CUDA graphs (GPU only; far fewer host launches "
                              "per step, see bench/env_graph_check.py)")
@@ -142,6 +144,7 @@ def make_config(args: argparse.Namespace):
         reward_composition=getattr(args, "reward_composition", None),
         exp_temperature_per_s=getattr(args, "exp_temperature", None),
         vx_curriculum=getattr(args, "vx_curriculum", None),
+        vx_curriculum_start_m_s=getattr(args, "vx_curriculum_start", None),
         cuda_graphs=getattr(args, "cuda_graphs", None),
         aux_stance_init=getattr(args, "aux_stance_init", None),
         reference_init_share=getattr(args, "reference_init", None),
@@ -188,7 +191,7 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
     except ValueError as e:
         raise UsageError(f"--env-preset: {e}") from None
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
-    env_cfg.commands = dataclasses.replace(env_cfg.commands, vx_curriculum=cfg.vx_curriculum)
+    env_cfg.commands = cfg.commands(env_cfg.commands)
     env_cfg.cuda_graphs = cfg.cuda_graphs
     reference = None
     if cfg.reference_init_share > 0:
