@@ -6,7 +6,9 @@
 Worlds stand at random points of random lanes (base 0.48 m above the surface, yaw +-0.3 rad,
 pitch +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (cast + bins launches; the
 cast alone; the bins alone), LiDAR heightmap mode, and, for comparison, the same beams cast with
-``wp.mesh_query_ray`` against a BVH of the same triangles. On CUDA every row is a captured graph.
+``wp.mesh_query_ray`` against a BVH of the same triangles, and coarser beam fans (``--angle-steps``):
+their time, and how far their 45-bin profiles are from the default fan's at the same poses. On CUDA
+every row is a captured graph.
 Each row is the best of 5 timed blocks of ``--iters`` launches.
 If ``bench/results/sim_throughput_<card>.json`` (bench/sim_throughput.py on the same card) has
 the same world count, the table also gives each row's share of one policy step (4 physics steps).
@@ -94,8 +96,22 @@ def build_mesh_kernel():
     return mesh_cast
 
 
+def profile_agreement(ref: np.ndarray, other: np.ndarray, no_return: float) -> dict:
+    """How far a LiDAR profile [W, B] is from the reference one: share of bins whose return / no-return
+    state matches, and the absolute height difference over the bins with a return in both [m]."""
+    ref_hit, hit = ref != no_return, other != no_return
+    both = ref_hit & hit
+    d = np.abs(ref[both] - other[both])
+    return {"state_agreement": float(np.mean(ref_hit == hit)),
+            "mean_abs_diff_m": float(d.mean()) if d.size else None,
+            "p95_abs_diff_m": float(np.percentile(d, 95)) if d.size else None,
+            "max_abs_diff_m": float(d.max()) if d.size else None}
+
+
 def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
-        blocks: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
+        blocks: tuple[int, ...] = (), angle_steps: tuple[float, ...] = ()) -> tuple[list[dict], dict]:
+    import dataclasses
+
     import warp as wp
 
     from kernels.height_samples import HeightSampler, grid_from_terrain
@@ -143,6 +159,23 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
         row(f"lidar raycast: cast only, {block}x{block}-cell blocks", lambda g=g: lidar.cast(g, pos, quat), rays, "rays")
     extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
              "lidar_worlds_due_per_step": None if due is None else int(due.sum())}
+    if angle_steps:  # coarser beam fans: time, and how far their profiles are from the default fan's
+        lidar.launch(grid, pos, quat, bins)
+        ref = bins.numpy().copy()
+        extra["angle_steps"] = []
+        for step in angle_steps:
+            cfg = dataclasses.replace(c, angle_step_deg=float(step))
+            fan = Lidar2D(n, device=device, cfg=cfg)
+            out = wp.zeros((n, cfg.num_bins), dtype=wp.float32, device=device)
+            row(f"lidar raycast: cast + bins, {step:g} deg ({cfg.num_rays} beams)",
+                lambda fan=fan, out=out: fan.launch(grid, pos, quat, out), n * cfg.num_rays, "rays")
+            if due is not None:
+                row(f"lidar raycast at {c.scan_rate_hz:g} Hz, {step:g} deg ({cfg.num_rays} beams)",
+                    lambda fan=fan, out=out: fan.launch(grid, pos, quat, out, active), int(due.sum()) * cfg.num_rays,
+                    "rays")
+            fan.launch(grid, pos, quat, out)
+            extra["angle_steps"].append({"angle_step_deg": float(step), "beams": cfg.num_rays,
+                                         **profile_agreement(ref, out.numpy(), c.no_return_m)})
     if with_mesh:
         t0 = time.perf_counter()
         mesh = mesh_of(terrain, device)
@@ -192,6 +225,9 @@ def main() -> int:
     p.add_argument("--blocks", type=int, nargs="*", default=[8, 32, 64],
                    help="also time the cast alone with these skip-block sizes [cells] "
                         "(the default grid uses kernels.height_samples.DEFAULT_BLOCK)")
+    p.add_argument("--angle-steps", type=float, nargs="*", default=[0.5, 1.0],
+                   help="also time fans with these beam spacings [deg] (default fan: LidarConfig.angle_step_deg) and "
+                        "compare their profiles with the default fan's")
     p.add_argument("--out", default=None, help="JSON path (default bench/results/perception_<card>.json)")
     args = p.parse_args()
 
@@ -202,7 +238,9 @@ def main() -> int:
     n = args.worlds or (4096 if gpu else 64)
     preset = args.preset or ("paper" if gpu else "default")
     iters = args.iters or (100 if gpu else 6)
-    rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks))
+    if any(not a > 0 for a in args.angle_steps):
+        p.error(f"--angle-steps must be > 0 degrees, got {args.angle_steps}")
+    rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks), tuple(args.angle_steps))
     step_ms = policy_step_ms(args.device, n)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
@@ -217,7 +255,11 @@ def main() -> int:
         if step_ms:
             line += f" = {ms / step_ms:.2%} of one policy step ({step_ms:.3f} ms, bench/sim_throughput.py, flat ground)"
         print(line)
-    print({k: v for k, v in extra.items()})
+    for a in extra.get("angle_steps", []):
+        print(f"{a['angle_step_deg']:g} deg fan ({a['beams']} beams) against the default: return/no-return agrees in "
+              f"{a['state_agreement']:.1%} of bins; where both return, |diff| mean {a['mean_abs_diff_m']:.4f} m, "
+              f"p95 {a['p95_abs_diff_m']:.4f} m, max {a['max_abs_diff_m']:.3f} m")
+    print({k: v for k, v in extra.items() if k != "angle_steps"})
     out = Path(args.out) if args.out else RESULTS_DIR / f"perception_{card_tag(args.device)}.json"
     write_json(out, {"device": name, "preset": preset, "worlds": n, "timed_launches": iters,
                      "height_samples_plus_lidar_ms": every, "height_samples_plus_lidar_at_scan_rate_ms": scheduled,
