@@ -12,7 +12,10 @@
 #   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher, on
 #                                     TEACHER_DECODERS (default the shipped pretrained/tvae/apt_module.pt; keep it
 #                                     fixed over a run: the decoders are part of the env's dynamics);
-#                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts
+#                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts.
+#                                     Carry a run on from another session with TEACHER_ARGS="--warm-start
+#                                     pretrained/<run>/teacher_policy.pt" (dropped, like --init-policy, once
+#                                     $ART/teacher has a checkpoint to resume)
 # SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
 # dataset, tvae and tvae-bench need no Warp: only torch (on the device) and mujoco (the dataset reads
 # the MJCF). One call with just the mujoco wheel (26.6 MB) carried does them all:
@@ -56,9 +59,11 @@ for stage in "$@"; do
         tmin=$(python -c "import time; print(round(max(0.5, min($tmin, ($SUITE_END - time.time() - 150) / 60)), 2))")
         tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 25)))"); fi
       echo "teacher budget: $tmin min, hard limit ${tlim:=590} s"
-      resume=(); ls "$art"/teacher/model_*.pt >/dev/null 2>&1 && resume=(--resume "$art/teacher")
+      resume=(); targs="${TEACHER_ARGS:-}"
+      if ls "$art"/teacher/model_*.pt >/dev/null 2>&1; then  # a later call: resume exactly, drop the start flags
+        resume=(--resume "$art/teacher"); targs=$(echo "$targs" | sed -E 's/--(warm-start|init-policy) +[^ ]+//g'); fi
       timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
-        --time-budget-min "$tmin" --save-interval 50 "${resume[@]}" ${TEACHER_ARGS:-} 2>&1 | tee -a "$res/teacher_full.log" \
+        --time-budget-min "$tmin" --save-interval 50 "${resume[@]}" $targs 2>&1 | tee -a "$res/teacher_full.log" \
         | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|/terrain/|/gait/|/torque/|rew_lin_vel|Total|Traceback|Error|error'
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"

@@ -204,3 +204,44 @@ def test_init_policy_copies_the_actor_weights_but_keeps_the_configured_std(tmp_p
         load_init_policy(actor, str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError, match="init_var"):
         teacher_config("default", init_var_aux=0.0)
+
+
+def test_warm_start_brings_models_lr_and_iteration_into_a_fresh_run(tmp_path, capsys):
+    from apt_warp.rl.checkpoint import write_policy_file
+    from apt_warp.rl.config import teacher_config
+    from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
+    from apt_warp.rl.runner import AptRunner
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["--task", "teacher", "--fake-env", "--stub-decoders"]
+    assert main([*common, "--num-envs", "4", "--out", str(a), "--max-iterations", "2"]) == 0
+    policy = write_policy_file(a, tmp_path / "policy.pt")  # no optimiser, env state or RNG: no --resume
+    src = read_checkpoint(policy)
+    # another number of envs, as on another machine: the models and the schedules carry over
+    env = FakeAptEnv(FakeEnvConfig(num_envs=6, seed=1), decoders=FrozenDecoders.random_init(device="cpu", seed=0))
+    runner = AptRunner(env, teacher_config("default", num_envs=6).train_cfg(), log_dir=None, device="cpu")
+    assert runner.warm_start(str(policy)) == 2 and runner.completed_iterations == 2
+    for name, model in (("actor", runner.alg._raw_actor), ("critic", runner.alg._raw_critic)):
+        state = model.state_dict()
+        assert set(state) == set(src[f"{name}_state_dict"])
+        for k, v in src[f"{name}_state_dict"].items():  # the learned std included
+            assert torch.equal(state[k], v), (name, k)
+    assert runner.alg.learning_rate == src["learning_rate"]
+    assert all(g["lr"] == src["learning_rate"] for g in runner.alg.optimizer.param_groups)
+
+    capsys.readouterr()
+    assert main([*common, "--num-envs", "6", "--out", str(b), "--max-iterations", "3", "--warm-start", str(policy)]) == 0
+    text = capsys.readouterr().out
+    assert "warm start" in text and "at iteration 2" in text and "1 of 3 iterations to go" in text
+    ck = read_checkpoint(b / "model_2.pt")
+    assert ck["iteration"] == 3 and ck["env_state"]["training_iteration"] == 3
+
+    assert main([*common, "--out", str(b), "--warm-start", str(policy), "--resume", str(b)]) == 2
+    assert "--resume continues a run exactly" in capsys.readouterr().err
+    assert main([*common, "--out", str(b), "--warm-start", str(policy), "--init-policy", str(policy)]) == 2
+    assert "exclude each other" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    assert main([*common, "--out", str(b), "--warm-start", str(bad)]) == 2
+    assert "bad.pt" in capsys.readouterr().err

@@ -81,6 +81,9 @@ class TeacherConfig:
     # actor weights to start from (a teacher policy file or checkpoint, e.g. the behaviour-cloned trot of
     # bench/bc_probe.py); the action std still starts at init_var_*, the critic fresh. Not in the paper
     init_policy: str | None = None
+    # a policy file or checkpoint to continue from without an exact resume (actor with its std, critic,
+    # learning rate, iteration; fresh optimiser and env): a run carried on in another session
+    warm_start: str | None = None
     # bookkeeping
     save_interval: int = 100
     init_at_random_ep_len: bool = True  # legged_gym convention: desynchronise episode ends
@@ -92,6 +95,8 @@ class TeacherConfig:
             raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
         self.rewards()  # RewardConfig checks the reward fields
         check_reference_init_share(self.reference_init_share)
+        if self.init_policy and self.warm_start:
+            raise ValueError("init_policy and warm_start exclude each other: warm_start already brings the actor")
         self.commands(CommandConfig())  # CommandConfig checks the vx curriculum fields
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")

@@ -156,6 +156,7 @@ class AptRunner(OnPolicyRunner):
         self.curriculum = curriculum or CurriculumSchedule("full")
         self.teacher_cfg = teacher_cfg
         self.completed_iterations = 0
+        self._env_fresh = True  # the env's episodes have not been restored from a checkpoint
         self.alg.post_update_hooks.append(self._after_update)
 
     # ------------------------------------------------------------------ multi-GPU (issue: torchrun)
@@ -200,8 +201,9 @@ class AptRunner(OnPolicyRunner):
         self._apply_iteration()
         self.logger.deadline = None if time_budget_s is None else time.monotonic() + float(time_budget_s)
         try:
-            # randomising episode lengths only makes sense (and keeps resumes exact) at the very start
-            super().learn(num_learning_iterations, init_at_random_ep_len and self.completed_iterations == 0)
+            # randomise episode lengths only in a fresh env (a resume restores the episodes, and stays exact)
+            super().learn(num_learning_iterations, init_at_random_ep_len and self._env_fresh)
+            self._env_fresh = False
         except TimeBudgetReached as stop:
             print(f"[runner] {stop}; {self.completed_iterations} iterations completed")
             if self.logger.writer is not None:
@@ -257,19 +259,23 @@ class AptRunner(OnPolicyRunner):
         save_atomic(payload, path)
         self.logger.save_model(path, self.current_learning_iteration)
 
-    def check_compatible(self, payload: dict, path: str = "checkpoint") -> None:
-        """Raise :class:`CheckpointError` listing every way ``payload`` does not fit this run."""
-        problems = []
+    def _fit_problems(self, payload: dict, any_num_envs: bool = False) -> list[str]:
+        """Every way the layouts and models of ``payload`` do not fit this run (``any_num_envs``: the
+        number of envs may differ, as for models without the env state)."""
         sig, want = payload.get("signature", {}), layout_signature(self.env.num_envs)
-        for k, v in want.items():
-            if sig.get(k) != v:
-                problems.append(f"{k}: checkpoint {sig.get(k)}, this run {v}")
+        problems = [f"{k}: checkpoint {sig.get(k)}, this run {v}" for k, v in want.items()
+                    if sig.get(k) != v and not (any_num_envs and k == "num_envs")]
         for name, model in (("actor", self.alg._raw_actor), ("critic", self.alg._raw_critic)):
             saved = payload.get(f"{name}_state_dict")
             if not isinstance(saved, dict):
                 problems.append(f"{name}_state_dict missing")
                 continue
             problems += state_dict_mismatches(name, saved, model.state_dict())
+        return problems
+
+    def check_compatible(self, payload: dict, path: str = "checkpoint") -> None:
+        """Raise :class:`CheckpointError` listing every way ``payload`` does not fit this run."""
+        problems = self._fit_problems(payload)
         for k in ("optimizer_state_dict", "estimator_optimizer_state_dict", "rng", "iteration"):
             if k not in payload:
                 problems.append(f"{k} missing")
@@ -293,5 +299,27 @@ class AptRunner(OnPolicyRunner):
         restore_rng(payload["rng"])
         self.completed_iterations = int(payload["iteration"])
         self.current_learning_iteration = self.completed_iterations
+        self._env_fresh = False
         self.curriculum.reset()
         return payload.get("infos")
+
+    def warm_start(self, path: str) -> int:
+        """Continue a run from a policy file (or checkpoint) where no exact resume is possible (another
+        session, a machine without the full checkpoint): actor with its learned std, critic, normalisers,
+        learning rate and iteration count (so the reward schedules and the staged curriculum go on where
+        they were). The optimiser moments, env state and RNG start fresh. Returns the iteration."""
+        payload = read_checkpoint(path, map_location="cpu")
+        problems = self._fit_problems(payload, any_num_envs=True)
+        if "iteration" not in payload:
+            problems.append("iteration missing")
+        if problems:
+            raise CheckpointError(f"{path} cannot warm-start this run:\n  " + "\n  ".join(problems))
+        self.alg.load(payload, {"actor": True, "critic": True}, strict=True)
+        if payload.get("learning_rate") is not None:
+            self.alg.learning_rate = float(payload["learning_rate"])
+            for group in self.alg.optimizer.param_groups:
+                group["lr"] = self.alg.learning_rate
+        self.completed_iterations = int(payload["iteration"])
+        self.current_learning_iteration = self.completed_iterations
+        self.curriculum.reset()
+        return self.completed_iterations

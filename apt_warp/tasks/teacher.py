@@ -122,6 +122,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init-policy", default=None, metavar="PATH",
                         help="start the actor from this policy file or checkpoint's weights (e.g. bench/bc_probe.py's "
                              "cloned trot); the action std starts at --init-var-*, the critic fresh")
+    parser.add_argument("--warm-start", default=None, metavar="PATH",
+                        help="continue from this policy file or checkpoint where --resume cannot (e.g. a shipped "
+                             "policy, another session): actor with its std, critic, learning rate and iteration; "
+                             "fresh optimiser and env")
     parser.add_argument("--init-var-latent", type=float, default=None, help="initial variance of the latent action (paper 1)")
     parser.add_argument("--init-var-aux", type=float, default=None, help="initial variance of the aux action (paper 1)")
     parser.add_argument("--time-budget-min", type=float, default=None,
@@ -149,6 +153,7 @@ def make_config(args: argparse.Namespace):
         aux_stance_init=getattr(args, "aux_stance_init", None),
         reference_init_share=getattr(args, "reference_init", None),
         init_policy=getattr(args, "init_policy", None),
+        warm_start=getattr(args, "warm_start", None),
         init_var_latent=getattr(args, "init_var_latent", None),
         init_var_aux=getattr(args, "init_var_aux", None),
     )
@@ -271,8 +276,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     device, rank = distributed_device(args.device)
-    if getattr(args, "resume", None):  # the decoders are part of the env's dynamics: keep the run's own
-        match_checkpoint_file_decoders(args, args.resume)
+    if getattr(args, "resume", None) and (cfg.warm_start or cfg.init_policy):
+        raise UsageError("--resume continues a run exactly: it takes neither --warm-start nor --init-policy")
+    for start in (getattr(args, "resume", None), cfg.warm_start):  # the decoders are part of the env's
+        if start:                                                    # dynamics: keep the run's own
+            match_checkpoint_file_decoders(args, start)
     decoders = load_decoders(args, device)  # before the per-rank seed: every rank gets the same decoders
     source = decoders_source(args)
     base_seed = args.seed
@@ -296,6 +304,12 @@ def run(args: argparse.Namespace) -> int:
         except CheckpointError as e:
             raise UsageError(str(e)) from None
         print(f"[teacher] resumed {args.resume} after {runner.completed_iterations} iterations")
+    elif cfg.warm_start:
+        try:
+            it = runner.warm_start(cfg.warm_start)
+        except CheckpointError as e:
+            raise UsageError(f"--warm-start: {e}") from None
+        print(f"[teacher] warm start from {cfg.warm_start} at iteration {it} (fresh optimiser and env)")
     elif cfg.init_policy:
         load_init_policy(runner.alg._raw_actor, cfg.init_policy)
         print(f"[teacher] actor initialised from {cfg.init_policy}")
