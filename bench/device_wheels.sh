@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# Pack the wheels the GPU machine lacks into three parts (.whl6/p0..p2), so that each
-# fits one device call beside the tracked tree (the call carries 64 MiB in all). ../shared/device's
-# recipe needs five 45 MiB parts; this one needs three because warp.so (115 MB deflated inside the
-# wheel) travels xz-compressed (81 MB), and p0 holds mujoco loose, so the first call can run the
-# stages that need no Warp (dataset, tvae) at once.
+# Pack the wheels the GPU machine lacks into parts .whl6/p0 .. .whl6/pN, each small enough to travel
+# in one device call beside the tracked tree (a call carries 64 MiB in all). warp.so (115 MB deflated
+# inside the wheel) travels xz-compressed (81 MB); p0 holds the other wheels loose, so the first call can
+# run the stages that need no Warp (dataset, tvae) at once. The number of parts follows from the tree:
+# three while it was under about 12 MB, four with the 17.6 MB of the ninth session's artefacts.
 # Usage: bash bench/device_wheels.sh DIR   (DIR: the wheels, e.g. pip download ... -d DIR, as in
-# ../shared/device/prepare-wheels.sh). Calls, back to back on one machine:
+# ../shared/device/prepare-wheels.sh). Calls, back to back on one machine (the script prints them):
 #   carry [".whl6/p0"]  mkdir -p /tmp/wparts && cp .whl6/p0/* /tmp/wparts/ [&& mujoco-only work]
-#   carry [".whl6/p1"]  mkdir -p /tmp/wparts && cp .whl6/p1/* /tmp/wparts/
-#   carry [".whl6/p2"]  mkdir -p /tmp/wparts && cp -r .whl6/p2/* /tmp/wparts/ && bash .whl6/p2/install.sh && ...
+#   carry [".whl6/pK"]  mkdir -p /tmp/wparts && cp .whl6/pK/* /tmp/wparts/          (each middle part)
+#   carry [".whl6/pN"]  mkdir -p /tmp/wparts && cp -r .whl6/pN/* /tmp/wparts/ && bash .whl6/pN/install.sh && ...
 # install.sh is bench/device_install.sh; it puts GitPython (for rsl-rl's logger) in /tmp/gitpy when
 # GITPY (a directory with the git, gitdb and smmap packages) was given here.
 # PART_BYTES (default: 64 MiB less the tracked tree, GitPython and 2 MB of slack) caps each part; the
@@ -20,19 +20,24 @@ gitpy=$( [ -n "${GITPY:-}" ] && du -sb "$GITPY" | cut -f1 || echo 0)
 part=${PART_BYTES:-$(( 67108864 - tree - gitpy - 2000000 ))}
 grep -qx '/.whl6/' .git/info/exclude 2>/dev/null || echo '/.whl6/' >> .git/info/exclude
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
-rm -rf .whl6 && mkdir -p .whl6/p0 .whl6/p1 .whl6/p2
+rm -rf .whl6 && mkdir -p .whl6/p0
 ls "$dl"/*.whl | grep -v warp_lang | xargs -I{} cp {} .whl6/p0/
 whl="$(ls "$dl"/warp_lang-*.whl)"
 cp "$whl" "$tmp/w.zip" && zip -q -d "$tmp/w.zip" warp/bin/warp.so
 unzip -q -p "$whl" warp/bin/warp.so | xz -T0 -6 > "$tmp/warp.so.xz"
 tar -C "$tmp" -cf "$tmp/bundle.tar" w.zip warp.so.xz
+total=$(du -b "$tmp/bundle.tar" | cut -f1)
 room=$(( part - $(du -cb .whl6/p0/*.whl | tail -1 | cut -f1) ))
+[ "$room" -gt 0 ] || { echo "the loose wheels alone exceed a part ($part bytes): the tree is too large" >&2; exit 4; }
 chunk() { dd if="$tmp/bundle.tar" of="$3" bs=1M iflag=skip_bytes,count_bytes skip="$1" count="$2" status=none; }
 chunk 0 "$room" .whl6/p0/b.0
-chunk "$room" "$part" .whl6/p1/b.1
-chunk $((room + part)) 200000000 .whl6/p2/b.2
-cp bench/device_install.sh .whl6/p2/install.sh
-[ -n "${GITPY:-}" ] && cp -r "$GITPY" .whl6/p2/git
+k=0; off=$room
+while [ "$off" -lt "$total" ]; do
+  k=$((k + 1)); mkdir -p ".whl6/p$k"; chunk "$off" "$part" ".whl6/p$k/b.$k"; off=$((off + part))
+done
+last=".whl6/p$k"
+echo "$((k + 1))" > "$last/num_parts"
+cp bench/device_install.sh "$last/install.sh"
+[ -n "${GITPY:-}" ] && cp -r "$GITPY" "$last/git"
 du -sb .whl6/p*
-echo "part cap $part bytes (tree $tree, GitPython $gitpy)"
-[ $(du -sb .whl6/p2 | cut -f1) -le $((part + gitpy + 1000000)) ] || { echo "p2 is larger than a part: the bundle needs a fourth part" >&2; exit 4; }
+echo "part cap $part bytes (tree $tree, GitPython $gitpy): $((k + 1)) parts, install with bash $last/install.sh"
