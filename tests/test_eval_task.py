@@ -121,12 +121,14 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     got = rollout(env, policy, case, steps)
 
     env = make_eval_env(case, decoders, num_envs=2, duration_s=steps * 0.01, device="cpu", seed=SEED)
-    obs, rec = env.get_observations(), {"tau": [], "qd": [], "done": [], "xy": [], "psi": []}
+    obs, rec = env.get_observations(), {"tau": [], "qd": [], "done": [], "xy": [], "psi": [], "p_bound": []}
     start = env.sim.base_pos_w[:, :2].clone()
     for _ in range(steps):
         with torch.no_grad():
-            obs, _, done, _ = env.step(policy(obs))
+            a = policy(obs)
+            obs, _, done, _ = env.step(a)
         hold_commands(env, case)
+        rec["p_bound"].append(1.0 / (1.0 + np.exp(-a[:, -1].double().numpy())))  # the gait logit is the last action
         for k, v in (("tau", env.sim.torque), ("qd", env.sim.qd), ("done", done), ("xy", env.sim.base_pos_w[:, :2]),
                      ("psi", env.b.psi)):
             rec[k].append(v.clone().numpy())
@@ -140,6 +142,7 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     np.testing.assert_allclose(got["time_survived_s"], n_alive * 0.01)
     np.testing.assert_allclose(got["energy_J"], mechanical_energy_J(rec["tau"], rec["qd"], 0.01, alive), rtol=1e-5)
     np.testing.assert_allclose(got["bound_steps"], (np.array(rec["psi"]) * alive).sum(axis=0))
+    np.testing.assert_allclose(got["bound_prob_steps"], (np.array(rec["p_bound"]) * alive).sum(axis=0), rtol=1e-5)
     xy = np.array(rec["xy"])
     last = np.array([xy[n_alive[i] - 1, i] if n_alive[i] > 0 else start[i].numpy() for i in range(2)])
     np.testing.assert_allclose(got["distance_m"], last[:, 0] - start[:, 0].numpy(), rtol=1e-5, atol=1e-6)
@@ -171,5 +174,8 @@ def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
         assert r["inv_cot_mech"] == pytest.approx(res["mass_kg"] * 9.81 * d / e)
         assert (r["cot_mech"] is None) == (d <= 0)
         assert 0.0 <= r["bound_fraction"] <= 1.0
+        if a["alive_steps"].sum() > 0:
+            assert r["bound_probability"] == pytest.approx(a["bound_prob_steps"].sum() / a["alive_steps"].sum())
+            assert 0.0 < r["bound_probability"] < 1.0
         assert (r["tau_dec_abs_mean_Nm"] == 0.0) == (r["tau_dec_scale"] == 0.0)
         assert all(math.isfinite(x) for x in a["energy_J"])

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from apt_warp.eval.metrics import command_direction_w, positive_power_W
+from apt_warp.layouts import ACTION
 
 EPISODE_MARGIN_S = 1.0  # the env's episodes outlast the run by this much: no time-out inside a run
 
@@ -106,8 +107,10 @@ def load_policy(path, env, device: str):
 
 def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray]:
     """``num_steps`` policy steps; per agent [N]: ``survived``, ``time_survived_s``, ``distance_m``
-    (along the command), ``energy_J``, ``bound_steps``, ``alive_steps``, ``tau_dec_abs_Nm`` (mean
-    |tau_dec| per joint over the alive steps, a check of the scaling).
+    (along the command), ``energy_J``, ``bound_steps``, ``bound_prob_steps`` (the sum of the policy's
+    bound probability sigmoid(gait logit): how close a trot-only policy is to choosing the bound),
+    ``alive_steps``, ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
+    scaling).
 
     Step ``t`` counts for an agent while it has not terminated at ``t`` or before; the env resets a
     terminated agent inside ``step()``, so the terminating step itself is not counted (its state is
@@ -121,6 +124,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray
     steps = torch.zeros(n, device=dev)
     energy = torch.zeros(n, dtype=torch.float64, device=dev)
     bound = torch.zeros(n, device=dev)
+    bound_prob = torch.zeros(n, device=dev)
     tau_dec_abs = torch.zeros(n, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
@@ -134,11 +138,13 @@ def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray
         ok = alive.float()
         energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
         bound += env.b.psi * ok
+        bound_prob += torch.sigmoid(actions[:, ACTION["gait_logit"]].reshape(n)) * ok
         tau_dec_abs += sim.tau_dec.abs().mean(dim=1) * ok
         last_xy = torch.where(alive.view(-1, 1), sim.base_pos_w[:, :2], last_xy)
         steps += ok
     distance = (last_xy - start_xy) @ direction
-    out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound, "alive_steps": steps,
+    out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound, "bound_prob_steps": bound_prob,
+           "alive_steps": steps,
            "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["time_survived_s"] = out["alive_steps"] * dt

@@ -120,7 +120,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     from tqdm import tqdm
 
     from apt_warp.cli import UsageError
-    from apt_warp.eval.metrics import G_M_S2, summarize_run
+    from apt_warp.eval.metrics import G_M_S2, bound_fraction, summarize_run
     from apt_warp.eval.plots import plot_eval
     from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env, rollout
     from apt_warp.rl.checkpoint import CheckpointError
@@ -154,6 +154,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
                                                           "bound_steps", "alive_steps")},
                                 speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
         numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
+        numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "num_steps": num_steps,
                      **numbers, "agents": agents})
@@ -172,10 +173,10 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     png = plot_eval(result, out / "eval.png")
     print(f"[eval] {'vx':>4} {'tau_dec':>7} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
-          f"{'v [m/s]':>7}")
+          f"{'p_bound':>7} {'v [m/s]':>7}")
     for r in result["runs"]:
         print(f"[eval] {r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {_fmt(r['success_rate'], '7.2f')} "
               f"{_fmt(r['tracking_score'], '8.3f')} {_fmt(r['cot_mech'], '7.3f')} {_fmt(r['inv_cot_mech'], '7.3f')} "
-              f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
+              f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['bound_probability'], '7.3f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
     print(f"[eval] wrote {out / 'eval.json'} and {png}")
     return 0
