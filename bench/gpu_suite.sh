@@ -23,7 +23,7 @@
 #   PYTHONPATH=/tmp/site:$PWD bash bench/gpu_suite.sh dataset tvae tvae-bench
 # The device has no GitPython, which rsl-rl's logger imports (teacher stage): carry a copy of the
 # git, gitdb and smmap packages with the last wheel part and put it on PYTHONPATH. Mind the
-# 64 MiB carry limit: wheel part + GitPython + the tracked tree (about 6 MB) must fit together.
+# 64 MiB carry limit: wheel part + GitPython + the tracked tree (17.2 MB in the ninth session) must fit together; bench/device_wheels.sh sizes the parts for it.
 # DEVICE (default cuda) and DATASET_ARGS / TVAE_ARGS / TEACHER_ARGS (appended flags) make a small CPU dry run:
 #   DEVICE=cpu DATASET_ARGS="--preset default" TVAE_ARGS="--preset default" \
 #   TEACHER_ARGS="--preset default --num-envs 2 --stub-decoders" bash bench/gpu_suite.sh dataset tvae teacher
