@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from apt_warp.cli import main
+from apt_warp.layouts import ACTION
 from apt_warp.tasks.registry import get_task
 
 torch.set_num_threads(1)
@@ -128,7 +129,7 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
             a = policy(obs)
             obs, _, done, _ = env.step(a)
         hold_commands(env, case)
-        rec["p_bound"].append(1.0 / (1.0 + np.exp(-a[:, -1].double().numpy())))  # the gait logit is the last action
+        rec["p_bound"].append(1.0 / (1.0 + np.exp(-a[:, ACTION["gait_logit"]].reshape(-1).double().numpy())))
         for k, v in (("tau", env.sim.torque), ("qd", env.sim.qd), ("done", done), ("xy", env.sim.base_pos_w[:, :2]),
                      ("psi", env.b.psi)):
             rec[k].append(v.clone().numpy())

@@ -143,9 +143,8 @@ def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray
         last_xy = torch.where(alive.view(-1, 1), sim.base_pos_w[:, :2], last_xy)
         steps += ok
     distance = (last_xy - start_xy) @ direction
-    out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound, "bound_prob_steps": bound_prob,
-           "alive_steps": steps,
-           "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
+    out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound,
+           "bound_prob_steps": bound_prob, "alive_steps": steps, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["time_survived_s"] = out["alive_steps"] * dt
     return out

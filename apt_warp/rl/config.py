@@ -97,7 +97,7 @@ class TeacherConfig:
         check_reference_init_share(self.reference_init_share)
         if self.init_policy and self.warm_start:
             raise ValueError("init_policy and warm_start exclude each other: warm_start already brings the actor")
-        self.commands(CommandConfig())  # CommandConfig checks the vx curriculum fields
+        self.commands()  # CommandConfig checks the vx curriculum fields
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
@@ -110,9 +110,9 @@ class TeacherConfig:
                        penalty_curriculum_init=self.penalty_curriculum_init,
                        penalty_curriculum_decay=self.penalty_curriculum_decay)
 
-    def commands(self, base: CommandConfig) -> CommandConfig:
-        """``base`` with this run's vx curriculum."""
-        return replace(base, vx_curriculum=self.vx_curriculum, vx_curriculum_init_max_m_s=self.vx_curriculum_start_m_s)
+    def commands(self, base: CommandConfig | None = None) -> CommandConfig:
+        """``base`` (default: the env's defaults) with this run's vx curriculum."""
+        return replace(base if base is not None else CommandConfig(), vx_curriculum=self.vx_curriculum, vx_curriculum_init_max_m_s=self.vx_curriculum_start_m_s)
 
     def train_cfg(self, run_name: str | None = None, stance_aux: list[float] | None = None) -> dict:
         """The rsl-rl ``OnPolicyRunner`` configuration dict; ``stance_aux`` (12 floats, from the env's

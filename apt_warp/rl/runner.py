@@ -202,8 +202,8 @@ class AptRunner(OnPolicyRunner):
         self.logger.deadline = None if time_budget_s is None else time.monotonic() + float(time_budget_s)
         try:
             # randomise episode lengths only in a fresh env (a resume restores the episodes, and stays exact)
-            super().learn(num_learning_iterations, init_at_random_ep_len and self._env_fresh)
-            self._env_fresh = False
+            randomize, self._env_fresh = init_at_random_ep_len and self._env_fresh, False
+            super().learn(num_learning_iterations, randomize)
         except TimeBudgetReached as stop:
             print(f"[runner] {stop}; {self.completed_iterations} iterations completed")
             if self.logger.writer is not None:

@@ -154,6 +154,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
                                                           "bound_steps", "alive_steps")},
                                 speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
         numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
+        # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "num_steps": num_steps,

@@ -278,8 +278,9 @@ def run(args: argparse.Namespace) -> int:
     device, rank = distributed_device(args.device)
     if getattr(args, "resume", None) and (cfg.warm_start or cfg.init_policy):
         raise UsageError("--resume continues a run exactly: it takes neither --warm-start nor --init-policy")
-    for start in (getattr(args, "resume", None), cfg.warm_start):  # the decoders are part of the env's
-        if start:                                                    # dynamics: keep the run's own
+    # the decoders are part of the env's dynamics: a resumed or warm-started run keeps its own
+    for start in (getattr(args, "resume", None), cfg.warm_start):
+        if start:
             match_checkpoint_file_decoders(args, start)
     decoders = load_decoders(args, device)  # before the per-rank seed: every rank gets the same decoders
     source = decoders_source(args)
