@@ -69,6 +69,8 @@ def test_corrupt_checkpoint_and_bad_flags_are_usage_errors(tmp_path, capsys):
     assert main(["--task", "eval", "--checkpoint", str(bad), "--speeds", "0"]) == 2
     assert "--speeds" in capsys.readouterr().err
     assert main(["--task", "eval", "--checkpoint", str(bad), "--tau-dec-scales", "-1"]) == 2
+    assert main(["--task", "eval", "--checkpoint", str(bad), "--gaits", "auto", "gallop"]) == 2
+    assert "--gaits" in capsys.readouterr().err
 
 
 def test_fixed_command_config_can_only_sample_the_run_command():
@@ -149,11 +151,51 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     np.testing.assert_allclose(got["distance_m"], last[:, 0] - start[:, 0].numpy(), rtol=1e-5, atol=1e-6)
 
 
+def test_gait_modes_force_the_decoder_at_the_switch_instants_only(checkpoint, decoders):
+    """trot / bound: that decoder at every step; random: a coin per agent at the 2 Hz instants (both
+    sides come up), psi constant in between; auto leaves the actions alone; rollout counts the forced
+    gait in bound_steps but the policy's own probability in bound_prob_steps."""
+    from apt_warp.eval.rollout import EvalCase, GaitOverride, load_policy, make_eval_env, rollout
+
+    n, steps = 4, 160
+    for mode in ("trot", "bound", "random"):
+        case = EvalCase(1.0, 1.0, gait=mode)
+        env = make_eval_env(case, decoders, num_envs=n, duration_s=steps * 0.01, device="cpu", seed=SEED)
+        policy, _ = load_policy(checkpoint, env, "cpu")
+        override = GaitOverride(mode, n, "cpu", torch.Generator().manual_seed(SEED))
+        obs, psi, switch, reset = env.get_observations(), [], [], []
+        for _ in range(steps):
+            switch.append((env.episode_length_buf % 50 == 0).clone())
+            with torch.no_grad():
+                obs, _, done, _ = env.step(override(policy(obs), env))
+            psi.append(env.b.psi.clone())
+            reset.append(done)  # a reset sets psi back to the trot until the episode's first instant
+        psi, switch, reset = torch.stack(psi), torch.stack(switch), torch.stack(reset)
+        if mode != "random":
+            assert torch.all((psi == (1.0 if mode == "bound" else 0.0)) | reset)
+        else:
+            changed = psi[1:] != psi[:-1]
+            assert not torch.any(changed & ~switch[1:] & ~reset[1:] & ~reset[:-1])  # only at switch instants
+            drawn = psi[switch]
+            assert 0 < drawn.sum() < drawn.numel()  # both gaits drawn
+    auto = GaitOverride("auto", n, "cpu")
+    a = torch.randn(n, ACTION["gait_logit"].stop)
+    assert auto(a, env) is a
+    with pytest.raises(ValueError, match="gait"):
+        EvalCase(1.0, 1.0, gait="gallop")
+
+    env = make_eval_env(EvalCase(1.0, 1.0, gait="bound"), decoders, num_envs=2, duration_s=1.0, device="cpu", seed=SEED)
+    policy, _ = load_policy(checkpoint, env, "cpu")
+    got = rollout(env, policy, EvalCase(1.0, 1.0, gait="bound"), 60)
+    np.testing.assert_array_equal(got["bound_steps"], got["alive_steps"])
+    assert np.all(got["bound_prob_steps"] < got["alive_steps"])  # the policy's own, unforced probability
+
+
 def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
     out = tmp_path / "eval"
     rc = main(["--task", "eval", "--checkpoint", str(checkpoint.parent), "--stub-decoders", "--seed", str(SEED),
                "--num-envs", "2", "--duration", "1", "--speeds", "1", "3", "--tau-dec-scales", "0", "1",
-               "--out", str(out), "--no-progress"])
+               "--gaits", "auto", "bound", "--out", str(out), "--no-progress"])
     text = capsys.readouterr().out
     assert rc == 0 and "wrote" in text
     res = json.loads((out / "eval.json").read_text())
@@ -161,8 +203,10 @@ def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     assert res["checkpoint"].endswith("model_0.pt") and res["iteration"] == 1
     assert res["friction"] == pytest.approx(0.85) and res["mass_kg"] > 0 and res["num_envs"] == 2
-    assert [(r["speed_m_s"], r["tau_dec_scale"]) for r in res["runs"]] == [(1.0, 0.0), (3.0, 0.0), (1.0, 1.0),
-                                                                           (3.0, 1.0)]
+    combos = [(1.0, 0.0), (3.0, 0.0), (1.0, 1.0), (3.0, 1.0)]
+    assert [(r["speed_m_s"], r["tau_dec_scale"], r["gait"]) for r in res["runs"]] == \
+        [c + ("auto",) for c in combos] + [c + ("bound",) for c in combos]
+    assert res["gaits"] == ["auto", "bound"]
     for r in res["runs"]:
         a = {k: np.array(v) for k, v in r["agents"].items()}
         assert r["num_steps"] == 100 and a["survived"].shape == (2,)
@@ -175,6 +219,8 @@ def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
         assert r["inv_cot_mech"] == pytest.approx(res["mass_kg"] * 9.81 * d / e)
         assert (r["cot_mech"] is None) == (d <= 0)
         assert 0.0 <= r["bound_fraction"] <= 1.0
+        if r["gait"] == "bound" and a["alive_steps"].sum() > 0:
+            assert r["bound_fraction"] == 1.0
         if a["alive_steps"].sum() > 0:
             assert r["bound_probability"] == pytest.approx(a["bound_prob_steps"].sum() / a["alive_steps"].sum())
             assert 0.0 < r["bound_probability"] < 1.0

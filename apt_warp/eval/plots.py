@@ -1,4 +1,4 @@
-"""PNG of an evaluation: one panel per metric, bars per commanded speed, one bar per tau_dec scale."""
+"""PNG of an evaluation: one panel per metric, bars per commanded speed, one bar per (gait mode, tau_dec scale)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,19 @@ def _value(run: dict, key: str) -> float:
     return np.nan if v is None else float(v)
 
 
+def _series(runs: list) -> list[tuple[str, float]]:
+    """(gait mode, tau_dec scale) pairs in run order; a run without ``gait`` is ``auto``."""
+    seen = []
+    for r in runs:
+        key = (r.get("gait", "auto"), r["tau_dec_scale"])
+        if key not in seen:
+            seen.append(key)
+    return seen
+
+
 def plot_eval(result: dict, path: str | Path) -> Path:
-    """Write ``path`` from the evaluation JSON dict (``runs`` with ``speed_m_s``, ``tau_dec_scale``)."""
+    """Write ``path`` from the evaluation JSON dict (``runs`` with ``speed_m_s``, ``tau_dec_scale`` and
+    optionally ``gait``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,16 +39,19 @@ def plot_eval(result: dict, path: str | Path) -> Path:
 
     runs = result["runs"]
     speeds = sorted({r["speed_m_s"] for r in runs})
-    scales = sorted({r["tau_dec_scale"] for r in runs})
-    width = 0.8 / max(len(scales), 1)
-    colors = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, max(len(scales), 1)))
+    series = _series(runs)
+    one_gait = len({g for g, _ in series}) == 1
+    width = 0.8 / max(len(series), 1)
+    colors = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, max(len(series), 1)))
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     for ax, (key, title, ylim) in zip(axes.flat, PANELS):
-        for k, s in enumerate(scales):
-            by_speed = {r["speed_m_s"]: _value(r, key) for r in runs if r["tau_dec_scale"] == s}
+        for k, (g, s) in enumerate(series):
+            by_speed = {r["speed_m_s"]: _value(r, key) for r in runs
+                        if r["tau_dec_scale"] == s and r.get("gait", "auto") == g}
             y = np.array([by_speed.get(v, np.nan) for v in speeds])
-            x = np.arange(len(speeds)) + (k - (len(scales) - 1) / 2) * width
-            ax.bar(x, np.nan_to_num(y), width, color=colors[k], label=f"tau_dec x {s:g}")
+            x = np.arange(len(speeds)) + (k - (len(series) - 1) / 2) * width
+            label = f"tau_dec x {s:g}" if one_gait else f"{g}, tau_dec x {s:g}"
+            ax.bar(x, np.nan_to_num(y), width, color=colors[k], label=label)
             for xi, yi in zip(x, y):
                 below = not np.isnan(yi) and yi < 0
                 ax.annotate("n/a" if np.isnan(yi) else f"{yi:.2f}", (xi, 0 if np.isnan(yi) else yi),
@@ -56,7 +70,7 @@ def plot_eval(result: dict, path: str | Path) -> Path:
         ax.margins(y=0.08)
         ax.grid(axis="y", alpha=0.3)
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper right", ncol=len(scales), fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="upper right", ncol=min(len(series), 4), fontsize=8, frameon=False)
     fig.suptitle(f"teacher eval: {Path(result['checkpoint']).name} (iteration {result['iteration']}), flat, "
                  f"friction {result['friction']:g}, {result['num_envs']} envs x {result['duration_s']:g} s",
                  fontsize=11, x=0.02, ha="left")

@@ -1,10 +1,12 @@
-"""One evaluation run: a fixed command and a tau_dec scale, the deterministic teacher, flat ground.
+"""One evaluation run: a fixed command, a tau_dec scale and a gait mode, the deterministic teacher, flat ground.
 
 :func:`make_eval_env` builds a fresh :class:`~apt_warp.env.AptEnv` per run (``evaluation=True``:
 friction 0.85, no added mass; a flat plane; episodes longer than the run, so no time-out ends
 one), whose command sampler can only draw the run's command; :func:`rollout` steps it for a fixed
 number of policy steps and accumulates, per agent and on the device, what the metrics need
-(:mod:`apt_warp.eval.metrics`).
+(:mod:`apt_warp.eval.metrics`). A gait mode other than ``auto`` overrides the policy's gait logit
+(:class:`GaitOverride`): the paper's Auto vs fixed Trot vs fixed Bound comparison and its random
+2 Hz gait switching.
 """
 
 from __future__ import annotations
@@ -22,6 +24,10 @@ from apt_warp.eval.metrics import command_direction_w, positive_power_W
 from apt_warp.layouts import ACTION
 
 EPISODE_MARGIN_S = 1.0  # the env's episodes outlast the run by this much: no time-out inside a run
+GAIT_MODES = ("auto", "trot", "bound", "random")
+"""auto: the policy's own choice; trot / bound: that decoder at every switch instant; random: a fair
+coin per agent at every 2 Hz switch instant, held until the next."""
+FORCED_LOGIT = 8.0  # sigmoid(8) = 0.9997: a forced gait output reads as a clear choice in the observations
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,11 @@ class EvalCase:
     tau_dec_scale: float
     vy_m_s: float = 0.0
     heading_rad: float = 0.0
+    gait: str = "auto"  # one of GAIT_MODES
+
+    def __post_init__(self) -> None:
+        if self.gait not in GAIT_MODES:
+            raise ValueError(f"gait must be one of {GAIT_MODES}, got {self.gait!r}")
 
     @property
     def speed_m_s(self) -> float:
@@ -49,6 +60,31 @@ class ScaledDecoders(nn.Module):
 
     def forward(self, latent: torch.Tensor, gait: torch.Tensor) -> torch.Tensor:
         return self.scale * self.decoders(latent, gait)
+
+
+class GaitOverride:
+    """Replaces the gait-logit column of the policy's actions by the case's gait mode. ``random``
+    draws (from ``generator``) at the env's switch instants only, the steps at which the env reads the
+    gait output (``episode_length_buf % gait_switch_period_steps == 0`` before the step), so between
+    them the observed gait output stays the held choice."""
+
+    def __init__(self, mode: str, num_envs: int, device, generator: torch.Generator | None = None) -> None:
+        if mode not in GAIT_MODES:
+            raise ValueError(f"gait mode must be one of {GAIT_MODES}, got {mode!r}")
+        self.mode, self.generator = mode, generator
+        self.logit = torch.full((num_envs,), -FORCED_LOGIT if mode != "bound" else FORCED_LOGIT, device=device)
+
+    def __call__(self, actions: torch.Tensor, env) -> torch.Tensor:
+        if self.mode == "auto":
+            return actions
+        if self.mode == "random":
+            switch = env.episode_length_buf % env.cfg.gait_switch_period_steps == 0
+            coin = torch.rand(self.logit.shape, generator=self.generator, device="cpu").to(self.logit.device) < 0.5
+            drawn = torch.where(coin, FORCED_LOGIT, -FORCED_LOGIT).to(self.logit.dtype)
+            self.logit.copy_(torch.where(switch, drawn, self.logit))
+        out = actions.clone()
+        out[:, ACTION["gait_logit"]] = self.logit.view(-1, 1)
+        return out
 
 
 def fixed_commands(base, case: EvalCase):
@@ -105,10 +141,11 @@ def load_policy(path, env, device: str):
     return runner.get_inference_policy(device), {"path": str(path), "iteration": int(payload.get("iteration", -1))}
 
 
-def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray]:
+def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[str, np.ndarray]:
     """``num_steps`` policy steps; per agent [N]: ``survived``, ``time_survived_s``, ``distance_m``
-    (along the command), ``energy_J``, ``bound_steps``, ``bound_prob_steps`` (the sum of the policy's
-    bound probability sigmoid(gait logit): how close a trot-only policy is to choosing the bound),
+    (along the command), ``energy_J``, ``bound_steps`` (the steps with the bound decoder selected),
+    ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
+    gait override: how close a trot-only policy is to choosing the bound),
     ``alive_steps``, ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
     scaling).
 
@@ -116,7 +153,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray
     terminated agent inside ``step()``, so the terminating step itself is not counted (its state is
     already the reset one) and the agent is frozen from then on. Energy is sampled at the policy
     rate: the torque of the last physics substep times the joint velocity after the step, times
-    the policy dt."""
+    the policy dt. ``seed`` seeds the coin of the ``random`` gait mode."""
     sim, dev, n, dt = env.sim, env.device, env.num_envs, env.cfg.policy_dt_s
     direction = torch.as_tensor(command_direction_w(case.vx_m_s, case.vy_m_s, case.heading_rad),
                                 dtype=torch.float32, device=dev)
@@ -128,11 +165,12 @@ def rollout(env, policy, case: EvalCase, num_steps: int) -> dict[str, np.ndarray
     tau_dec_abs = torch.zeros(n, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
+    override = GaitOverride(case.gait, n, dev, torch.Generator().manual_seed(seed))
     obs = env.get_observations()
     for _ in range(num_steps):
         with torch.no_grad():
             actions = policy(obs)
-        obs, _, done, _ = env.step(actions)
+        obs, _, done, _ = env.step(override(actions, env))
         hold_commands(env, case)
         alive &= ~done
         ok = alive.float()

@@ -1,7 +1,9 @@
 """``train.py --task eval``: the teacher's deterministic policy on flat ground, measured as the paper does.
 
 For every commanded speed (``--speeds``, default vx = 1, 2, 3 m/s, vy = 0, heading 0) and every
-decoder-torque scale (``--tau-dec-scales``, default 0, 0.5, 1: the Fig. S9 ablation), one run of
+decoder-torque scale (``--tau-dec-scales``, default 0, 0.5, 1: the Fig. S9 ablation) and every gait
+mode (``--gaits``, default auto: the policy's choice; trot / bound force that decoder, random switches
+at random on the 2 Hz grid: the paper's Auto vs fixed gait comparison), one run of
 ``--num-envs`` agents for ``--duration`` seconds at friction 0.85: success rate, distance tracking,
 mechanical COT, bound fraction (docs/eval.md). Reads ``--checkpoint`` (a ``model_<it>.pt`` of
 ``--task teacher`` or its run directory; default the newest in ``artifacts/teacher``) and the same
@@ -39,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="commanded forward speeds vx [m/s] (default 1 2 3)")
     parser.add_argument("--tau-dec-scales", type=float, nargs="+", default=[0.0, 0.5, 1.0],
                         help="decoder torque scales before the PD law (default 0 0.5 1)")
+    parser.add_argument("--gaits", nargs="+", default=["auto"], metavar="MODE",
+                        help="gait modes: auto (the policy's choice), trot, bound (forced), random (a coin per "
+                             "agent at every 2 Hz switch instant) (default auto)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
@@ -93,6 +98,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speeds must be positive (a zero command has no distance to track), got {speeds}")
     if any(not s >= 0 for s in scales):
         raise UsageError(f"--tau-dec-scales must be >= 0, got {scales}")
+    from apt_warp.eval.rollout import GAIT_MODES
+
+    gaits = list(getattr(args, "gaits", None) or ["auto"])
+    if any(g not in GAIT_MODES for g in gaits) or len(set(gaits)) != len(gaits):
+        raise UsageError(f"--gaits takes distinct modes from {', '.join(GAIT_MODES)}, got {gaits}")
 
     given = getattr(args, "checkpoint", None)
     try:
@@ -110,12 +120,13 @@ def run(args: argparse.Namespace) -> int:
         # 2-core machine 200 steps of 4 envs took 14 s with 2 threads, 1.2 s with 1)
         torch.set_num_threads(1)
     try:
-        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales)
+        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales, gaits)
     finally:
         torch.set_num_threads(threads)
 
 
-def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list) -> int:
+def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list,
+              gaits: list) -> int:
     import torch
     from tqdm import tqdm
 
@@ -131,14 +142,15 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     decoders = load_decoders(args, device)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
-    cases = [EvalCase(vx_m_s=v, tau_dec_scale=s) for s in scales for v in speeds]
-    print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales) of "
+    cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g) for g in gaits for s in scales for v in speeds]
+    print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales x "
+          f"{len(gaits)} gait modes) of "
           f"{num_envs} envs x {duration:g} s on flat ground, device {device}")
 
     policy, info, runs, meta = None, {}, [], {}
     bar = tqdm(cases, desc="eval", unit="run", disable=getattr(args, "no_progress", False), dynamic_ncols=True)
     for case in bar:
-        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g}")
+        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}")
         env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration, device=device, seed=args.seed)
         if policy is None:
             try:
@@ -149,7 +161,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
             meta = {"policy_dt_s": env.cfg.policy_dt_s, "friction": round(float(env.b.friction.mean().item()), 6),
                     "mass_kg": mass}
         num_steps = int(round(duration / env.cfg.policy_dt_s))
-        agents = rollout(env, policy, case, num_steps)
+        agents = rollout(env, policy, case, num_steps, seed=args.seed)
         numbers = summarize_run(**{k: agents[k] for k in ("survived", "time_survived_s", "distance_m", "energy_J",
                                                           "bound_steps", "alive_steps")},
                                 speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
@@ -157,7 +169,8 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
-                     "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "num_steps": num_steps,
+                     "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
+                     "num_steps": num_steps,
                      **numbers, "agents": agents})
         bar.set_postfix(success=_fmt(numbers["success_rate"], ".2f"), track=_fmt(numbers["tracking_score"], ".2f"))
         del env
@@ -168,15 +181,15 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         "decoders": "stub (random, seed %d)" % args.seed if getattr(args, "stub_decoders", False)
         else str(getattr(args, "decoders", None) or "artifacts/tvae/apt_module.pt"),
         "terrain": "flat plane", "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
-        "speeds_m_s": speeds, "tau_dec_scales": scales, "runs": runs,
+        "speeds_m_s": speeds, "tau_dec_scales": scales, "gaits": gaits, "runs": runs,
     }
     result = _plain(result)
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     png = plot_eval(result, out / "eval.png")
-    print(f"[eval] {'vx':>4} {'tau_dec':>7} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
+    print(f"[eval] {'vx':>4} {'tau_dec':>7} {'gait':>6} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
           f"{'p_bound':>7} {'v [m/s]':>7}")
     for r in result["runs"]:
-        print(f"[eval] {r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {_fmt(r['success_rate'], '7.2f')} "
+        print(f"[eval] {r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {r['gait']:>6} {_fmt(r['success_rate'], '7.2f')} "
               f"{_fmt(r['tracking_score'], '8.3f')} {_fmt(r['cot_mech'], '7.3f')} {_fmt(r['inv_cot_mech'], '7.3f')} "
               f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['bound_probability'], '7.3f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
     print(f"[eval] wrote {out / 'eval.json'} and {png}")
