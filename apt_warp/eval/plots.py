@@ -70,11 +70,12 @@ def plot_eval(result: dict, path: str | Path) -> Path:
         ax.margins(y=0.08)
         ax.grid(axis="y", alpha=0.3)
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper right", ncol=min(len(series), 4), fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="upper right", bbox_to_anchor=(0.99, 0.955), ncol=min(len(series), 4), fontsize=8,
+               frameon=False)
     fig.suptitle(f"teacher eval: {Path(result['checkpoint']).name} (iteration {result['iteration']}), flat, "
                  f"friction {result['friction']:g}, {result['num_envs']} envs x {result['duration_s']:g} s",
                  fontsize=11, x=0.02, ha="left")
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    fig.tight_layout(rect=(0, 0, 1, 0.93))  # the title, then the legend's row
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
