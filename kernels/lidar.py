@@ -149,9 +149,9 @@ def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float,
 def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> float:
     """Distance to the first surface hit along unit ``d`` within ``t_max``, or -1.
 
-    Two levels: blocks of ``grid.block`` x ``grid.block`` cells whose maximum height lies below
-    the ray over the block are crossed in one step; the others are walked cell by cell and each
-    cell's two triangles are intersected exactly.
+    Two levels: an Amanatides-Woo walk over blocks of ``grid.block`` x ``grid.block`` cells
+    crosses a block in one step where its maximum height lies below the ray over the block; the
+    others are walked cell by cell and each cell's two triangles are intersected exactly.
     """
     nrow = grid.heights.shape[0]
     ncol = grid.heights.shape[1]
@@ -161,25 +161,54 @@ def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> floa
     span = slab(o[1], d[1], grid.origin[1], y_hi, span[0], span[1])
     span = slab(o[2], d[2], -1.0e6, grid.max_z, span[0], span[1])  # nothing to hit above max_z
     t_hit = float(-1.0)
+    if span[0] > span[1]:
+        return t_hit
     k = grid.block
     size = float(k) * grid.res
+    nbj = grid.block_max.shape[0]
+    nbi = grid.block_max.shape[1]
     t = span[0]
-    guard = int(0)
-    while t_hit < 0.0 and t <= span[1] and guard < 100000:
-        tq = t + 1.0e-6  # the block the ray is entering
-        bi = wp.clamp(int(wp.floor((o[0] + tq * d[0] - grid.origin[0]) / size)), 0, grid.block_max.shape[1] - 1)
-        bj = wp.clamp(int(wp.floor((o[1] + tq * d[1] - grid.origin[1]) / size)), 0, grid.block_max.shape[0] - 1)
-        bx = grid.origin[0] + float(bi) * size
-        by = grid.origin[1] + float(bj) * size
-        box = slab(o[0], d[0], bx, bx + size, t, span[1])
-        box = slab(o[1], d[1], by, by + size, box[0], box[1])
-        t_end = wp.max(box[1], t)
+    u = (o[0] + t * d[0] - grid.origin[0]) / size
+    v = (o[1] + t * d[1] - grid.origin[1]) / size
+    bi = wp.clamp(int(wp.floor(u)), 0, nbi - 1)
+    bj = wp.clamp(int(wp.floor(v)), 0, nbj - 1)
+    du = d[0] / size
+    dv = d[1] / size
+    big = float(1.0e30)
+    step_i = int(0)
+    step_j = int(0)
+    next_u = big
+    next_v = big
+    if du > 1.0e-12:
+        step_i = 1
+        next_u = t + (float(bi + 1) - u) / du
+    elif du < -1.0e-12:
+        step_i = -1
+        next_u = t + (float(bi) - u) / du
+    if dv > 1.0e-12:
+        step_j = 1
+        next_v = t + (float(bj + 1) - v) / dv
+    elif dv < -1.0e-12:
+        step_j = -1
+        next_v = t + (float(bj) - v) / dv
+    delta_u = wp.where(step_i != 0, 1.0 / wp.abs(du), big)
+    delta_v = wp.where(step_j != 0, 1.0 / wp.abs(dv), big)
+    inside = bool(True)
+    while t_hit < 0.0 and inside and t <= span[1]:
+        t_end = wp.min(wp.min(next_u, next_v), span[1])
         z_low = o[2] + d[2] * wp.where(d[2] < 0.0, t_end, t) - 1.0e-4
         if grid.block_max[bj, bi] >= z_low:
             t_hit = walk_cells(grid, o, d, t, t_end, bi * k, wp.min(bi * k + k - 1, ncol - 2), bj * k,
                                wp.min(bj * k + k - 1, nrow - 2))
-        t = t_end + 1.0e-5
-        guard += 1
+        if next_u < next_v:
+            t = next_u
+            next_u = next_u + delta_u
+            bi = bi + step_i
+        else:
+            t = next_v
+            next_v = next_v + delta_v
+            bj = bj + step_j
+        inside = bi >= 0 and bi < nbi and bj >= 0 and bj < nbj
     if t_hit > t_max:
         t_hit = -1.0
     return t_hit
