@@ -279,7 +279,7 @@ def scatter_segment(out: wp.array2d(dtype=wp.float32), w: int, sa: float, ha: fl
     for b in range(b0, b1 + 1):
         lo = edge0 + float(b) * bin_step
         v = segment_max(sa, ha, sb, hb, lo, lo + bin_step, EMPTY_BIN)
-        if v > EMPTY_BIN:
+        if v > out[w, b]:  # a plain read first: most beams of a bin do not raise it, and need no atomic
             wp.atomic_max(out, w, b, v)
 
 
