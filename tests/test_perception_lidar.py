@@ -171,6 +171,8 @@ def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     o = np.column_stack([rng.uniform(-2.5, 4.5, n), rng.uniform(-1.5, 3.5, n), rng.uniform(0.5, 1.5, n)])
     d = rng.normal(size=(n, 3))
     d[:, 2] = -np.abs(d[:, 2]) * rng.uniform(0.05, 1.0, n)
+    up = np.arange(n) % 5 == 0  # every fifth ray climbs: only the raised patch can stop it
+    d[up, 2] = np.abs(d[up, 2]) * 0.2
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     args = [wp.array(o.astype(np.float32), dtype=wp.vec3, device="cpu"), wp.array(d.astype(np.float32), dtype=wp.vec3, device="cpu")]
     t_grid = wp.zeros(n, dtype=float, device="cpu")
@@ -179,6 +181,7 @@ def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     wp.launch(_mesh_rays, dim=n, inputs=[mesh.id, *args, t_mesh], device="cpu")
     tg, tm = t_grid.numpy(), t_mesh.numpy()
     assert np.mean(tm > 0) > 0.25  # many rays hit (the others leave the patch)
+    assert 0 < np.sum(tm[up] > 0) < up.sum()  # some climbing rays hit the patch's sides, others pass
     np.testing.assert_array_equal(tg > 0, tm > 0)
     np.testing.assert_allclose(tg[tm > 0], tm[tm > 0], atol=1e-4)
 
