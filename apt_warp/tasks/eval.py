@@ -75,8 +75,8 @@ def _fmt(x, spec: str = ".3f") -> str:
 
 @register_task(
     "eval",
-    "teacher on flat ground: success, distance tracking, mechanical COT, bound fraction vs speed and tau_dec "
-    "scale -> artifacts/eval/eval.{json,png}",
+    "teacher on flat ground: success, distance tracking, mechanical COT, bound fraction vs speed, tau_dec "
+    "scale and gait mode -> artifacts/eval/eval.{json,png}",
     add_arguments=add_arguments,
     presets=tuple(PRESETS),
     order=40,
