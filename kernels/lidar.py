@@ -99,6 +99,23 @@ def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.v
 
 
 @wp.func
+def dda_axis(u: float, du: float, t: float, i: int) -> wp.vec2:
+    """One axis of an Amanatides-Woo walk: at parameter ``t`` the ray is at ``u`` [cells] in cell ``i``
+    and moves ``du`` cells per unit of ``t``. Returns (``t`` at the next cell boundary, ``t`` between
+    boundaries); an axis the ray does not move along never steps (1e30). The step is ``dda_step(du)``."""
+    if du > 1.0e-12:
+        return wp.vec2(t + (float(i + 1) - u) / du, 1.0 / du)
+    if du < -1.0e-12:
+        return wp.vec2(t + (float(i) - u) / du, -1.0 / du)
+    return wp.vec2(1.0e30, 1.0e30)
+
+
+@wp.func
+def dda_step(du: float) -> int:
+    return wp.where(du > 1.0e-12, 1, wp.where(du < -1.0e-12, -1, 0))
+
+
+@wp.func
 def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float, c_lo: int, c_hi: int,
                r_lo: int, r_hi: int) -> float:
     """Amanatides-Woo walk over the cells in [c_lo, c_hi] x [r_lo, r_hi] from ``t`` to ``t_end``."""
@@ -108,25 +125,14 @@ def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float,
     r = wp.clamp(int(wp.floor(v)), r_lo, r_hi)
     du = d[0] / grid.res
     dv = d[1] / grid.res
-    big = float(1.0e30)
-    step_c = int(0)
-    step_r = int(0)
-    next_u = big
-    next_v = big
-    if du > 1.0e-12:
-        step_c = 1
-        next_u = t + (float(c + 1) - u) / du
-    elif du < -1.0e-12:
-        step_c = -1
-        next_u = t + (float(c) - u) / du
-    if dv > 1.0e-12:
-        step_r = 1
-        next_v = t + (float(r + 1) - v) / dv
-    elif dv < -1.0e-12:
-        step_r = -1
-        next_v = t + (float(r) - v) / dv
-    delta_u = wp.where(step_c != 0, 1.0 / wp.abs(du), big)
-    delta_v = wp.where(step_r != 0, 1.0 / wp.abs(dv), big)
+    au = dda_axis(u, du, t, c)
+    av = dda_axis(v, dv, t, r)
+    step_c = dda_step(du)
+    step_r = dda_step(dv)
+    next_u = au[0]
+    next_v = av[0]
+    delta_u = au[1]
+    delta_v = av[1]
     t_hit = float(-1.0)
     inside = bool(True)
     while t_hit < 0.0 and inside and t <= t_end:
@@ -174,25 +180,14 @@ def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> floa
     bj = wp.clamp(int(wp.floor(v)), 0, nbj - 1)
     du = d[0] / size
     dv = d[1] / size
-    big = float(1.0e30)
-    step_i = int(0)
-    step_j = int(0)
-    next_u = big
-    next_v = big
-    if du > 1.0e-12:
-        step_i = 1
-        next_u = t + (float(bi + 1) - u) / du
-    elif du < -1.0e-12:
-        step_i = -1
-        next_u = t + (float(bi) - u) / du
-    if dv > 1.0e-12:
-        step_j = 1
-        next_v = t + (float(bj + 1) - v) / dv
-    elif dv < -1.0e-12:
-        step_j = -1
-        next_v = t + (float(bj) - v) / dv
-    delta_u = wp.where(step_i != 0, 1.0 / wp.abs(du), big)
-    delta_v = wp.where(step_j != 0, 1.0 / wp.abs(dv), big)
+    au = dda_axis(u, du, t, bi)
+    av = dda_axis(v, dv, t, bj)
+    step_i = dda_step(du)
+    step_j = dda_step(dv)
+    next_u = au[0]
+    next_v = av[0]
+    delta_u = au[1]
+    delta_v = av[1]
     inside = bool(True)
     while t_hit < 0.0 and inside and t <= span[1]:
         t_end = wp.min(wp.min(next_u, next_v), span[1])
