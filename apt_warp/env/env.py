@@ -231,6 +231,11 @@ class AptEnv(VecEnv):
         scale[TERM_INDEX["gait_change"]] *= c_gc
         self._term_scale.copy_(scale * self.cfg.policy_dt_s)
 
+    def gait_switch_due(self) -> torch.Tensor:
+        """[N] bool: the worlds whose next step is a 2 Hz switch instant, at which the env reads the gait
+        output (the first step of an episode and every ``gait_switch_period_steps`` after it)."""
+        return self.episode_length_buf % self.cfg.gait_switch_period_steps == 0
+
     def gait_coefficients(self) -> tuple[float, float]:
         x = min(self.training_iteration / self.cfg.rewards.gait_schedule_iterations, 1.0)
         return 1.0 - x, (1.0 - x) + x / 3.0
@@ -256,11 +261,11 @@ class AptEnv(VecEnv):
 
     def _pre_physics(self) -> None:
         """Actions to the decoder torques and the gait schedule; the LiDAR worlds due this step."""
-        b, cfg = self.b, self.cfg
+        b = self.b
         actions = torch.nan_to_num(self._actions, nan=0.0).clamp(-10.0, 10.0)
         latent, aux, logit = actions[:, ACTION["latent"]], actions[:, ACTION["aux"]], actions[:, ACTION["gait_logit"]]
         b.gait_out.copy_(torch.sigmoid(logit).view(-1))
-        b.is_switch.copy_(self.episode_length_buf % cfg.gait_switch_period_steps == 0)
+        b.is_switch.copy_(self.gait_switch_due())
         b.apply_gait_switch()
         b.push_actions(latent, aux)
         with torch.no_grad():

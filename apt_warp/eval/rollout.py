@@ -64,9 +64,9 @@ class ScaledDecoders(nn.Module):
 
 class GaitOverride:
     """Replaces the gait-logit column of the policy's actions by the case's gait mode. ``random``
-    draws (from ``generator``) at the env's switch instants only, the steps at which the env reads the
-    gait output (``episode_length_buf % gait_switch_period_steps == 0`` before the step), so between
-    them the observed gait output stays the held choice."""
+    draws (from ``generator``, on the env's device) at the env's switch instants only
+    (``env.gait_switch_due()`` before the step), so between them the observed gait output stays the
+    held choice."""
 
     def __init__(self, mode: str, num_envs: int, device, generator: torch.Generator | None = None) -> None:
         if mode not in GAIT_MODES:
@@ -78,8 +78,8 @@ class GaitOverride:
         if self.mode == "auto":
             return actions
         if self.mode == "random":
-            switch = env.episode_length_buf % env.cfg.gait_switch_period_steps == 0
-            coin = torch.rand(self.logit.shape, generator=self.generator, device="cpu").to(self.logit.device) < 0.5
+            switch = env.gait_switch_due()
+            coin = torch.rand(self.logit.shape, generator=self.generator, device=self.logit.device) < 0.5
             drawn = torch.where(coin, FORCED_LOGIT, -FORCED_LOGIT).to(self.logit.dtype)
             self.logit.copy_(torch.where(switch, drawn, self.logit))
         out = actions.clone()
@@ -165,7 +165,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     tau_dec_abs = torch.zeros(n, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
-    override = GaitOverride(case.gait, n, dev, torch.Generator().manual_seed(seed))
+    override = GaitOverride(case.gait, n, dev, torch.Generator(device=dev).manual_seed(seed))
     obs = env.get_observations()
     for _ in range(num_steps):
         with torch.no_grad():

@@ -297,11 +297,15 @@ class AptRunner(OnPolicyRunner):
         except (RuntimeError, KeyError, ValueError, TypeError) as e:
             raise CheckpointError(f"{path}: could not be loaded into this run ({type(e).__name__}: {e})") from None
         restore_rng(payload["rng"])
-        self.completed_iterations = int(payload["iteration"])
-        self.current_learning_iteration = self.completed_iterations
+        self._continue_at(int(payload["iteration"]))
         self._env_fresh = False
-        self.curriculum.reset()
         return payload.get("infos")
+
+    def _continue_at(self, iteration: int) -> None:
+        """Count on from ``iteration`` (the reward schedules and the staged curriculum read it)."""
+        self.completed_iterations = iteration
+        self.current_learning_iteration = iteration
+        self.curriculum.reset()
 
     def warm_start(self, path: str) -> int:
         """Continue a run from a policy file (or checkpoint) where no exact resume is possible (another
@@ -319,7 +323,5 @@ class AptRunner(OnPolicyRunner):
             self.alg.learning_rate = float(payload["learning_rate"])
             for group in self.alg.optimizer.param_groups:
                 group["lr"] = self.alg.learning_rate
-        self.completed_iterations = int(payload["iteration"])
-        self.current_learning_iteration = self.completed_iterations
-        self.curriculum.reset()
+        self._continue_at(int(payload["iteration"]))
         return self.completed_iterations
