@@ -7,11 +7,15 @@ Rows: 'env' = AptEnv.step (decoders, PD law, physics on the heightfield, sensors
 observations); on a GPU also 'env, CUDA graphs' = the same env with ``EnvConfig.cuda_graphs`` on (the
 torch parts of the step replayed as graphs); 'bare sim, plane' = QuadrupedSim.step on a ground plane (the foundation bench);
 'bare sim, course' = QuadrupedSim.step on the same heightfield, so the terrain's own cost shows.
+--env-contacts warp mujoco adds an env row with MuJoCo's collider. Each
+bare-sim row also runs with MuJoCo-Warp's own ground contacts (SimConfig.ground_contacts "mujoco")
+beside ours ("warp", kernels/foot_contacts.py, the default); 'of bare plane' divides by the faster plane.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -22,7 +26,7 @@ from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_
                           write_json)
 
 
-def run_row(n, device, preset, steps, warmup):
+def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
     import torch
     import warp as wp
 
@@ -32,14 +36,28 @@ def run_row(n, device, preset, steps, warmup):
     from terrains.newton_terrain import add_terrain
 
     sync = device_sync(device)
+    rows = []
+    for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
+        cfg = EnvConfig.preset(preset, num_envs=n, device=device)
+        cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=contacts)
+        env = AptEnv(cfg)
+        g = torch.Generator(device=env.device).manual_seed(0)
+        actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
+        wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
+        rows.append({"variant": f"env ({preset} course), {contacts} contacts", "worlds": n,
+                     "policy_steps_per_s": n * steps / wall, "nonfinite_resets": int(env.b.nonfinite_count)})
+        env = None
+    cfg = EnvConfig.preset(preset, num_envs=n, device=device)
+    cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=env_contacts[0])
     t0 = time.perf_counter()
-    env = AptEnv(EnvConfig.preset(preset, num_envs=n, device=device))
+    env = AptEnv(cfg)
     build_s = time.perf_counter() - t0
     g = torch.Generator(device=env.device).manual_seed(0)
     actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
     wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
-    rows = [{"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
-             "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s}]
+    rows.append({"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
+                 "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s,
+                 "ground_contacts": env_contacts[0]})
     if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
         from apt_warp.graphs import StepGraphs
 
@@ -55,13 +73,17 @@ def run_row(n, device, preset, steps, warmup):
             print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
             rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
                          "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
-    terrain = env.terrain
+    terrain, grid = env.terrain, env.grid
     sim_cfg = env.cfg.sim
     env = None  # free the worlds before the bare-sim rows
-    for label, fn in (("bare sim, plane", None), ("bare sim, course", lambda b: add_terrain(b, terrain))):
+    course = lambda b: add_terrain(b, terrain)  # noqa: E731
+    for label, fn, contacts in (("bare sim, plane", None, "warp"), ("bare sim, plane, MuJoCo contacts", None, "mujoco"),
+                                ("bare sim, course", course, "warp"),
+                                ("bare sim, course, MuJoCo contacts", course, "mujoco")):
         if fn is not None and terrain is None:
             continue
-        sim = QuadrupedSim(sim_cfg, terrain_fn=fn)
+        sim = QuadrupedSim(dataclasses.replace(sim_cfg, ground_contacts=contacts), terrain_fn=fn,
+                           ground_grid=grid if fn is not None else None)
         sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
         if terrain is not None and fn is not None:  # stand each robot on its lane
             q = sim.joint_q.clone()
@@ -74,10 +96,11 @@ def run_row(n, device, preset, steps, warmup):
         rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
                      "nonfinite_resets": nonfinite})
         sim = None
-    plane = next(r for r in rows if r["variant"] == "bare sim, plane")
+    # The reference is the faster of the two bare-plane rows (either contact path).
+    plane = max(r["policy_steps_per_s"] for r in rows if r["variant"].startswith("bare sim, plane"))
     for r in rows:
         r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
-        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane["policy_steps_per_s"]
+        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane
     return rows
 
 
@@ -94,6 +117,9 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--warmup", type=int, default=20)
     p.add_argument("--out", default=None)
+    p.add_argument("--env-contacts", nargs="+", default=["warp"], choices=["warp", "mujoco"],
+                   help="ground contacts of the env rows (SimConfig.ground_contacts); the first also gets the "
+                        "CUDA-graph row (default: warp)")
     args = p.parse_args()
     gpu = init_bench(args.device)
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
@@ -103,7 +129,7 @@ def main() -> int:
     name = device_name(args.device)
     out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
     for n in worlds:
-        rows += run_row(n, args.device, preset, steps, args.warmup)
+        rows += run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts))
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         # written after every world count: a run cut short by a time limit keeps its rows
         write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})

@@ -32,7 +32,7 @@ def bench_ours(n: int, device: str, steps: int, warmup: int, contact_sensing: bo
 
     # all nine collision geoms, as in the raw MuJoCo-Warp model it is compared with
     sim = QuadrupedSim(SimConfig(num_worlds=n, device=device, contact_sensing=contact_sensing,
-                                 body_ground_contacts=True))
+                                 body_ground_contacts=True, ground_contacts="mujoco"))
     sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
     wall = time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
     h = sim.base_pos_w[:, 2]

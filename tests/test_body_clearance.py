@@ -101,7 +101,8 @@ def test_feet_only_collision_lets_the_trunk_through(body_contacts):
     from apt_warp.sim import QuadrupedSim
     from apt_warp.sim.config import SimConfig
 
-    sim = QuadrupedSim(SimConfig(num_worlds=1, body_ground_contacts=body_contacts))
+    sim = QuadrupedSim(SimConfig(num_worlds=1, body_ground_contacts=body_contacts,
+                                 ground_contacts="mujoco" if body_contacts else "warp"))
     q, qd = sim.joint_q.clone(), torch.zeros_like(sim.joint_qd)
     q[0, 2] = HZ + 0.01  # upside down, trunk 1 cm above the plane, legs up
     q[0, 3:7] = torch.tensor([1.0, 0.0, 0.0, 0.0])

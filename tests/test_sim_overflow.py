@@ -17,7 +17,8 @@ def test_overflow_is_counted_per_world_and_not_printed(capfd):
                                              border_m=1.0), device="cpu")
     assert terrain.resolution_m <= 0.05  # the premise: the trunk covers more than 50 prisms
     nconmax, njmax = contact_budget()
-    sim = QuadrupedSim(SimConfig(num_worlds=2, nconmax=nconmax, njmax=njmax, body_ground_contacts=True),
+    sim = QuadrupedSim(SimConfig(num_worlds=2, nconmax=nconmax, njmax=njmax, body_ground_contacts=True,
+                                 ground_contacts="mujoco"),
                        terrain_fn=lambda b: add_terrain(b, terrain))
     q, qd = sim.joint_q.clone(), torch.zeros_like(sim.joint_qd)
     q[:, 0:2] = torch.as_tensor(terrain.lane_origins[0][:2], dtype=q.dtype)

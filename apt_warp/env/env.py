@@ -163,12 +163,13 @@ class AptEnv(VecEnv):
 
             ncon, nj = contact_budget()
             cfg.sim = dataclasses.replace(cfg.sim, nconmax=max(cfg.sim.nconmax, ncon), njmax=max(cfg.sim.njmax, nj))
-        self.sim = QuadrupedSim(cfg.sim, terrain_fn=terrain_fn, spec=self.spec, model_fn=self._randomize_model)
         if self.terrain is not None:
             self.grid = grid_from_terrain(self.terrain)
         else:  # a flat plane at z = 0: one 2 x 2 grid spanning everything
-            flat = wp.zeros((2, 2), dtype=wp.float32, device=self.sim.device)
+            flat = wp.zeros((2, 2), dtype=wp.float32, device=cfg.device)
             self.grid = height_grid(flat, (-1.0e4, -1.0e4), 2.0e4)
+        self.sim = QuadrupedSim(cfg.sim, terrain_fn=terrain_fn, spec=self.spec, model_fn=self._randomize_model,
+                                ground_grid=self.grid)
 
     def _randomize_model(self, model) -> None:
         """Per-world foot friction and trunk mass, written before the solver copies the model."""

@@ -32,6 +32,11 @@ class SimConfig:
     # third of a course step on the CPU), and the env ends an episode as soon as either touches
     # the terrain, which it measures geometrically (kernels/body_clearance.py) in both settings.
     body_ground_contacts: bool = False
+    # Who finds the feet's contacts with the ground: "warp" (kernels/foot_contacts.py, the closest
+    # point of each triangle under a foot sphere, handed to MuJoCo-Warp as Newton contacts) or
+    # "mujoco" (MuJoCo-Warp's own collision: analytic on a plane, GJK/EPA per heightfield prism).
+    # "warp" collides the feet alone, so it needs body_ground_contacts off.
+    ground_contacts: str = "warp"
     spawn_height_m: float | None = None  # None: the MJCF standing height
 
     def __post_init__(self) -> None:
@@ -41,6 +46,11 @@ class SimConfig:
             raise ValueError(f"decimation must be positive, got {self.decimation}")
         if self.physics_dt_s <= 0.0:
             raise ValueError(f"physics_dt_s must be positive, got {self.physics_dt_s}")
+        if self.ground_contacts not in ("warp", "mujoco"):
+            raise ValueError(f"ground_contacts must be 'warp' or 'mujoco', got {self.ground_contacts!r}")
+        if self.ground_contacts == "warp" and self.body_ground_contacts:
+            raise ValueError("body_ground_contacts needs ground_contacts='mujoco': the Warp ground contacts "
+                             "collide the foot spheres only")
 
     @property
     def policy_dt_s(self) -> float:

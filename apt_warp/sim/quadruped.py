@@ -4,6 +4,8 @@ Data flow per policy step (:meth:`QuadrupedSim.step`), all on the device and gra
 
     for each of ``decimation`` physics substeps:
         pd_torque_kernel(tau_dec, a_aux, q, qd) -> control.joint_f      (kernels/pd_torque.py)
+        foot_contacts_kernel(body_q, heightfield) -> ground contacts    (kernels/foot_contacts.py;
+                                                  SimConfig.ground_contacts "warp", the default)
         SolverMuJoCo.step(state_0 -> state_1)
     or_into_kernel(solver overflow bits) -> overflow_mask               (every substep)
     SensorContact.update -> per-foot contact force                     (last substep only)
@@ -24,6 +26,8 @@ import warp as wp
 
 from apt_warp.sim.config import SimConfig
 from apt_warp.warp_init import init_warp
+from kernels.foot_contacts import foot_contacts_kernel
+from kernels.height_samples import HeightGrid, height_grid
 from kernels.pd_torque import pd_torque_kernel
 from kernels.robot_state import base_state_kernel, or_into_kernel
 from robots import (FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, THIGH_BODY_NAMES, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME,
@@ -56,10 +60,12 @@ def _robot_builder(spec: RobotSpec, spawn_height_m: float, body_ground_contacts:
 class QuadrupedSim:
     """Batched HOUND simulation. ``terrain_fn(builder)`` adds shared ground (default: a plane);
     ``model_fn(model)`` may edit the finalized model (per-world friction, mass) before the solver
-    is built from it."""
+    is built from it. ``ground_grid`` is the heightfield that ``terrain_fn`` adds, as the kernels
+    see it (``kernels.height_samples.height_grid``); the Warp ground contacts need it with a
+    ``terrain_fn`` (without one the ground is the plane z = 0)."""
 
     def __init__(self, cfg: SimConfig, terrain_fn: Callable | None = None, spec: RobotSpec | None = None,
-                 model_fn: Callable | None = None):
+                 model_fn: Callable | None = None, ground_grid: HeightGrid | None = None):
         import newton
 
         self.cfg = cfg
@@ -96,11 +102,18 @@ class QuadrupedSim:
         self.bodies_per_world = m.body_count // n
         assert self.coord_stride == FREE_COORDS + NUM_JOINTS and self.dof_stride == FREE_DOFS + NUM_JOINTS
 
+        self.ground_contacts = None
+        """newton.Contacts the Warp ground-contact kernel fills at every substep (None: MuJoCo's own)."""
+        warp_contacts = cfg.ground_contacts == "warp"
+        if warp_contacts:
+            if terrain_fn is not None and ground_grid is None:
+                raise ValueError("ground_contacts='warp' on a custom terrain needs its ground_grid")
+            self._setup_ground_contacts(ground_grid)
         self.solver = newton.solvers.SolverMuJoCo(
             m,
-            use_mujoco_contacts=True,
+            use_mujoco_contacts=not warp_contacts,
             njmax=cfg.njmax,
-            nconmax=cfg.nconmax,
+            nconmax=max(cfg.nconmax, self._contacts_per_world) if warp_contacts else cfg.nconmax,
             iterations=cfg.solver_iterations,
             ls_iterations=cfg.ls_iterations,
             solver="newton",
@@ -171,6 +184,55 @@ class QuadrupedSim:
             raise ValueError(f"expected exactly one body named {name!r} in the robot, found {len(hits)}")
         return hits[0]
 
+    def _setup_ground_contacts(self, grid: HeightGrid | None) -> None:
+        """Buffers of kernels/foot_contacts.py: the foot spheres of every world and the ground shape."""
+        import newton
+
+        m, n = self.model, self.cfg.num_worlds
+        if grid is None:  # the plane z = 0 as one 2 x 2 grid spanning everything
+            grid = height_grid(wp.zeros((2, 2), dtype=wp.float32, device=self.device), (-1.0e4, -1.0e4), 2.0e4)
+        self.ground_grid = grid
+        labels = [lbl.rsplit("/", 1)[-1] for lbl in m.shape_label]
+        worlds = m.shape_world.numpy()
+        body = m.shape_body.numpy()
+        collides = (m.shape_flags.numpy() & int(newton.ShapeFlags.COLLIDE_SHAPES)) != 0
+        ground = [i for i in range(len(labels)) if worlds[i] < 0 and body[i] < 0 and collides[i]]
+        if len(ground) != 1:
+            raise RuntimeError(f"ground_contacts='warp' needs exactly one colliding ground shape, found {len(ground)}")
+        index = {(int(worlds[i]), name): i for i, name in enumerate(labels)}
+        feet = np.array([index[(w, name)] for w in range(n) for name in FOOT_SHAPE_NAMES], dtype=np.int32)
+        xf = m.shape_transform.numpy()[feet]
+        radius = m.shape_scale.numpy()[feet, 0]
+        if not np.allclose(radius, radius[0]):
+            raise RuntimeError("ground_contacts='warp' expects one foot radius")
+        margin = m.shape_margin.numpy()
+        # Contacts per foot at most: two triangles per grid cell under the sphere's footprint.
+        cells = int(np.ceil(2.0 * radius[0] / grid.res)) + 1
+        self._contacts_per_world = len(FOOT_SHAPE_NAMES) * 2 * cells * cells
+        dev = self.device
+        self._ground_shape = int(ground[0])
+        self._ground_margin_m = float(margin[ground[0]])
+        self._foot_margin_m = float(margin[feet[0]])
+        self._foot_radius_m = float(radius[0])
+        self._foot_shape = wp.array(feet, dtype=wp.int32, device=dev)
+        self._foot_body = wp.array(body[feet].astype(np.int32), dtype=wp.int32, device=dev)
+        self._foot_center_b = wp.array(xf[:, :3].astype(np.float32), dtype=wp.vec3, device=dev)
+        self.ground_contacts = newton.Contacts(n * self._contacts_per_world, 0, device=dev)
+
+    def _find_ground_contacts(self, state) -> None:
+        c = self.ground_contacts
+        c.clear()
+        wp.launch(
+            foot_contacts_kernel,
+            dim=self._foot_shape.shape[0],
+            inputs=[self.ground_grid, state.body_q, self._foot_body, self._foot_shape, self._foot_center_b,
+                    self._foot_radius_m, self._ground_shape, self._ground_margin_m, self._foot_margin_m],
+            outputs=[c.rigid_contact_count, c.rigid_contact_shape0, c.rigid_contact_shape1, c.rigid_contact_point0,
+                     c.rigid_contact_point1, c.rigid_contact_normal, c.rigid_contact_offset0, c.rigid_contact_offset1,
+                     c.rigid_contact_margin0, c.rigid_contact_margin1],
+            device=self.device,
+        )
+
     def _setup_contact_sensing(self, newton) -> None:
         """Total contact force on the feet, the trunk and the thighs, in that order, per world."""
         self.contact_sensor = None
@@ -190,10 +252,13 @@ class QuadrupedSim:
         except KeyError as e:
             raise RuntimeError(f"collision shape {e.args[0][1]!r} not found in world {e.args[0][0]}") from None
         self.contact_sensor = SensorContact(self.model, sensing_shapes=shapes, request_contact_attributes=False)
-        pipeline = newton.CollisionPipeline(
-            self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
-        )
-        self.contacts = pipeline.contacts()
+        if self.ground_contacts is not None:  # the solver reads its contacts from there and reports their forces
+            self.contacts = self.ground_contacts
+        else:
+            pipeline = newton.CollisionPipeline(
+                self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
+            )
+            self.contacts = pipeline.contacts()
         kinds = set(self.contact_sensor.solver_observable_kinds) | {self.solver.ObservableKind.OVERFLOW}
         self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
         self._contact_force_w = self.contact_sensor.total_force
@@ -285,8 +350,12 @@ class QuadrupedSim:
             )
             last = k == cfg.decimation - 1
             obs = self.observables if last and self.observables is not None else self._overflow_obs
-            self.solver.step(s0, self.state_1, self.control, self.contacts if last else None, cfg.physics_dt_s,
-                             observables=obs)
+            if self.ground_contacts is not None:
+                self._find_ground_contacts(s0)
+                contacts = self.ground_contacts
+            else:
+                contacts = self.contacts if last else None
+            self.solver.step(s0, self.state_1, self.control, contacts, cfg.physics_dt_s, observables=obs)
             wp.launch(or_into_kernel, dim=n, inputs=[obs.overflow], outputs=[self._overflow], device=self.device)
             if last and cfg.decimation % 2 == 1:
                 self.state_0.assign(self.state_1)  # keep the State that the torch views alias

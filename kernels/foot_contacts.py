@@ -1,0 +1,195 @@
+"""Foot-sphere contacts with the heightfield, one thread per (world, foot), written as Newton contacts.
+
+Why our own: MuJoCo-Warp collides a sphere with a heightfield by running GJK/EPA against every
+triangular prism under it, which made a step on the course 2.4x dearer than on a plane (H100,
+``env_throughput_h100.json``: 0.41 of the plane rate, bare simulation). The feet are the only
+geoms that touch the ground (``SimConfig.body_ground_contacts`` off), and a sphere against a
+triangulated grid has a closed form: the closest point of each triangle under the sphere.
+
+The surface is the one MuJoCo's ``hfield`` and our ray casts use: each cell of the vertex grid
+split along its p00-p11 diagonal into (p00, p10, p11) and (p00, p11, p01). For each triangle whose
+plane the sphere penetrates, the closest point to the centre is found (Ericson, Real-Time Collision
+Detection 5.1.5):
+
+* inside the triangle's face: a contact with the face normal (one per touched face, so a foot
+  in a concave corner -- tread and riser -- gets both);
+* on an edge or vertex: not emitted by itself, since the neighbouring triangle reports the same
+  point; the deepest such contact is emitted once, with its normal from that point to the centre,
+  when no face contact exists (the sphere sits on a convex ridge or corner) or when it is deeper
+  than every face contact, so the deepest penetration is always among the contacts.
+
+Only penetrating contacts are written (distance < 0): MuJoCo activates a contact at distance
+< margin, and every geom margin is 0 here, so others would be dropped by the solver anyway.
+
+Output convention (``newton.Contacts``): shape 0 is the ground (no body, world frame), shape 1 the
+foot; ``point1`` is the sphere centre in its body frame; the normal points from ground to foot;
+``margin1`` is the radius, so the solver's distance is ``n . (c - p) - r``.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from kernels.height_samples import HeightGrid
+
+FACE_EPS = wp.constant(1.0e-6)  # barycentric tolerance: a point this close to an edge is on the edge
+
+
+@wp.func
+def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec4:
+    """Closest point of triangle abc to p (xyz) and 1 in w when it lies strictly inside the face."""
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = wp.dot(ab, ap)
+    d2 = wp.dot(ac, ap)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return wp.vec4(a[0], a[1], a[2], 0.0)
+    bp = p - b
+    d3 = wp.dot(ab, bp)
+    d4 = wp.dot(ac, bp)
+    if d3 >= 0.0 and d4 <= d3:
+        return wp.vec4(b[0], b[1], b[2], 0.0)
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        q = a + ab * (d1 / (d1 - d3))
+        return wp.vec4(q[0], q[1], q[2], 0.0)
+    cp = p - c
+    d5 = wp.dot(ab, cp)
+    d6 = wp.dot(ac, cp)
+    if d6 >= 0.0 and d5 <= d6:
+        return wp.vec4(c[0], c[1], c[2], 0.0)
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        q = a + ac * (d2 / (d2 - d6))
+        return wp.vec4(q[0], q[1], q[2], 0.0)
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        q = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))
+        return wp.vec4(q[0], q[1], q[2], 0.0)
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    q = a + ab * v + ac * w
+    face = float(0.0)
+    if v > FACE_EPS and w > FACE_EPS and 1.0 - v - w > FACE_EPS:
+        face = 1.0
+    return wp.vec4(q[0], q[1], q[2], face)
+
+
+@wp.func
+def cell_triangle(grid: HeightGrid, r: int, c: int, upper: bool):
+    """Triangle (p00, p10, p11) of cell (r, c), or (p00, p11, p01) when ``upper`` (the y > x half)."""
+    x0 = grid.origin[0] + float(c) * grid.res
+    y0 = grid.origin[1] + float(r) * grid.res
+    p00 = wp.vec3(x0, y0, grid.heights[r, c])
+    p11 = wp.vec3(x0 + grid.res, y0 + grid.res, grid.heights[r + 1, c + 1])
+    if upper:
+        return p00, p11, wp.vec3(x0, y0 + grid.res, grid.heights[r + 1, c])
+    return p00, wp.vec3(x0 + grid.res, y0, grid.heights[r, c + 1]), p11
+
+
+@wp.func
+def write_contact(
+    center: wp.vec3, normal: wp.vec3, point_ground: wp.vec3, center_b: wp.vec3, rot: wp.quat,
+    ground_shape: int, foot_shape: int, radius_m: float, ground_margin_m: float, foot_margin_m: float,
+    count: wp.array(dtype=wp.int32), shape0: wp.array(dtype=wp.int32), shape1: wp.array(dtype=wp.int32),
+    point0: wp.array(dtype=wp.vec3), point1: wp.array(dtype=wp.vec3), normal_out: wp.array(dtype=wp.vec3),
+    offset0: wp.array(dtype=wp.vec3), offset1: wp.array(dtype=wp.vec3),
+    margin0: wp.array(dtype=wp.float32), margin1: wp.array(dtype=wp.float32),
+):
+    k = wp.atomic_add(count, 0, 1)
+    if k < shape0.shape[0]:
+        shape0[k] = ground_shape
+        shape1[k] = foot_shape
+        point0[k] = point_ground
+        point1[k] = center_b
+        normal_out[k] = normal
+        offset0[k] = wp.vec3(0.0)
+        offset1[k] = wp.quat_rotate_inv(rot, -normal * radius_m)
+        margin0[k] = ground_margin_m
+        margin1[k] = radius_m + foot_margin_m
+
+
+@wp.kernel
+def foot_contacts_kernel(
+    grid: HeightGrid,
+    body_q: wp.array(dtype=wp.transform),  # [bodies] world poses
+    foot_body: wp.array(dtype=wp.int32),  # [N*4] body of each foot sphere
+    foot_shape: wp.array(dtype=wp.int32),  # [N*4] Newton shape index of each foot sphere
+    foot_center_b: wp.array(dtype=wp.vec3),  # [N*4] sphere centre in its body frame [m]
+    radius_m: float,
+    ground_shape: int,
+    ground_margin_m: float,
+    foot_margin_m: float,
+    # Newton contacts (out)
+    count: wp.array(dtype=wp.int32),
+    shape0: wp.array(dtype=wp.int32),
+    shape1: wp.array(dtype=wp.int32),
+    point0: wp.array(dtype=wp.vec3),
+    point1: wp.array(dtype=wp.vec3),
+    normal_out: wp.array(dtype=wp.vec3),
+    offset0: wp.array(dtype=wp.vec3),
+    offset1: wp.array(dtype=wp.vec3),
+    margin0: wp.array(dtype=wp.float32),
+    margin1: wp.array(dtype=wp.float32),
+):
+    i = wp.tid()
+    X = body_q[foot_body[i]]
+    cb = foot_center_b[i]
+    ctr = wp.transform_point(X, cb)
+    rot = wp.transform_get_rotation(X)
+    nrow = grid.heights.shape[0]
+    ncol = grid.heights.shape[1]
+    c0 = wp.max(int(wp.floor((ctr[0] - radius_m - grid.origin[0]) / grid.res)), 0)
+    c1 = wp.min(int(wp.floor((ctr[0] + radius_m - grid.origin[0]) / grid.res)), ncol - 2)
+    r0 = wp.max(int(wp.floor((ctr[1] - radius_m - grid.origin[1]) / grid.res)), 0)
+    r1 = wp.min(int(wp.floor((ctr[1] + radius_m - grid.origin[1]) / grid.res)), nrow - 2)
+    fs = foot_shape[i]
+    if c0 > c1 or r0 > r1:  # off the grid
+        return
+    # A centre below the surface (a foot pushed through it within one substep): one contact with
+    # the triangle under it, along its normal, however deep.
+    gx = (ctr[0] - grid.origin[0]) / grid.res
+    gy = (ctr[1] - grid.origin[1]) / grid.res
+    cc = wp.clamp(int(wp.floor(gx)), 0, ncol - 2)
+    rc = wp.clamp(int(wp.floor(gy)), 0, nrow - 2)
+    a, b, e = cell_triangle(grid, rc, cc, gx - float(cc) < gy - float(rc))
+    n = wp.normalize(wp.cross(b - a, e - a))
+    h = wp.dot(n, ctr - a)
+    if h < 0.0:
+        write_contact(ctr, n, ctr - h * n, cb, rot, ground_shape, fs, radius_m, ground_margin_m, foot_margin_m,
+                      count, shape0, shape1, point0, point1, normal_out, offset0, offset1, margin0, margin1)
+        return
+    faces = int(0)
+    face_d = float(0.0)  # the deepest face contact
+    best_d = float(0.0)  # the deepest edge/vertex contact
+    best_n = wp.vec3(0.0, 0.0, 1.0)
+    best_p = wp.vec3(0.0)
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            for t in range(2):
+                a, b, e = cell_triangle(grid, r, c, t == 1)
+                n = wp.normalize(wp.cross(b - a, e - a))
+                h = wp.dot(n, ctr - a)  # signed height of the centre over the triangle's plane
+                # h < 0: the centre (above the surface) is behind this plane, and a nearer part of
+                # the surface lies between them
+                if h >= 0.0 and h < radius_m:
+                    q4 = closest_on_triangle(ctr, a, b, e)
+                    q = wp.vec3(q4[0], q4[1], q4[2])
+                    if q4[3] > 0.5:
+                        write_contact(ctr, n, q, cb, rot, ground_shape, fs, radius_m, ground_margin_m,
+                                      foot_margin_m, count, shape0, shape1, point0, point1, normal_out,
+                                      offset0, offset1, margin0, margin1)
+                        faces += 1
+                        face_d = wp.min(face_d, h - radius_m)
+                    else:
+                        v = ctr - q
+                        dist_c = wp.length(v)
+                        if dist_c - radius_m < best_d and dist_c > 1.0e-9:
+                            best_d = dist_c - radius_m
+                            best_n = v / dist_c
+                            best_p = q
+    if best_d < 0.0 and (faces == 0 or best_d < face_d - 1.0e-5):
+        write_contact(ctr, best_n, best_p, cb, rot, ground_shape, fs, radius_m, ground_margin_m, foot_margin_m,
+                      count, shape0, shape1, point0, point1, normal_out, offset0, offset1, margin0, margin1)
