@@ -3,7 +3,8 @@
 # in one device call beside the tracked tree (a call carries 64 MiB in all). warp.so (115 MB deflated
 # inside the wheel) travels xz-compressed (81 MB); p0 holds the other wheels loose, so the first call can
 # run the stages that need no Warp (dataset, tvae) at once. The number of parts follows from the tree:
-# three while it was under about 12 MB, four with the 17.6 MB of the ninth session's artefacts.
+# three while it was under about 12 MB, four with the 17.6 MB of the ninth session's artefacts, three
+# again once the unused parts of the MuJoCo and Warp wheels were dropped (eleventh session).
 # Usage: bash bench/device_wheels.sh DIR   (DIR: the wheels, e.g. pip download ... -d DIR, as in
 # ../shared/device/prepare-wheels.sh). Calls, back to back on one machine (the script prints them):
 #   carry [".whl6/p0"]  mkdir -p /tmp/wparts && cp .whl6/p0/* /tmp/wparts/ [&& mujoco-only work]
@@ -21,9 +22,13 @@ part=${PART_BYTES:-$(( 67108864 - tree - gitpy - 2000000 ))}
 grep -qx '/.whl6/' .git/info/exclude 2>/dev/null || echo '/.whl6/' >> .git/info/exclude
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 rm -rf .whl6 && mkdir -p .whl6/p0
-ls "$dl"/*.whl | grep -v warp_lang | xargs -I{} cp {} .whl6/p0/
+# usd-core and trimesh serve the USD export, which runs on the CPU: they stay behind (29 MB).
+ls "$dl"/*.whl | grep -v -e warp_lang -e usd_core -e trimesh | xargs -I{} cp {} .whl6/p0/
+# Nothing here imports MuJoCo's experimental viewer/studio or its Filament renderer (17.6 MB of the
+# 26.6 MB wheel), nor Warp's examples and tests: dropping them makes three parts instead of four.
+for w in .whl6/p0/mujoco-*.whl; do zip -q -d "$w" 'mujoco/experimental/*' 'mujoco/_render_filament*' || true; done
 whl="$(ls "$dl"/warp_lang-*.whl)"
-cp "$whl" "$tmp/w.zip" && zip -q -d "$tmp/w.zip" warp/bin/warp.so
+cp "$whl" "$tmp/w.zip" && zip -q -d "$tmp/w.zip" warp/bin/warp.so 'warp/examples/*' 'warp/tests/*'
 unzip -q -p "$whl" warp/bin/warp.so | xz -T0 -6 > "$tmp/warp.so.xz"
 tar -C "$tmp" -cf "$tmp/bundle.tar" w.zip warp.so.xz
 total=$(du -b "$tmp/bundle.tar" | cut -f1)
