@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from kernels.height_samples import HeightGrid
+from kernels.height_samples import HeightGrid, cell_triangle
 
 FACE_EPS = wp.constant(1.0e-6)  # barycentric tolerance: a point this close to an edge is on the edge
 
@@ -75,18 +75,6 @@ def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.ve
     if v > FACE_EPS and w > FACE_EPS and 1.0 - v - w > FACE_EPS:
         face = 1.0
     return wp.vec4(q[0], q[1], q[2], face)
-
-
-@wp.func
-def cell_triangle(grid: HeightGrid, r: int, c: int, upper: bool):
-    """Triangle (p00, p10, p11) of cell (r, c), or (p00, p11, p01) when ``upper`` (the y > x half)."""
-    x0 = grid.origin[0] + float(c) * grid.res
-    y0 = grid.origin[1] + float(r) * grid.res
-    p00 = wp.vec3(x0, y0, grid.heights[r, c])
-    p11 = wp.vec3(x0 + grid.res, y0 + grid.res, grid.heights[r + 1, c + 1])
-    if upper:
-        return p00, p11, wp.vec3(x0, y0 + grid.res, grid.heights[r + 1, c])
-    return p00, wp.vec3(x0 + grid.res, y0, grid.heights[r, c + 1]), p11
 
 
 @wp.func

@@ -73,6 +73,20 @@ def grid_from_terrain(terrain, block: int = DEFAULT_BLOCK) -> HeightGrid:
 
 
 @wp.func
+def cell_triangle(grid: HeightGrid, r: int, c: int, upper: bool):
+    """Triangle (p00, p10, p11) of cell (r, c), or (p00, p11, p01) when ``upper`` (the y > x half): the
+    split along the p00-p11 diagonal that MuJoCo's hfield collides with, used by every kernel that
+    needs the surface between the vertices (ray casts, foot contacts)."""
+    x0 = grid.origin[0] + float(c) * grid.res
+    y0 = grid.origin[1] + float(r) * grid.res
+    p00 = wp.vec3(x0, y0, grid.heights[r, c])
+    p11 = wp.vec3(x0 + grid.res, y0 + grid.res, grid.heights[r + 1, c + 1])
+    if upper:
+        return p00, p11, wp.vec3(x0, y0 + grid.res, grid.heights[r + 1, c])
+    return p00, wp.vec3(x0 + grid.res, y0, grid.heights[r, c + 1]), p11
+
+
+@wp.func
 def grid_height(grid: HeightGrid, x: float, y: float) -> float:
     """Bilinear height of the vertex grid at world (x, y), clamped to the grid [m]."""
     nrow = grid.heights.shape[0]

@@ -30,7 +30,7 @@ import math
 
 import warp as wp
 
-from kernels.height_samples import HeightGrid, grid_height, yaw_of
+from kernels.height_samples import HeightGrid, cell_triangle, grid_height, yaw_of
 from kernels.sensor_layout import LidarConfig
 
 
@@ -69,14 +69,10 @@ def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3, z_low: fl
     h11 = grid.heights[r + 1, c + 1]
     t = float(-1.0)
     if wp.max(wp.max(h00, h10), wp.max(h01, h11)) >= z_low:
-        x0 = grid.origin[0] + float(c) * grid.res
-        y0 = grid.origin[1] + float(r) * grid.res
-        p00 = wp.vec3(x0, y0, h00)
-        p10 = wp.vec3(x0 + grid.res, y0, h10)
-        p01 = wp.vec3(x0, y0 + grid.res, h01)
-        p11 = wp.vec3(x0 + grid.res, y0 + grid.res, h11)
-        t0 = ray_triangle(o, d, p00, p10, p11)
-        t1 = ray_triangle(o, d, p00, p11, p01)
+        a0, b0, c0 = cell_triangle(grid, r, c, False)
+        a1, b1, c1 = cell_triangle(grid, r, c, True)
+        t0 = ray_triangle(o, d, a0, b0, c0)
+        t1 = ray_triangle(o, d, a1, b1, c1)
         if t0 >= 0.0:
             t = t0
         if t1 >= 0.0 and (t < 0.0 or t1 < t):
