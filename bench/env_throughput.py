@@ -36,28 +36,26 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
     from terrains.newton_terrain import add_terrain
 
     sync = device_sync(device)
-    rows = []
-    for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
+
+    def timed_env(contacts):
+        """An env with that ground-contact path, its random actions, and a row of its plain step."""
         cfg = EnvConfig.preset(preset, num_envs=n, device=device)
         cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=contacts)
+        t0 = time.perf_counter()
         env = AptEnv(cfg)
+        build_s = time.perf_counter() - t0
         g = torch.Generator(device=env.device).manual_seed(0)
         actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
         wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
-        rows.append({"variant": f"env ({preset} course), {contacts} contacts", "worlds": n,
-                     "policy_steps_per_s": n * steps / wall, "nonfinite_resets": int(env.b.nonfinite_count)})
-        env = None
-    cfg = EnvConfig.preset(preset, num_envs=n, device=device)
-    cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=env_contacts[0])
-    t0 = time.perf_counter()
-    env = AptEnv(cfg)
-    build_s = time.perf_counter() - t0
-    g = torch.Generator(device=env.device).manual_seed(0)
-    actions = 0.3 * torch.randn(n, env.num_actions, device=env.device, generator=g)
-    wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
-    rows.append({"variant": f"env ({preset} course)", "worlds": n, "policy_steps_per_s": n * steps / wall,
-                 "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s,
-                 "ground_contacts": env_contacts[0]})
+        return env, actions, {"worlds": n, "policy_steps_per_s": n * steps / wall,
+                              "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s,
+                              "ground_contacts": contacts}
+
+    rows = []
+    for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
+        rows.append({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
+    env, actions, row = timed_env(env_contacts[0])
+    rows.append({"variant": f"env ({preset} course)", **row})
     if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
         from apt_warp.graphs import StepGraphs
 

@@ -77,26 +77,57 @@ def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.ve
     return wp.vec4(q[0], q[1], q[2], face)
 
 
+@wp.struct
+class FootContactWriter:
+    """Where the kernel writes (the arrays of a ``newton.Contacts``) and what every contact carries."""
+
+    count: wp.array(dtype=wp.int32)
+    shape0: wp.array(dtype=wp.int32)
+    shape1: wp.array(dtype=wp.int32)
+    point0: wp.array(dtype=wp.vec3)
+    point1: wp.array(dtype=wp.vec3)
+    normal: wp.array(dtype=wp.vec3)
+    offset0: wp.array(dtype=wp.vec3)
+    offset1: wp.array(dtype=wp.vec3)
+    margin0: wp.array(dtype=wp.float32)
+    margin1: wp.array(dtype=wp.float32)
+    ground_shape: int
+    radius_m: float
+    ground_margin_m: float
+    foot_margin_m: float
+
+
+def contact_writer(contacts, ground_shape: int, radius_m: float, ground_margin_m: float = 0.0,
+                   foot_margin_m: float = 0.0) -> FootContactWriter:
+    """A :class:`FootContactWriter` onto ``contacts`` (a ``newton.Contacts``); build it once."""
+    w = FootContactWriter()
+    w.count = contacts.rigid_contact_count
+    w.shape0, w.shape1 = contacts.rigid_contact_shape0, contacts.rigid_contact_shape1
+    w.point0, w.point1 = contacts.rigid_contact_point0, contacts.rigid_contact_point1
+    w.normal = contacts.rigid_contact_normal
+    w.offset0, w.offset1 = contacts.rigid_contact_offset0, contacts.rigid_contact_offset1
+    w.margin0, w.margin1 = contacts.rigid_contact_margin0, contacts.rigid_contact_margin1
+    w.ground_shape = int(ground_shape)
+    w.radius_m = float(radius_m)
+    w.ground_margin_m = float(ground_margin_m)
+    w.foot_margin_m = float(foot_margin_m)
+    return w
+
+
 @wp.func
-def write_contact(
-    center: wp.vec3, normal: wp.vec3, point_ground: wp.vec3, center_b: wp.vec3, rot: wp.quat,
-    ground_shape: int, foot_shape: int, radius_m: float, ground_margin_m: float, foot_margin_m: float,
-    count: wp.array(dtype=wp.int32), shape0: wp.array(dtype=wp.int32), shape1: wp.array(dtype=wp.int32),
-    point0: wp.array(dtype=wp.vec3), point1: wp.array(dtype=wp.vec3), normal_out: wp.array(dtype=wp.vec3),
-    offset0: wp.array(dtype=wp.vec3), offset1: wp.array(dtype=wp.vec3),
-    margin0: wp.array(dtype=wp.float32), margin1: wp.array(dtype=wp.float32),
-):
-    k = wp.atomic_add(count, 0, 1)
-    if k < shape0.shape[0]:
-        shape0[k] = ground_shape
-        shape1[k] = foot_shape
-        point0[k] = point_ground
-        point1[k] = center_b
-        normal_out[k] = normal
-        offset0[k] = wp.vec3(0.0)
-        offset1[k] = wp.quat_rotate_inv(rot, -normal * radius_m)
-        margin0[k] = ground_margin_m
-        margin1[k] = radius_m + foot_margin_m
+def write_contact(out: FootContactWriter, normal: wp.vec3, point_ground: wp.vec3, center_b: wp.vec3, rot: wp.quat,
+                  foot_shape: int):
+    k = wp.atomic_add(out.count, 0, 1)
+    if k < out.shape0.shape[0]:
+        out.shape0[k] = out.ground_shape
+        out.shape1[k] = foot_shape
+        out.point0[k] = point_ground
+        out.point1[k] = center_b
+        out.normal[k] = normal
+        out.offset0[k] = wp.vec3(0.0)
+        out.offset1[k] = wp.quat_rotate_inv(rot, -normal * out.radius_m)
+        out.margin0[k] = out.ground_margin_m
+        out.margin1[k] = out.radius_m + out.foot_margin_m
 
 
 @wp.kernel
@@ -106,23 +137,10 @@ def foot_contacts_kernel(
     foot_body: wp.array(dtype=wp.int32),  # [N*4] body of each foot sphere
     foot_shape: wp.array(dtype=wp.int32),  # [N*4] Newton shape index of each foot sphere
     foot_center_b: wp.array(dtype=wp.vec3),  # [N*4] sphere centre in its body frame [m]
-    radius_m: float,
-    ground_shape: int,
-    ground_margin_m: float,
-    foot_margin_m: float,
-    # Newton contacts (out)
-    count: wp.array(dtype=wp.int32),
-    shape0: wp.array(dtype=wp.int32),
-    shape1: wp.array(dtype=wp.int32),
-    point0: wp.array(dtype=wp.vec3),
-    point1: wp.array(dtype=wp.vec3),
-    normal_out: wp.array(dtype=wp.vec3),
-    offset0: wp.array(dtype=wp.vec3),
-    offset1: wp.array(dtype=wp.vec3),
-    margin0: wp.array(dtype=wp.float32),
-    margin1: wp.array(dtype=wp.float32),
+    out: FootContactWriter,
 ):
     i = wp.tid()
+    radius_m = out.radius_m
     X = body_q[foot_body[i]]
     cb = foot_center_b[i]
     ctr = wp.transform_point(X, cb)
@@ -146,8 +164,7 @@ def foot_contacts_kernel(
     n = wp.normalize(wp.cross(b - a, e - a))
     h = wp.dot(n, ctr - a)
     if h < 0.0:
-        write_contact(ctr, n, ctr - h * n, cb, rot, ground_shape, fs, radius_m, ground_margin_m, foot_margin_m,
-                      count, shape0, shape1, point0, point1, normal_out, offset0, offset1, margin0, margin1)
+        write_contact(out, n, ctr - h * n, cb, rot, fs)
         return
     faces = int(0)
     face_d = float(0.0)  # the deepest face contact
@@ -166,9 +183,7 @@ def foot_contacts_kernel(
                     q4 = closest_on_triangle(ctr, a, b, e)
                     q = wp.vec3(q4[0], q4[1], q4[2])
                     if q4[3] > 0.5:
-                        write_contact(ctr, n, q, cb, rot, ground_shape, fs, radius_m, ground_margin_m,
-                                      foot_margin_m, count, shape0, shape1, point0, point1, normal_out,
-                                      offset0, offset1, margin0, margin1)
+                        write_contact(out, n, q, cb, rot, fs)
                         faces += 1
                         face_d = wp.min(face_d, h - radius_m)
                     else:
@@ -179,5 +194,4 @@ def foot_contacts_kernel(
                             best_n = v / dist_c
                             best_p = q
     if best_d < 0.0 and (faces == 0 or best_d < face_d - 1.0e-5):
-        write_contact(ctr, best_n, best_p, cb, rot, ground_shape, fs, radius_m, ground_margin_m, foot_margin_m,
-                      count, shape0, shape1, point0, point1, normal_out, offset0, offset1, margin0, margin1)
+        write_contact(out, best_n, best_p, cb, rot, fs)

@@ -67,6 +67,11 @@ def height_grid(heights: wp.array, origin_xy, resolution_m: float, block: int = 
     return g
 
 
+def flat_grid(device) -> HeightGrid:
+    """The plane z = 0 as one 2 x 2-vertex grid spanning everything (the env and sim without a course)."""
+    return height_grid(wp.zeros((2, 2), dtype=wp.float32, device=device), (-1.0e4, -1.0e4), 2.0e4)
+
+
 def grid_from_terrain(terrain, block: int = DEFAULT_BLOCK) -> HeightGrid:
     """Duck-typed: anything with ``heights`` (wp.array2d), ``origin_xy`` and ``resolution_m``."""
     return height_grid(terrain.heights, terrain.origin_xy, terrain.resolution_m, block)

@@ -95,20 +95,15 @@ def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.v
 
 
 @wp.func
-def dda_axis(u: float, du: float, t: float, i: int) -> wp.vec2:
+def dda_axis(u: float, du: float, t: float, i: int):
     """One axis of an Amanatides-Woo walk: at parameter ``t`` the ray is at ``u`` [cells] in cell ``i``
     and moves ``du`` cells per unit of ``t``. Returns (``t`` at the next cell boundary, ``t`` between
-    boundaries); an axis the ray does not move along never steps (1e30). The step is ``dda_step(du)``."""
+    boundaries, cell step +-1); an axis the ray does not move along never steps (1e30, 1e30, 0)."""
     if du > 1.0e-12:
-        return wp.vec2(t + (float(i + 1) - u) / du, 1.0 / du)
+        return t + (float(i + 1) - u) / du, 1.0 / du, 1
     if du < -1.0e-12:
-        return wp.vec2(t + (float(i) - u) / du, -1.0 / du)
-    return wp.vec2(1.0e30, 1.0e30)
-
-
-@wp.func
-def dda_step(du: float) -> int:
-    return wp.where(du > 1.0e-12, 1, wp.where(du < -1.0e-12, -1, 0))
+        return t + (float(i) - u) / du, -1.0 / du, -1
+    return 1.0e30, 1.0e30, 0
 
 
 @wp.func
@@ -121,14 +116,8 @@ def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float,
     r = wp.clamp(int(wp.floor(v)), r_lo, r_hi)
     du = d[0] / grid.res
     dv = d[1] / grid.res
-    au = dda_axis(u, du, t, c)
-    av = dda_axis(v, dv, t, r)
-    step_c = dda_step(du)
-    step_r = dda_step(dv)
-    next_u = au[0]
-    next_v = av[0]
-    delta_u = au[1]
-    delta_v = av[1]
+    next_u, delta_u, step_c = dda_axis(u, du, t, c)
+    next_v, delta_v, step_r = dda_axis(v, dv, t, r)
     t_hit = float(-1.0)
     inside = bool(True)
     while t_hit < 0.0 and inside and t <= t_end:
@@ -176,14 +165,8 @@ def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> floa
     bj = wp.clamp(int(wp.floor(v)), 0, nbj - 1)
     du = d[0] / size
     dv = d[1] / size
-    au = dda_axis(u, du, t, bi)
-    av = dda_axis(v, dv, t, bj)
-    step_i = dda_step(du)
-    step_j = dda_step(dv)
-    next_u = au[0]
-    next_v = av[0]
-    delta_u = au[1]
-    delta_v = av[1]
+    next_u, delta_u, step_i = dda_axis(u, du, t, bi)
+    next_v, delta_v, step_j = dda_axis(v, dv, t, bj)
     inside = bool(True)
     while t_hit < 0.0 and inside and t <= span[1]:
         t_end = wp.min(wp.min(next_u, next_v), span[1])

@@ -10,7 +10,7 @@ import pytest
 import torch
 import warp as wp
 
-from kernels.foot_contacts import foot_contacts_kernel
+from kernels.foot_contacts import contact_writer, foot_contacts_kernel
 from kernels.height_samples import height_grid
 
 wp.config.quiet = True
@@ -69,41 +69,40 @@ def _quat_xyzw(rng):
     return q / np.linalg.norm(q)
 
 
-def _rotate_inv(q, v):
+def _rotation(q):
+    """Rotation matrix of an xyzw quaternion."""
     x, y, z, w = q
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    return R.T @ v
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _rotate_inv(q, v):
+    return _rotation(q).T @ v
 
 
 def _run(h, centers, quats, per_foot=8):
     """Contacts of spheres at ``centers`` (world), each the only foot of its own body."""
+    import newton
+
     n = len(centers)
     grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), (0.0, 0.0), RES)
     offset_b = np.array([0.0, 0.0, -0.1])  # sphere centre in its body frame
     body_q = np.zeros((n, 7), dtype=np.float32)
     for i, (c, q) in enumerate(zip(centers, quats)):  # place each body so that its sphere lands on c
-        x, y, z, w = q
-        Rm = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        body_q[i, :3] = c - Rm @ offset_b
+        body_q[i, :3] = c - _rotation(q) @ offset_b
         body_q[i, 3:] = q
     cap = n * per_foot
-    out = {k: wp.zeros(cap, dtype=t, device="cpu") for k, t in (
-        ("shape0", wp.int32), ("shape1", wp.int32), ("point0", wp.vec3), ("point1", wp.vec3), ("normal", wp.vec3),
-        ("offset0", wp.vec3), ("offset1", wp.vec3), ("margin0", wp.float32), ("margin1", wp.float32))}
-    count = wp.zeros(1, dtype=wp.int32, device="cpu")
+    contacts = newton.Contacts(cap, 0, device="cpu")
     wp.launch(foot_contacts_kernel, dim=n, device="cpu", inputs=[
         grid, wp.array(body_q, dtype=wp.transform, device="cpu"), wp.array(np.arange(n, dtype=np.int32), device="cpu"),
         wp.array(100 + np.arange(n, dtype=np.int32), device="cpu"),
-        wp.array(np.tile(offset_b, (n, 1)).astype(np.float32), dtype=wp.vec3, device="cpu"), R, 7, 0.0, 0.0],
-        outputs=[count, out["shape0"], out["shape1"], out["point0"], out["point1"], out["normal"], out["offset0"],
-                 out["offset1"], out["margin0"], out["margin1"]])
-    k = int(count.numpy()[0])
+        wp.array(np.tile(offset_b, (n, 1)).astype(np.float32), dtype=wp.vec3, device="cpu"),
+        contact_writer(contacts, 7, R)])
+    k = int(contacts.rigid_contact_count.numpy()[0])
     assert k <= cap
-    res = {key: v.numpy()[:k] for key, v in out.items()}
+    res = {key: getattr(contacts, f"rigid_contact_{key}").numpy()[:k]
+           for key in ("shape0", "shape1", "point0", "point1", "normal", "offset0", "offset1", "margin0", "margin1")}
     res["offset_b"] = offset_b
     return res
 

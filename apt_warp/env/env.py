@@ -33,7 +33,7 @@ from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
-from kernels.height_samples import HeightSampler, grid_from_terrain, height_grid
+from kernels.height_samples import HeightSampler, flat_grid, grid_from_terrain
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
@@ -163,11 +163,7 @@ class AptEnv(VecEnv):
 
             ncon, nj = contact_budget()
             cfg.sim = dataclasses.replace(cfg.sim, nconmax=max(cfg.sim.nconmax, ncon), njmax=max(cfg.sim.njmax, nj))
-        if self.terrain is not None:
-            self.grid = grid_from_terrain(self.terrain)
-        else:  # a flat plane at z = 0: one 2 x 2 grid spanning everything
-            flat = wp.zeros((2, 2), dtype=wp.float32, device=cfg.device)
-            self.grid = height_grid(flat, (-1.0e4, -1.0e4), 2.0e4)
+        self.grid = grid_from_terrain(self.terrain) if self.terrain is not None else flat_grid(cfg.device)
         self.sim = QuadrupedSim(cfg.sim, terrain_fn=terrain_fn, spec=self.spec, model_fn=self._randomize_model,
                                 ground_grid=self.grid)
 

@@ -26,8 +26,8 @@ import warp as wp
 
 from apt_warp.sim.config import SimConfig
 from apt_warp.warp_init import init_warp
-from kernels.foot_contacts import foot_contacts_kernel
-from kernels.height_samples import HeightGrid, height_grid
+from kernels.foot_contacts import contact_writer, foot_contacts_kernel
+from kernels.height_samples import HeightGrid, flat_grid
 from kernels.pd_torque import pd_torque_kernel
 from kernels.robot_state import base_state_kernel, or_into_kernel
 from robots import (FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, THIGH_BODY_NAMES, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME,
@@ -189,9 +189,7 @@ class QuadrupedSim:
         import newton
 
         m, n = self.model, self.cfg.num_worlds
-        if grid is None:  # the plane z = 0 as one 2 x 2 grid spanning everything
-            grid = height_grid(wp.zeros((2, 2), dtype=wp.float32, device=self.device), (-1.0e4, -1.0e4), 2.0e4)
-        self.ground_grid = grid
+        self.ground_grid = grid = grid if grid is not None else flat_grid(self.device)
         labels = [lbl.rsplit("/", 1)[-1] for lbl in m.shape_label]
         worlds = m.shape_world.numpy()
         body = m.shape_body.numpy()
@@ -210,28 +208,18 @@ class QuadrupedSim:
         cells = int(np.ceil(2.0 * radius[0] / grid.res)) + 1
         self._contacts_per_world = len(FOOT_SHAPE_NAMES) * 2 * cells * cells
         dev = self.device
-        self._ground_shape = int(ground[0])
-        self._ground_margin_m = float(margin[ground[0]])
-        self._foot_margin_m = float(margin[feet[0]])
-        self._foot_radius_m = float(radius[0])
         self._foot_shape = wp.array(feet, dtype=wp.int32, device=dev)
         self._foot_body = wp.array(body[feet].astype(np.int32), dtype=wp.int32, device=dev)
         self._foot_center_b = wp.array(xf[:, :3].astype(np.float32), dtype=wp.vec3, device=dev)
         self.ground_contacts = newton.Contacts(n * self._contacts_per_world, 0, device=dev)
+        self._contact_writer = contact_writer(self.ground_contacts, ground[0], radius[0], margin[ground[0]],
+                                              margin[feet[0]])
 
     def _find_ground_contacts(self, state) -> None:
-        c = self.ground_contacts
-        c.clear()
-        wp.launch(
-            foot_contacts_kernel,
-            dim=self._foot_shape.shape[0],
-            inputs=[self.ground_grid, state.body_q, self._foot_body, self._foot_shape, self._foot_center_b,
-                    self._foot_radius_m, self._ground_shape, self._ground_margin_m, self._foot_margin_m],
-            outputs=[c.rigid_contact_count, c.rigid_contact_shape0, c.rigid_contact_shape1, c.rigid_contact_point0,
-                     c.rigid_contact_point1, c.rigid_contact_normal, c.rigid_contact_offset0, c.rigid_contact_offset1,
-                     c.rigid_contact_margin0, c.rigid_contact_margin1],
-            device=self.device,
-        )
+        self.ground_contacts.clear()
+        wp.launch(foot_contacts_kernel, dim=self._foot_shape.shape[0],
+                  inputs=[self.ground_grid, state.body_q, self._foot_body, self._foot_shape, self._foot_center_b,
+                          self._contact_writer], device=self.device)
 
     def _setup_contact_sensing(self, newton) -> None:
         """Total contact force on the feet, the trunk and the thighs, in that order, per world."""
