@@ -4,9 +4,11 @@
     python bench/perception_throughput.py --device cpu      # 64 worlds on the default course
 
 Worlds stand at random points of random lanes (base 0.48 m above the surface, yaw +-0.3 rad,
-pitch +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (cast + bins launches; the
-cast alone; the bins alone), LiDAR heightmap mode, and, for comparison, the same beams cast with
-``wp.mesh_query_ray`` against a BVH of the same triangles, and coarser beam fans (``--angle-steps``):
+pitch +-0.1 rad, roll +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (the scan-plane
+cast + bins; the cast alone; the bins alone), the same with the fan rolling with the body
+(``raycast_3d``, one grid walk per beam, and how far its profiles are from the default's), LiDAR
+heightmap mode, and, for comparison, the body-fixed beams cast with ``wp.mesh_query_ray`` against a
+BVH of the same triangles, and coarser beam fans (``--angle-steps``):
 their time, and how far their 45-bin profiles are from the default fan's at the same poses. On CUDA
 every row is a captured graph.
 Each row is the best of 5 timed blocks of ``--iters`` launches.
@@ -42,8 +44,12 @@ def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
 
     from apt_warp.env.reference import yaw_pitch_quat
 
-    yaw, pitch = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.1, 0.1, n)
+    yaw, pitch, roll = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(-0.1, 0.1, n)
     quat = yaw_pitch_quat(torch.as_tensor(yaw), torch.as_tensor(pitch)).numpy()  # yaw then pitch, xyzw
+    # then roll about the body x axis: q * (sin(r/2), 0, 0, cos(r/2))
+    x, y, z, w = quat.T
+    sr, cr = np.sin(roll / 2), np.cos(roll / 2)
+    quat = np.stack([w * sr + x * cr, y * cr + z * sr, z * cr - y * sr, w * cr - x * sr], axis=1)
     return pos.astype(np.float32), quat.astype(np.float32)
 
 
@@ -131,6 +137,7 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
     sampler = HeightSampler(device=device)
     samples = wp.zeros((n, sampler.num_points), dtype=wp.float32, device=device)
     lidar = Lidar2D(n, device=device)
+    body = Lidar2D(n, device=device, cfg=LidarConfig(mode="raycast_3d"))
     hmap = Lidar2D(n, device=device, cfg=LidarConfig(mode="heightmap"))
     c = lidar.cfg
     bins = wp.zeros((n, c.num_bins), dtype=wp.float32, device=device)
@@ -153,11 +160,22 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
         active = wp.array(due, dtype=wp.bool, device=device)
         row(f"lidar raycast at {c.scan_rate_hz:g} Hz: cast + bins ({int(due.sum())} of {n} worlds due)",
             lambda: lidar.launch(grid, pos, quat, bins, active), int(due.sum()) * c.num_rays, "rays")
+    row("lidar raycast_3d (fan rolls with the body): cast + bins", lambda: body.launch(grid, pos, quat, bins), rays,
+        "rays")
+    row("lidar raycast_3d: cast only", lambda: body.cast(grid, pos, quat), rays, "rays")
+    if due is not None:
+        row(f"lidar raycast_3d at {c.scan_rate_hz:g} Hz: cast + bins", lambda: body.launch(grid, pos, quat, bins, active),
+            int(due.sum()) * c.num_rays, "rays")
     row("lidar heightmap mode (45/world)", lambda: hmap.launch(grid, pos, quat, bins), n * c.num_bins, "bins")
-    for block in blocks:  # the ray cast's skip-block size: the best choice depends on the device
+    for block in blocks:  # the 3D grid walk's skip-block size: the best choice depends on the device
         g = grid_from_terrain(terrain, block)
-        row(f"lidar raycast: cast only, {block}x{block}-cell blocks", lambda g=g: lidar.cast(g, pos, quat), rays, "rays")
-    extra = {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
+        row(f"lidar raycast_3d: cast only, {block}x{block}-cell blocks", lambda g=g: body.cast(g, pos, quat), rays,
+            "rays")
+    lidar.launch(grid, pos, quat, bins)
+    plane_bins = bins.numpy().copy()
+    body.launch(grid, pos, quat, bins)
+    extra = {"raycast_3d_vs_raycast_profiles": profile_agreement(plane_bins, bins.numpy(), c.no_return_m)}
+    extra |= {"terrain_generation_s": gen_s, "grid": [terrain.nrow, terrain.ncol], "lidar_scan_rate_hz": c.scan_rate_hz,
              "lidar_worlds_due_per_step": None if due is None else int(due.sum())}
     if angle_steps:  # coarser beam fans: time, and how far their profiles are from the default fan's
         lidar.launch(grid, pos, quat, bins)
@@ -185,10 +203,10 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
         ranges = wp.zeros((n, c.num_rays), dtype=wp.float32, device=device)
         sensor = wp.vec3(*c.sensor_pos_b)
         row("compare: wp.mesh_query_ray cast only",
-            lambda: wp.launch(kernel, dim=ranges.shape, inputs=[mesh.id, pos, quat, sensor, lidar.ray_dirs_b,
+            lambda: wp.launch(kernel, dim=ranges.shape, inputs=[mesh.id, pos, quat, sensor, body.ray_dirs_b,
                               c.max_range_m], outputs=[ranges], device=device), rays, "rays")
-        lidar.cast(grid, pos, quat)
-        a, b = lidar.ranges.numpy(), ranges.numpy()
+        body.cast(grid, pos, quat)
+        a, b = body.ranges.numpy(), ranges.numpy()
         extra["mesh_vs_grid_hit_agreement"] = float(np.mean((a > 0) == (b > 0)))
         both = (a > 0) & (b > 0)
         extra["mesh_vs_grid_max_range_diff_m"] = float(np.abs(a[both] - b[both]).max()) if both.any() else None
@@ -259,7 +277,11 @@ def main() -> int:
         print(f"{a['angle_step_deg']:g} deg fan ({a['beams']} beams) against the default: return/no-return agrees in "
               f"{a['state_agreement']:.1%} of bins; where both return, |diff| mean {a['mean_abs_diff_m']:.4f} m, "
               f"p95 {a['p95_abs_diff_m']:.4f} m, max {a['max_abs_diff_m']:.3f} m")
-    print({k: v for k, v in extra.items() if k != "angle_steps"})
+    a = extra["raycast_3d_vs_raycast_profiles"]
+    print(f"raycast_3d (fan rolls with the body) against raycast (roll taken out), roll +-0.1 rad: return/no-return "
+          f"agrees in {a['state_agreement']:.1%} of bins; where both return, |diff| mean {a['mean_abs_diff_m']:.4f} m, "
+          f"p95 {a['p95_abs_diff_m']:.4f} m, max {a['max_abs_diff_m']:.3f} m")
+    print({k: v for k, v in extra.items() if k not in ("angle_steps", "raycast_3d_vs_raycast_profiles")})
     out = Path(args.out) if args.out else RESULTS_DIR / f"perception_{card_tag(args.device)}.json"
     write_json(out, {"device": name, "preset": preset, "worlds": n, "timed_launches": iters,
                      "height_samples_plus_lidar_ms": every, "height_samples_plus_lidar_at_scan_rate_ms": scheduled,

@@ -92,6 +92,32 @@ def cell_triangle(grid: HeightGrid, r: int, c: int, upper: bool):
 
 
 @wp.func
+def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.vec2:
+    """Clip [t0, t1] to the parameter range where o + t d lies in [lo, hi]."""
+    if wp.abs(d) < 1.0e-12:
+        if o < lo or o > hi:
+            t1 = -1.0
+    else:
+        a = (lo - o) / d
+        b = (hi - o) / d
+        t0 = wp.max(t0, wp.min(a, b))
+        t1 = wp.min(t1, wp.max(a, b))
+    return wp.vec2(t0, t1)
+
+
+@wp.func
+def dda_axis(u: float, du: float, t: float, i: int):
+    """One axis of an Amanatides-Woo walk: at parameter ``t`` the ray is at ``u`` [cells] in cell ``i``
+    and moves ``du`` cells per unit of ``t``. Returns (``t`` at the next cell boundary, ``t`` between
+    boundaries, cell step +-1); an axis the ray does not move along never steps (1e30, 1e30, 0)."""
+    if du > 1.0e-12:
+        return t + (float(i + 1) - u) / du, 1.0 / du, 1
+    if du < -1.0e-12:
+        return t + (float(i) - u) / du, -1.0 / du, -1
+    return 1.0e30, 1.0e30, 0
+
+
+@wp.func
 def grid_height(grid: HeightGrid, x: float, y: float) -> float:
     """Bilinear height of the vertex grid at world (x, y), clamped to the grid [m]."""
     nrow = grid.heights.shape[0]

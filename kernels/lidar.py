@@ -1,26 +1,32 @@
 """2D LiDAR on the heightfield: real ray casts from a head-mounted sensor, binned to the paper's
 45-sample elevation profile (0.6 .. 5.0 m ahead of the base, 0.1 m apart).
 
-Two modes (:class:`LidarConfig.mode`):
+Three modes (:class:`LidarConfig.mode`):
 
 ``"raycast"`` (default)
-    One thread per (world, ray) walks the grid cells under the ray (Amanatides-Woo traversal)
-    and intersects the two triangles of each cell -- the same triangulation Newton and MuJoCo
-    collide with -- so the first hit is exact and anything behind it is hidden. The ray fan lies
-    in the sensor's x-z plane (the robot's sagittal plane) and moves with the body (roll, pitch,
-    yaw). A second kernel, one thread per (world, ray), turns the hits into the profile: a bin
-    ``[c - 0.05, c + 0.05)`` takes the highest point of the scan inside it, where the scan is the
-    hit points joined by straight segments between consecutive rays that are *connected*
-    (both hit, height step <= ``max_step_m``, forward gap <= ``max_gap_m``). An occluder always
-    puts a height step between the last hit on it and the first hit behind it, so shadows stay
-    open while sparse far-range hits on one surface are joined. Bins no segment or point
-    reaches -- shadows behind walls and gap edges, beyond range, sky -- read ``no_return_m``.
+    The beams lie in the vertical plane through the sensor along the base heading (pitch and yaw
+    move with the body, roll is taken out, as on a roll-stabilised mount). All beams of a scan are
+    cast at once against the terrain's exact profile in that plane (:mod:`kernels.lidar_plane`):
+    the first hit is exact on the same triangulation Newton and MuJoCo collide with, and anything
+    behind it is hidden.
+``"raycast_3d"``
+    The fan moves with the full body pose (roll too): one thread per (world, beam) walks the grid
+    cells under the beam (Amanatides-Woo traversal) and intersects the two triangles of each cell.
+    About ten times the work of ``"raycast"``; with no roll the two give the same scan.
+
+Both raycast modes turn the hits into the profile the same way: a bin ``[c - 0.05, c + 0.05)``
+takes the highest point of the scan inside it, where the scan is the hit points joined by
+straight segments between consecutive beams that are *connected* (both hit, height step <=
+``max_step_m``, forward gap <= ``max_gap_m``). An occluder always puts a height step between the
+last hit on it and the first hit behind it, so shadows stay open while sparse far-range hits on
+one surface are joined. Bins no segment or point reaches -- shadows behind walls and gap edges,
+beyond range, sky -- read ``no_return_m``.
 
 ``"heightmap"``
     What the paper did in simulation: read the terrain height at the 45 points straight ahead
     of the base (yaw-aligned), no occlusion.
 
-Both write ``out[W, 45]`` = surface height minus base height [m], bin ``b`` centred at
+All write ``out[W, 45]`` = surface height minus base height [m], bin ``b`` centred at
 ``bin_start_m + b * bin_step_m`` along the base heading. No torch and no env code here.
 """
 
@@ -30,7 +36,9 @@ import math
 
 import warp as wp
 
-from kernels.height_samples import HeightGrid, cell_triangle, grid_height, yaw_of
+from kernels.height_samples import HeightGrid, cell_triangle, dda_axis, grid_height, slab, yaw_of
+from kernels.lidar_plane import (chunk_max_kernel, connected, plane_bins_kernel, plane_hits_kernel,
+                                 prefix_max_kernel, segment_max)
 from kernels.sensor_layout import LidarConfig
 
 
@@ -78,32 +86,6 @@ def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3, z_low: fl
         if t1 >= 0.0 and (t < 0.0 or t1 < t):
             t = t1
     return t
-
-
-@wp.func
-def slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float) -> wp.vec2:
-    """Clip [t0, t1] to the parameter range where o + t d lies in [lo, hi]."""
-    if wp.abs(d) < 1.0e-12:
-        if o < lo or o > hi:
-            t1 = -1.0
-    else:
-        a = (lo - o) / d
-        b = (hi - o) / d
-        t0 = wp.max(t0, wp.min(a, b))
-        t1 = wp.min(t1, wp.max(a, b))
-    return wp.vec2(t0, t1)
-
-
-@wp.func
-def dda_axis(u: float, du: float, t: float, i: int):
-    """One axis of an Amanatides-Woo walk: at parameter ``t`` the ray is at ``u`` [cells] in cell ``i``
-    and moves ``du`` cells per unit of ``t``. Returns (``t`` at the next cell boundary, ``t`` between
-    boundaries, cell step +-1); an axis the ray does not move along never steps (1e30, 1e30, 0)."""
-    if du > 1.0e-12:
-        return t + (float(i + 1) - u) / du, 1.0 / du, 1
-    if du < -1.0e-12:
-        return t + (float(i) - u) / du, -1.0 / du, -1
-    return 1.0e30, 1.0e30, 0
 
 
 @wp.func
@@ -217,27 +199,6 @@ def lidar_cast_kernel(
         hits[w, k] = wp.vec3(0.0, 0.0, 0.0)
 
 
-@wp.func
-def segment_max(sa: float, ha: float, sb: float, hb: float, lo: float, hi: float, best: float) -> float:
-    """Max of ``best`` and the segment's height over the window [lo, hi) (the segment may be a point)."""
-    if sb < sa:
-        ts = sa
-        sa = sb
-        sb = ts
-        th = ha
-        ha = hb
-        hb = th
-    a = wp.max(sa, lo)
-    b = wp.min(sb, hi)
-    if a <= b and a < hi:
-        span = sb - sa
-        if span > 1.0e-9:
-            best = wp.max(best, wp.max(ha + (hb - ha) * (a - sa) / span, ha + (hb - ha) * (b - sa) / span))
-        else:
-            best = wp.max(best, wp.max(ha, hb))
-    return best
-
-
 EMPTY_BIN = wp.constant(-1.0e30)
 
 
@@ -283,7 +244,7 @@ def lidar_bins_scatter_kernel(
         scatter_segment(out, w, a[0], a[1], a[0], a[1], bin_start, bin_step)
         if k + 1 < hits.shape[1]:
             e = hits[w, k + 1]
-            if e[2] > 0.5 and wp.abs(e[1] - a[1]) <= max_step and wp.abs(e[0] - a[0]) <= max_gap:
+            if connected(a, e, max_step, max_gap):
                 scatter_segment(out, w, a[0], a[1], e[0], e[1], bin_start, bin_step)
 
 
@@ -310,30 +271,47 @@ def lidar_heightmap_kernel(
     out[w, b] = grid_height(grid, p[0] + s * wp.cos(yaw), p[1] + s * wp.sin(yaw)) - p[2]
 
 
+MODES = ("raycast", "raycast_3d", "heightmap")
+
+
 class Lidar2D:
     """Scratch buffers and launches for one world count; :meth:`launch` fills ``out[W, num_bins]``."""
 
     def __init__(self, num_worlds: int, device=None, cfg: LidarConfig | None = None):
         self.cfg = cfg or LidarConfig()
-        if self.cfg.mode not in ("raycast", "heightmap"):
-            raise ValueError(f"LidarConfig.mode must be 'raycast' or 'heightmap', got {self.cfg.mode!r}")
+        if self.cfg.mode not in MODES:
+            raise ValueError(f"LidarConfig.mode must be one of {MODES}, got {self.cfg.mode!r}")
         self.num_worlds = int(num_worlds)
         self.ray_dirs_b = wp.array(self.cfg.ray_dirs_b(), dtype=wp.vec3, device=device)
+        self.beam_angles = wp.array(self.cfg.beam_angles_rad().astype("float32"), dtype=wp.float32, device=device)
         self.hits = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.vec3, device=device)
         self.ranges = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.float32, device=device)
         """[W, R] distance of every beam's hit [m] (-1: none); valid after a raycast launch."""
+        self.num_chunks = int(math.ceil(self.cfg.max_range_m / self.cfg.chunk_m))
+        self._cmax = wp.zeros((num_worlds, self.num_chunks), dtype=wp.float32, device=device)
+        self._frame = wp.zeros((num_worlds, 2), dtype=wp.vec3, device=device)
         self._all = wp.ones(num_worlds, dtype=wp.bool, device=device)
 
     def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, active: wp.array | None = None) -> None:
-        c = self.cfg
-        wp.launch(lidar_cast_kernel, dim=(self.num_worlds, c.num_rays),
-                  inputs=[grid, base_pos, base_quat, wp.vec3(*c.sensor_pos_b), self.ray_dirs_b, c.max_range_m,
-                          self._all if active is None else active],
-                  outputs=[self.hits, self.ranges], device=self.hits.device)
+        """Fill ``hits`` and ``ranges`` of the worlds where ``active`` (default all)."""
+        c, dev = self.cfg, self.hits.device
+        act = self._all if active is None else active
+        sensor = wp.vec3(*c.sensor_pos_b)
+        if c.mode == "raycast_3d":
+            wp.launch(lidar_cast_kernel, dim=(self.num_worlds, c.num_rays),
+                      inputs=[grid, base_pos, base_quat, sensor, self.ray_dirs_b, c.max_range_m, act],
+                      outputs=[self.hits, self.ranges], device=dev)
+            return
+        wp.launch(chunk_max_kernel, dim=self._cmax.shape, inputs=[grid, base_pos, base_quat, sensor, c.chunk_m,
+                  c.max_range_m, act], outputs=[self._cmax], device=dev)
+        wp.launch(prefix_max_kernel, dim=self.num_worlds, inputs=[base_pos, base_quat, sensor, act],
+                  outputs=[self._cmax, self._frame], device=dev)
+        wp.launch(plane_hits_kernel, dim=(self.num_worlds, c.num_rays), inputs=[grid, base_pos, self.beam_angles,
+                  c.chunk_m, c.max_range_m, act, self._cmax, self._frame], outputs=[self.hits, self.ranges], device=dev)
 
     def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
                active: wp.array | None = None) -> None:
-        """Scan the worlds where ``active`` [W] (wp.bool, default all) is true; in raycast mode the
+        """Scan the worlds where ``active`` [W] (wp.bool, default all) is true; in the raycast modes the
         others keep their rows of ``out``, ``hits`` and ``ranges``, so a reset re-scans only its
         worlds (heightmap mode is cheap and recomputes every row, the same for unmoved worlds)."""
         c = self.cfg
@@ -350,6 +328,10 @@ class Lidar2D:
         """The profile ``out[W, num_bins]`` from the hits of the last :meth:`cast`."""
         c, dev = self.cfg, self.hits.device
         act = self._all if active is None else active
+        if c.mode == "raycast":  # hits are ordered along the heading: one gather per bin
+            wp.launch(plane_bins_kernel, dim=out.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m, c.max_step_m,
+                      c.max_gap_m, c.no_return_m, act], outputs=[out], device=dev)
+            return
         wp.launch(lidar_bins_clear_kernel, dim=out.shape, inputs=[act], outputs=[out], device=dev)
         wp.launch(lidar_bins_scatter_kernel, dim=self.hits.shape, inputs=[self.hits, c.bin_start_m, c.bin_step_m,
                   c.max_step_m, c.max_gap_m, act], outputs=[out], device=dev)

@@ -24,7 +24,9 @@ assert sample_points_b().shape[0] == NUM_HEIGHT_SAMPLES
 @dataclass(frozen=True)
 class LidarConfig:
     mode: str = "raycast"
-    """"raycast" (occlusion-aware scan) or "heightmap" (the paper's direct height lookup)."""
+    """"raycast" (occlusion-aware scan in the vertical plane along the heading, roll-stabilised),
+    "raycast_3d" (the same with the fan rolling with the body; about ten times the work) or
+    "heightmap" (the paper's direct height lookup)."""
     sensor_pos_b: tuple[float, float, float] = (0.36, 0.0, 0.05)
     """Sensor origin in the base frame [m] (the MJCF ``head`` site)."""
     mount_pitch_rad: float = 0.0
@@ -43,11 +45,15 @@ class LidarConfig:
     """Value of a bin with no return (shadow, out of range) [m]."""
     max_step_m: float = 0.1
     max_gap_m: float = 1.0
+    chunk_m: float = 0.1
+    """Length of the scan-plane profile chunks of the "raycast" mode [m] (speed only, not the result)."""
     scan_rate_hz: float | None = 40.0
     """Scans per second (the paper's LiDAR: 40 Hz), staggered over the worlds; between its scans a world
     keeps its last profile. None = a fresh scan at every policy step."""
 
     def __post_init__(self) -> None:
+        if not self.chunk_m > 0:
+            raise ValueError(f"chunk_m must be > 0, got {self.chunk_m}")
         if self.scan_rate_hz is not None and not self.scan_rate_hz > 0:
             raise ValueError(f"scan_rate_hz must be > 0 or None, got {self.scan_rate_hz}")
 

@@ -200,3 +200,116 @@ def test_masked_launch_rescans_only_the_active_worlds():
     assert np.array_equal(out.numpy()[0], before[0])  # inactive: its old scan
     assert np.array_equal(out.numpy()[1], ref.numpy()[1])  # active: the scan at the new pose
     assert not np.array_equal(before[1], ref.numpy()[1])  # and the step did move in the profile
+
+
+def _quat(yaw, pitch, roll):
+    """xyzw of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cy, sy, cp, sp, cr, sr = (f(a / 2) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    return np.stack([cy * cp * sr - sy * sp * cr, cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr,
+                     cy * cp * cr + sy * sp * sr], axis=-1)
+
+
+def _rotate(q, v):
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def _numpy_bins(hits, cfg):
+    """The binning rule written out: a bin takes the highest hit point or connected segment inside it."""
+    out = np.full(cfg.num_bins, -np.inf)
+    for b in range(cfg.num_bins):
+        lo = cfg.bin_start_m + (b - 0.5) * cfg.bin_step_m
+        hi = lo + cfg.bin_step_m
+        for k, (s, z, ok) in enumerate(hits):
+            if ok and lo <= s < hi:
+                out[b] = max(out[b], z)
+            if ok and k + 1 < len(hits):
+                s2, z2, ok2 = hits[k + 1]
+                if ok2 and abs(z2 - z) <= cfg.max_step_m and abs(s2 - s) <= cfg.max_gap_m:
+                    (sa, za), (sb, zb) = sorted([(s, z), (s2, z2)])
+                    a, e = max(sa, lo), min(sb, hi)
+                    if a <= e and a < hi:
+                        f = (lambda x: za + (zb - za) * (x - sa) / (sb - sa)) if sb - sa > 1e-9 else (lambda x: max(za, zb))
+                        out[b] = max(out[b], f(a), f(e))
+    return np.where(np.isfinite(out), out, cfg.no_return_m)
+
+
+def test_scan_plane_cast_matches_bvh_ray_query_with_roll():
+    """The default mode casts in the vertical plane along the heading (roll taken out): its ranges match
+    Warp's BVH ray query for those beams, and its bins follow the binning rule applied to its hits."""
+    rng = np.random.default_rng(3)
+    nrow, ncol, res, origin = 121, 241, 0.05, (-2.0, -3.0)
+    h = rng.uniform(-0.05, 0.05, (nrow, ncol)).astype(np.float32)
+    h[:, 60:66] += 0.6  # a wall, a trench and a raised block
+    h[:, 140:150] -= 0.8
+    h[40:80, 100:120] += 0.25
+    grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), origin, res)
+    r, c = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
+    verts = np.stack([origin[0] + c * res, origin[1] + r * res, h], axis=-1).reshape(-1, 3)
+    v = (r * ncol + c)[:-1, :-1].ravel()
+    tris = np.concatenate([np.stack([v, v + 1, v + ncol + 1], 1), np.stack([v, v + ncol + 1, v + ncol], 1)])
+    mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device="cpu"),
+                   indices=wp.array(tris.ravel().astype(np.int32), dtype=wp.int32, device="cpu"))
+    n = 16
+    pos = np.column_stack([rng.uniform(-1.5, 9.5, n), rng.uniform(-2.5, 2.5, n), rng.uniform(0.4, 0.9, n)])
+    quat = _quat(rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n))
+    lidar = Lidar2D(n, device="cpu", cfg=CFG)
+    out = wp.zeros((n, CFG.num_bins), dtype=wp.float32, device="cpu")
+    lidar.launch(grid, wp.array(pos.astype(np.float32), dtype=wp.vec3, device="cpu"),
+                 wp.array(quat.astype(np.float32), dtype=wp.quat, device="cpu"), out)
+    # reference beams: from the sensor, along the heading of the body x axis, tilted by its elevation
+    o, d = [], []
+    for p, q in zip(pos, quat):
+        fx = _rotate(q, np.array([1.0, 0.0, 0.0]))
+        g = fx[:2] / np.linalg.norm(fx[:2])
+        elev = np.arctan2(fx[2], np.linalg.norm(fx[:2])) + CFG.beam_angles_rad()
+        o.append(np.tile(p + _rotate(q, np.array(CFG.sensor_pos_b)), (CFG.num_rays, 1)))
+        d.append(np.column_stack([np.cos(elev) * g[0], np.cos(elev) * g[1], np.sin(elev)]))
+    o, d = np.concatenate(o), np.concatenate(d)
+    t_mesh = wp.zeros(len(o), dtype=float, device="cpu")
+    wp.launch(_mesh_rays, dim=len(o), inputs=[mesh.id, wp.array(o.astype(np.float32), dtype=wp.vec3, device="cpu"),
+              wp.array(d.astype(np.float32), dtype=wp.vec3, device="cpu"), t_mesh], device="cpu")
+    tm = t_mesh.numpy().reshape(n, CFG.num_rays)
+    tm[tm > CFG.max_range_m] = -1.0
+    ranges = lidar.ranges.numpy()
+    assert 0.3 < np.mean(tm > 0) < 0.95  # some beams leave the grid or see sky
+    np.testing.assert_array_equal(ranges > 0, tm > 0)
+    np.testing.assert_allclose(ranges[tm > 0], tm[tm > 0], atol=2e-4)
+    hits, prof = lidar.hits.numpy(), out.numpy()
+    for w in range(n):
+        np.testing.assert_allclose(prof[w], _numpy_bins(hits[w], CFG), atol=1e-5)
+    assert np.mean(prof == CFG.no_return_m) > 0.05 and np.mean(prof != CFG.no_return_m) > 0.3  # both kinds of bin
+
+
+def test_body_fixed_fan_rolls_with_the_body():
+    """raycast_3d keeps the fan in the body's x-z plane; the default takes the roll out. On a cross slope
+    both scans are straight lines at closed-form heights; unrolled, the two modes agree."""
+    y = np.linspace(-1.0, 1.0, NY)
+    h = np.tile((0.3 * y)[:, None], (1, NX)).astype(np.float32)  # a cross slope
+    grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), (X0, -1.0), RES)
+    cfg3 = LidarConfig(mode="raycast_3d")
+
+    def scan(roll, cfg):
+        q = _quat(np.zeros(W), np.zeros(W), np.full(W, roll))
+        lidar = Lidar2D(W, device="cpu", cfg=cfg)
+        out = wp.zeros((W, cfg.num_bins), dtype=wp.float32, device="cpu")
+        lidar.launch(grid, wp.array(np.tile([0.0, 0.0, BASE_Z], (W, 1)).astype(np.float32), dtype=wp.vec3, device="cpu"),
+                     wp.array(q.astype(np.float32), dtype=wp.quat, device="cpu"), out)
+        return out.numpy()[0]
+
+    np.testing.assert_allclose(scan(0.0, cfg3), scan(0.0, CFG), atol=1e-5)
+    roll = 0.2
+    rolled3, rolled = scan(roll, cfg3), scan(roll, CFG)
+    y_o = -CFG.sensor_pos_b[2] * np.sin(roll)  # the sensor, rolled with the base
+    z_o = BASE_Z + CFG.sensor_pos_b[2] * np.cos(roll)
+    # roll-stabilised: every beam stays over y = y_o, where the ground is at 0.3 y_o
+    hit = rolled != CFG.no_return_m
+    assert hit.sum() > 40
+    np.testing.assert_allclose(rolled[hit], 0.3 * y_o - BASE_Z, atol=1e-4)
+    # body-fixed: the fan plane (x axis and the rolled z axis) meets the slope in one line, at a
+    # fixed offset tau along the rolled z axis: z_o + cos(roll) tau = 0.3 (y_o - sin(roll) tau)
+    tau = (0.3 * y_o - z_o) / (np.cos(roll) + 0.3 * np.sin(roll))
+    hit3 = rolled3 != CFG.no_return_m
+    assert hit3.sum() > 40
+    np.testing.assert_allclose(rolled3[hit3], z_o + np.cos(roll) * tau - BASE_Z, atol=1e-4)
