@@ -12,8 +12,9 @@ BVH of the same triangles, and coarser beam fans (``--angle-steps``):
 their time, and how far their 45-bin profiles are from the default fan's at the same poses. On CUDA
 every row is a captured graph.
 Each row is the best of 5 timed blocks of ``--iters`` launches.
-If ``bench/results/sim_throughput_<card>.json`` (bench/sim_throughput.py on the same card) has
-the same world count, the table also gives each row's share of one policy step (4 physics steps).
+If ``bench/results/env_throughput_<card>.json`` (its 'bare sim, plane' rows, same card), or else
+``sim_throughput_<card>.json`` (bench/sim_throughput.py), has the same world count, the table also
+gives each row's share of one policy step (4 physics steps) of the bare simulation on flat ground.
 """
 
 from __future__ import annotations
@@ -213,14 +214,23 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
     return rows, extra
 
 
-def policy_step_ms(device: str, n: int) -> float | None:
-    path = RESULTS_DIR / f"sim_throughput_{card_tag(device)}.json"
-    if not path.is_file():
-        return None
-    for r in json.loads(path.read_text()).get("rows", []):
-        if r.get("variant") == "ours" and r.get("worlds") == n:
-            return 1e3 * n / r["policy_steps_per_s"]
-    return None
+def policy_step_ms(device: str, n: int) -> tuple[float | None, str | None]:
+    """One policy step of the bare simulation on flat ground at ``n`` worlds [ms], and where it came from:
+    the fastest 'bare sim, plane' row of ``bench/env_throughput.py`` on this card (the GPU suite runs it
+    in the same call), else ``bench/sim_throughput.py``'s row on this card."""
+    tag = card_tag(device)
+    path = RESULTS_DIR / f"env_throughput_{tag}.json"
+    if path.is_file():
+        rates = [r["policy_steps_per_s"] for r in json.loads(path.read_text()).get("rows", [])
+                 if r.get("variant", "").startswith("bare sim, plane") and r.get("worlds") == n]
+        if rates:
+            return 1e3 * n / max(rates), path.name
+    path = RESULTS_DIR / f"sim_throughput_{tag}.json"
+    if path.is_file():
+        for r in json.loads(path.read_text()).get("rows", []):
+            if r.get("variant") == "ours" and r.get("worlds") == n:
+                return 1e3 * n / r["policy_steps_per_s"], path.name
+    return None, None
 
 
 COLUMNS = [
@@ -259,7 +269,7 @@ def main() -> int:
     if any(not a > 0 for a in args.angle_steps):
         p.error(f"--angle-steps must be > 0 degrees, got {args.angle_steps}")
     rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks), tuple(args.angle_steps))
-    step_ms = policy_step_ms(args.device, n)
+    step_ms, step_source = policy_step_ms(args.device, n)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
     name = device_name(args.device)
@@ -271,7 +281,7 @@ def main() -> int:
     for label, ms in (("every policy step", every), (f"at the env's LiDAR rate ({extra['lidar_scan_rate_hz']} Hz)", scheduled)):
         line = f"height samples + lidar raycast, {label}: {ms:.3f} ms per policy step"
         if step_ms:
-            line += f" = {ms / step_ms:.2%} of one policy step ({step_ms:.3f} ms, bench/sim_throughput.py, flat ground)"
+            line += f" = {ms / step_ms:.2%} of one policy step ({step_ms:.3f} ms, {step_source}, flat ground)"
         print(line)
     for a in extra.get("angle_steps", []):
         print(f"{a['angle_step_deg']:g} deg fan ({a['beams']} beams) against the default: return/no-return agrees in "
@@ -285,7 +295,7 @@ def main() -> int:
     out = Path(args.out) if args.out else RESULTS_DIR / f"perception_{card_tag(args.device)}.json"
     write_json(out, {"device": name, "preset": preset, "worlds": n, "timed_launches": iters,
                      "height_samples_plus_lidar_ms": every, "height_samples_plus_lidar_at_scan_rate_ms": scheduled,
-                     "policy_step_ms": step_ms, **extra, "rows": rows})
+                     "policy_step_ms": step_ms, "policy_step_source": step_source, **extra, "rows": rows})
     return 0
 
 
