@@ -5,6 +5,8 @@
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches
+#   profile                           device time per graphed segment and top kernels of the env step
+#                                     (bench/env_gpu_profile.py, PROFILE_WORLDS, default 8192)
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
@@ -40,6 +42,8 @@ for stage in "$@"; do
            | grep -v '^Module' | tee "$res/env.log" ;;
     breakdown) timeout 300 python bench/env_breakdown.py --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
            | grep -v '^Module' | tee "$res/breakdown.log" ;;
+    profile) timeout 300 python bench/env_gpu_profile.py --device cuda --worlds ${PROFILE_WORLDS:-8192} 2>&1 \
+           | grep -v '^Module' | tee "$res/profile.log" ;;
     graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
