@@ -11,8 +11,8 @@ Three modes (:class:`LidarConfig.mode`):
     behind it is hidden.
 ``"raycast_3d"``
     The fan moves with the full body pose (roll too): one thread per (world, beam) walks the grid
-    cells under the beam (Amanatides-Woo traversal) and intersects the two triangles of each cell.
-    About ten times the work of ``"raycast"``; with no roll the two give the same scan.
+    cells under the beam (Amanatides-Woo traversal) and intersects the two triangles of each cell,
+    so each beam walks up to its range; with no roll the two modes give the same scan.
 
 Both raycast modes turn the hits into the profile the same way: a bin ``[c - 0.05, c + 0.05)``
 takes the highest point of the scan inside it, where the scan is the hit points joined by

@@ -25,7 +25,7 @@ assert sample_points_b().shape[0] == NUM_HEIGHT_SAMPLES
 class LidarConfig:
     mode: str = "raycast"
     """"raycast" (occlusion-aware scan in the vertical plane along the heading, roll-stabilised),
-    "raycast_3d" (the same with the fan rolling with the body; about ten times the work) or
+    "raycast_3d" (the same with the fan rolling with the body, one grid walk per beam) or
     "heightmap" (the paper's direct height lookup)."""
     sensor_pos_b: tuple[float, float, float] = (0.36, 0.0, 0.05)
     """Sensor origin in the base frame [m] (the MJCF ``head`` site)."""
