@@ -58,6 +58,18 @@ def time_loop(step, sync, steps: int, warmup: int) -> float:
     return time.perf_counter() - t0
 
 
+def time_stance_sim(sim, steps: int, warmup: int) -> float:
+    """Wall time [s] of ``steps`` policy steps of a ``QuadrupedSim`` holding the static-stance torque
+    (the bare-simulation reference of the env and perception benches)."""
+    import torch
+    import warp as wp
+
+    from apt_warp.sim.stance import static_stance_torque
+
+    sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
+    return time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
+
+
 def print_table(rows: list[dict], columns: list[tuple[str, str, str]], flush: bool = False) -> None:
     """columns: (key, header, format)."""
     headers = [h for _, h, _ in columns]

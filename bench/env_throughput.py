@@ -23,16 +23,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,  # noqa: E402
-                          write_json)
+                          time_stance_sim, write_json)
 
 
 def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
     import torch
-    import warp as wp
 
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.sim import QuadrupedSim
-    from apt_warp.sim.stance import static_stance_torque
     from terrains.newton_terrain import add_terrain
 
     sync = device_sync(device)
@@ -82,14 +80,13 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
             continue
         sim = QuadrupedSim(dataclasses.replace(sim_cfg, ground_contacts=contacts), terrain_fn=fn,
                            ground_grid=grid if fn is not None else None)
-        sim.tau_dec[:] = torch.as_tensor(static_stance_torque(sim.spec), dtype=torch.float32)
         if terrain is not None and fn is not None:  # stand each robot on its lane
             q = sim.joint_q.clone()
             origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=q.device)
             q[:, :3] = origins[torch.arange(n, device=q.device) % origins.shape[0]]
             q[:, 2] += sim.spec.nominal_base_height_m
             sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=q.device), q, torch.zeros_like(sim.joint_qd))
-        wall = time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
+        wall = time_stance_sim(sim, steps, warmup)
         nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
         rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
                      "nonfinite_resets": nonfinite})

@@ -12,9 +12,10 @@ BVH of the same triangles, and coarser beam fans (``--angle-steps``):
 their time, and how far their 45-bin profiles are from the default fan's at the same poses. On CUDA
 every row is a captured graph.
 Each row is the best of 5 timed blocks of ``--iters`` launches.
-If ``bench/results/env_throughput_<card>.json`` (its 'bare sim, plane' rows, same card), or else
-``sim_throughput_<card>.json`` (bench/sim_throughput.py), has the same world count, the table also
-gives each row's share of one policy step (4 physics steps) of the bare simulation on flat ground.
+Each row's share of one policy step (4 physics steps) of the bare simulation on flat ground: on CUDA
+that step is timed in the same run (a ``QuadrupedSim`` of the env's configuration on a plane, static
+stance); on the CPU, or with ``--no-sim-step``, it comes from the same card's
+``bench/results/env_throughput_<card>.json`` ('bare sim, plane' rows) or ``sim_throughput_<card>.json``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_stance_sim, write_json  # noqa: E402
 
 
 POLICY_DT_S = 0.01  # the env's policy step (EnvConfig.policy_dt_s), for the LiDAR's scans per step
@@ -214,10 +215,17 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
     return rows, extra
 
 
-def policy_step_ms(device: str, n: int) -> tuple[float | None, str | None]:
+def policy_step_ms(device: str, n: int, measure: bool) -> tuple[float | None, str | None]:
     """One policy step of the bare simulation on flat ground at ``n`` worlds [ms], and where it came from:
-    the fastest 'bare sim, plane' row of ``bench/env_throughput.py`` on this card (the GPU suite runs it
-    in the same call), else ``bench/sim_throughput.py``'s row on this card."""
+    measured here (``measure``: a ``QuadrupedSim`` of the env's configuration on a plane, static stance,
+    same run and card), else the fastest 'bare sim, plane' row of ``bench/env_throughput.py`` on this
+    card, else ``bench/sim_throughput.py``'s row on this card."""
+    if measure:
+        from apt_warp.sim import QuadrupedSim, SimConfig
+
+        steps = 100
+        wall = time_stance_sim(QuadrupedSim(SimConfig(num_worlds=n, device=device)), steps, 20)
+        return 1e3 * wall / steps, "measured in this run (QuadrupedSim on a plane, static stance)"
     tag = card_tag(device)
     path = RESULTS_DIR / f"env_throughput_{tag}.json"
     if path.is_file():
@@ -250,6 +258,9 @@ def main() -> int:
     p.add_argument("--preset", default=None, choices=["default", "paper"], help="course (default: paper on CUDA)")
     p.add_argument("--iters", type=int, default=None)
     p.add_argument("--no-mesh", action="store_true", help="skip the wp.mesh_query_ray comparison")
+    p.add_argument("--no-sim-step", action="store_true",
+                   help="on CUDA, take the policy step from the card's committed bench JSONs instead of timing "
+                        "a bare simulation on a plane in this run")
     p.add_argument("--blocks", type=int, nargs="*", default=[8, 32, 64],
                    help="also time the cast alone with these skip-block sizes [cells] "
                         "(the default grid uses kernels.height_samples.DEFAULT_BLOCK)")
@@ -269,7 +280,7 @@ def main() -> int:
     if any(not a > 0 for a in args.angle_steps):
         p.error(f"--angle-steps must be > 0 degrees, got {args.angle_steps}")
     rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks), tuple(args.angle_steps))
-    step_ms, step_source = policy_step_ms(args.device, n)
+    step_ms, step_source = policy_step_ms(args.device, n, gpu and not args.no_sim_step)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
     name = device_name(args.device)
