@@ -117,7 +117,8 @@ def profile_agreement(ref: np.ndarray, other: np.ndarray, no_return: float) -> d
 
 
 def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
-        blocks: tuple[int, ...] = (), angle_steps: tuple[float, ...] = ()) -> tuple[list[dict], dict]:
+        blocks: tuple[int, ...] = (), angle_steps: tuple[float, ...] = (),
+        chunks: tuple[float, ...] = ()) -> tuple[list[dict], dict]:
     import dataclasses
 
     import warp as wp
@@ -173,6 +174,9 @@ def run(device: str, n: int, preset: str, iters: int, with_mesh: bool,
         g = grid_from_terrain(terrain, block)
         row(f"lidar raycast_3d: cast only, {block}x{block}-cell blocks", lambda g=g: body.cast(g, pos, quat), rays,
             "rays")
+    for chunk in chunks:  # the scan-plane cast's chunk length: speed only, the hits are the same
+        fan = Lidar2D(n, device=device, cfg=dataclasses.replace(c, chunk_m=float(chunk)))
+        row(f"lidar raycast: cast only, {chunk:g} m chunks", lambda fan=fan: fan.cast(grid, pos, quat), rays, "rays")
     lidar.launch(grid, pos, quat, bins)
     plane_bins = bins.numpy().copy()
     body.launch(grid, pos, quat, bins)
@@ -261,6 +265,9 @@ def main() -> int:
     p.add_argument("--no-sim-step", action="store_true",
                    help="on CUDA, take the policy step from the card's committed bench JSONs instead of timing "
                         "a bare simulation on a plane in this run")
+    p.add_argument("--chunks", type=float, nargs="*", default=[0.05, 0.2],
+                   help="also time the scan-plane cast alone with these chunk lengths [m] (default: "
+                        "LidarConfig.chunk_m)")
     p.add_argument("--blocks", type=int, nargs="*", default=[8, 32, 64],
                    help="also time the cast alone with these skip-block sizes [cells] "
                         "(the default grid uses kernels.height_samples.DEFAULT_BLOCK)")
@@ -279,7 +286,10 @@ def main() -> int:
     iters = args.iters or (100 if gpu else 6)
     if any(not a > 0 for a in args.angle_steps):
         p.error(f"--angle-steps must be > 0 degrees, got {args.angle_steps}")
-    rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks), tuple(args.angle_steps))
+    if any(not c > 0 for c in args.chunks):
+        p.error(f"--chunks must be > 0 m, got {args.chunks}")
+    rows, extra = run(args.device, n, preset, iters, not args.no_mesh, tuple(args.blocks), tuple(args.angle_steps),
+                      tuple(args.chunks))
     step_ms, step_source = policy_step_ms(args.device, n, gpu and not args.no_sim_step)
     for r in rows:
         r["share_of_policy_step"] = r["ms"] / step_ms if step_ms else None
