@@ -10,6 +10,12 @@
 #   carry [".whl6/p0"]  mkdir -p /tmp/wparts && cp .whl6/p0/* /tmp/wparts/ [&& mujoco-only work]
 #   carry [".whl6/pK"]  mkdir -p /tmp/wparts && cp .whl6/pK/* /tmp/wparts/          (each middle part)
 #   carry [".whl6/pN"]  mkdir -p /tmp/wparts && cp -r .whl6/pN/* /tmp/wparts/ && bash .whl6/pN/install.sh && ...
+# The pinned set for the device's Python 3.12 (what the sessions used):
+#   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+#     --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+#     --platform manylinux2014_x86_64 -d DIR warp-lang==1.19.0 newton==1.8.0 mujoco==3.17.0 \
+#     mujoco-warp==3.17.0 rsl-rl-lib==5.5.1 tensordict==0.15.7 pyvers==0.2.3
+#   GitPython: pip download --no-deps -d G GitPython gitdb smmap; unzip each into GITPY; drop *.dist-info
 # install.sh is bench/device_install.sh; it puts GitPython (for rsl-rl's logger) in /tmp/gitpy when
 # GITPY (a directory with the git, gitdb and smmap packages) was given here.
 # PART_BYTES (default: 64 MiB less the tracked tree, GitPython and 2 MB of slack) caps each part; the
