@@ -29,7 +29,7 @@ from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_t
 
 class SegmentClock:
     """Times the env's graphed segments and the sim step: CUDA events on the stream, or synchronised
-    wall time on the CPU. ``means_ms()`` after ``finish()``."""
+    wall time on the CPU. ``means_ms()`` gives the means of what was timed while ``enabled``."""
 
     def __init__(self, env):
         import torch

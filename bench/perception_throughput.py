@@ -42,16 +42,11 @@ def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     pos = terrain.lane_origins[lanes].astype(np.float64)
     pos[:, 0] += rng.uniform(0.0, terrain.config.lane_course_length_m - terrain.config.spawn_length_m, n)
     pos[:, 2] = terrain.height_at(pos[:, 0], pos[:, 1]) + 0.48
-    import torch
-
-    from apt_warp.env.reference import yaw_pitch_quat
-
     yaw, pitch, roll = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(-0.1, 0.1, n)
-    quat = yaw_pitch_quat(torch.as_tensor(yaw), torch.as_tensor(pitch)).numpy()  # yaw then pitch, xyzw
-    # then roll about the body x axis: q * (sin(r/2), 0, 0, cos(r/2))
-    x, y, z, w = quat.T
-    sr, cr = np.sin(roll / 2), np.cos(roll / 2)
-    quat = np.stack([w * sr + x * cr, y * cr + z * sr, z * cr - y * sr, w * cr - x * sr], axis=1)
+    # xyzw of R = Rz(yaw) Ry(pitch) Rx(roll): yaw, then pitch and roll about the body axes
+    cy, sy, cp, sp, cr, sr = (f(a / 2) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    quat = np.stack([cy * cp * sr - sy * sp * cr, cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr,
+                     cy * cp * cr + sy * sp * sr], axis=1)
     return pos.astype(np.float32), quat.astype(np.float32)
 
 

@@ -283,13 +283,14 @@ class Lidar2D:
             raise ValueError(f"LidarConfig.mode must be one of {MODES}, got {self.cfg.mode!r}")
         self.num_worlds = int(num_worlds)
         self.ray_dirs_b = wp.array(self.cfg.ray_dirs_b(), dtype=wp.vec3, device=device)
-        self.beam_angles = wp.array(self.cfg.beam_angles_rad().astype("float32"), dtype=wp.float32, device=device)
         self.hits = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.vec3, device=device)
         self.ranges = wp.zeros((num_worlds, self.cfg.num_rays), dtype=wp.float32, device=device)
         """[W, R] distance of every beam's hit [m] (-1: none); valid after a raycast launch."""
-        self.num_chunks = int(math.ceil(self.cfg.max_range_m / self.cfg.chunk_m))
-        self._cmax = wp.zeros((num_worlds, self.num_chunks), dtype=wp.float32, device=device)
-        self._frame = wp.zeros((num_worlds, 2), dtype=wp.vec3, device=device)
+        if self.cfg.mode == "raycast":  # the scan-plane cast's scratch: beam angles, chunk maxima, scan frames
+            self.beam_angles = wp.array(self.cfg.beam_angles_rad().astype("float32"), dtype=wp.float32, device=device)
+            chunks = int(math.ceil(self.cfg.max_range_m / self.cfg.chunk_m))
+            self._cmax = wp.zeros((num_worlds, chunks), dtype=wp.float32, device=device)
+            self._frame = wp.zeros((num_worlds, 2), dtype=wp.vec3, device=device)
         self._all = wp.ones(num_worlds, dtype=wp.bool, device=device)
 
     def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, active: wp.array | None = None) -> None:
