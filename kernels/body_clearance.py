@@ -23,7 +23,7 @@ import math
 import numpy as np
 import warp as wp
 
-from kernels.height_samples import HeightGrid, grid_height
+from kernels.height_samples import HeightGrid, all_worlds, grid_height
 from robots import NUM_LEGS
 
 NUM_PARTS = 1 + NUM_LEGS  # trunk, then one thigh per leg (robots.LEGS order)
@@ -52,9 +52,10 @@ def sample_points(box_pos_b, box_half, capsule, spacing_m: float = 0.05, capsule
 
 
 @wp.kernel
-def _clear_kernel(out: wp.array2d(dtype=wp.float32)):
+def _clear_kernel(active: wp.array(dtype=wp.bool), out: wp.array2d(dtype=wp.float32)):
     w, k = wp.tid()
-    out[w, k] = FAR
+    if active[w]:
+        out[w, k] = FAR
 
 
 @wp.kernel
@@ -66,9 +67,12 @@ def body_clearance_kernel(
     points: wp.array(dtype=wp.vec3),  # [S] in the part's body frame [m]
     part: wp.array(dtype=wp.int32),  # [S] 0 trunk, 1.. thighs
     radius: wp.array(dtype=wp.float32),  # [S] [m]
+    active: wp.array(dtype=wp.bool),  # [W] worlds to measure; the others keep their rows
     out: wp.array2d(dtype=wp.float32),  # [W, NUM_PARTS] clearance [m], cleared to FAR
 ):
     w, s = wp.tid()
+    if not active[w]:
+        return
     k = part[s]
     p = wp.transform_point(body_q[w * bodies_per_world + part_body[k]], points[s])
     wp.atomic_min(out, w, k, p[2] - radius[s] - grid_height(grid, p[0], p[1]))
@@ -87,13 +91,20 @@ class BodyClearance:
         self.radius = wp.array(radius, dtype=wp.float32, device=device)
         self.part_body = wp.array(np.asarray(part_body, dtype=np.int32), dtype=wp.int32, device=device)
         self.num_points = len(pts)
+        self._all: wp.array | None = None
 
-    def launch(self, grid: HeightGrid, body_q: wp.array, bodies_per_world: int, out: wp.array) -> None:
+    def launch(self, grid: HeightGrid, body_q: wp.array, bodies_per_world: int, out: wp.array,
+               active: wp.array | None = None) -> None:
+        """Measure the worlds where ``active`` [W] (wp.bool, default all) is true; the others keep their rows."""
         n = out.shape[0]
         if out.shape[1] != NUM_PARTS or body_q.shape[0] != n * bodies_per_world:
             raise ValueError(f"out must be (W, {NUM_PARTS}) and body_q hold W * {bodies_per_world} poses, "
                              f"got {tuple(out.shape)} and {body_q.shape[0]}")
-        wp.launch(_clear_kernel, dim=out.shape, outputs=[out], device=out.device)
+        if active is None:
+            if self._all is None or self._all.shape[0] != n:
+                self._all = all_worlds(n, out.device)
+            active = self._all
+        wp.launch(_clear_kernel, dim=out.shape, inputs=[active], outputs=[out], device=out.device)
         wp.launch(body_clearance_kernel, dim=(n, self.num_points),
-                  inputs=[grid, body_q, bodies_per_world, self.part_body, self.points, self.part, self.radius],
+                  inputs=[grid, body_q, bodies_per_world, self.part_body, self.points, self.part, self.radius, active],
                   outputs=[out], device=out.device)

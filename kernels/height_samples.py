@@ -145,9 +145,12 @@ def height_samples_kernel(
     points_b: wp.array(dtype=wp.vec2),  # [P] offsets in the yaw frame [m]
     base_pos: wp.array(dtype=wp.vec3),  # [W] world base position [m]
     base_quat: wp.array(dtype=wp.quat),  # [W] world base orientation, xyzw
+    active: wp.array(dtype=wp.bool),  # [W] worlds to sample; the others keep their rows
     out: wp.array2d(dtype=wp.float32),  # [W, P] terrain height minus base height [m]
 ):
     w, i = wp.tid()
+    if not active[w]:
+        return
     p = base_pos[w]
     yaw = yaw_of(base_quat[w])
     c = wp.cos(yaw)
@@ -158,6 +161,11 @@ def height_samples_kernel(
     out[w, i] = grid_height(grid, x, y) - p[2]
 
 
+def all_worlds(n: int, device) -> wp.array:
+    """A [n] wp.bool mask of true: the default ``active`` of the sensor launches."""
+    return wp.ones(n, dtype=wp.bool, device=device)
+
+
 class HeightSampler:
     """Owns the point table; :meth:`launch` writes ``out[W, 210]`` (one launch, graph-capturable)."""
 
@@ -165,10 +173,17 @@ class HeightSampler:
         pts = sample_points_b() if points_b is None else np.asarray(points_b, dtype=np.float32)
         self.points_b = wp.array(pts, dtype=wp.vec2, device=device)
         self.num_points = int(pts.shape[0])
+        self._all: wp.array | None = None
 
-    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array) -> None:
+    def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
+               active: wp.array | None = None) -> None:
+        """Sample the worlds where ``active`` [W] (wp.bool, default all) is true; the others keep their rows."""
         n = base_pos.shape[0]
         if tuple(out.shape) != (n, self.num_points):
             raise ValueError(f"out must have shape ({n}, {self.num_points}), got {tuple(out.shape)}")
-        wp.launch(height_samples_kernel, dim=(n, self.num_points), inputs=[grid, self.points_b, base_pos, base_quat],
-                  outputs=[out], device=out.device)
+        if active is None:
+            if self._all is None or self._all.shape[0] != n:
+                self._all = all_worlds(n, out.device)
+            active = self._all
+        wp.launch(height_samples_kernel, dim=(n, self.num_points),
+                  inputs=[grid, self.points_b, base_pos, base_quat, active], outputs=[out], device=out.device)

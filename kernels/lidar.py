@@ -36,7 +36,7 @@ import math
 
 import warp as wp
 
-from kernels.height_samples import HeightGrid, cell_triangle, dda_axis, grid_height, slab, yaw_of
+from kernels.height_samples import HeightGrid, all_worlds, cell_triangle, dda_axis, grid_height, slab, yaw_of
 from kernels.lidar_plane import (chunk_max_kernel, connected, plane_bins_kernel, plane_hits_kernel,
                                  prefix_max_kernel, segment_max)
 from kernels.sensor_layout import LidarConfig
@@ -291,7 +291,7 @@ class Lidar2D:
             chunks = int(math.ceil(self.cfg.max_range_m / self.cfg.chunk_m))
             self._cmax = wp.zeros((num_worlds, chunks), dtype=wp.float32, device=device)
             self._frame = wp.zeros((num_worlds, 2), dtype=wp.vec3, device=device)
-        self._all = wp.ones(num_worlds, dtype=wp.bool, device=device)
+        self._all = all_worlds(num_worlds, device)
 
     def cast(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, active: wp.array | None = None) -> None:
         """Fill ``hits`` and ``ranges`` of the worlds where ``active`` (default all)."""

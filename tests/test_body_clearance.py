@@ -64,6 +64,21 @@ def test_a_wall_under_the_front_of_the_trunk_makes_it_negative():
     assert (c[:, 1:] > 1.0).all()
 
 
+def test_inactive_worlds_keep_their_rows():
+    """``active`` limits the launch (a reset re-measures only its worlds): the others' rows are untouched."""
+    ground, z = 0.12, 0.6
+    pose = [((0.3, 0.1, z), _quat_y(0.0))] + [((0.0, 0.0, 0.5), _quat_y(0.0))] * 4
+    body_q = wp.array([wp.transform(wp.vec3(*p), wp.quat(*q)) for _ in range(3) for p, q in pose],
+                      dtype=wp.transform, device="cpu")
+    out = wp.array(np.full((3, NUM_PARTS), 7.0, dtype=np.float32), device="cpu")
+    active = wp.array([False, True, False], dtype=wp.bool, device="cpu")
+    BodyClearance(SPEC, [0, 1, 2, 3, 4], device="cpu").launch(
+        _grid(lambda x: np.full_like(x, ground)), body_q, NUM_PARTS, out, active)
+    c = out.numpy()
+    assert c[1, 0] == pytest.approx(z - HZ - ground, abs=1e-5)
+    assert np.all(c[[0, 2]] == 7.0)
+
+
 def test_env_terminates_on_trunk_or_thigh_clearance_and_measures_it():
     from apt_warp.env import AptEnv, EnvConfig
 

@@ -7,6 +7,8 @@ import warp as wp
 
 from apt_warp.env import AptEnv, EnvConfig
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
+from kernels.body_clearance import BodyClearance
+from kernels.height_samples import HeightSampler
 from kernels.lidar import Lidar2D
 
 N = 4
@@ -147,16 +149,22 @@ def test_reset_of_a_subset_leaves_the_others_untouched():
     for k in range(5):
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))
-    before = b._wp["lidar"].numpy().copy()
+    sensors = ("lidar", "height", "body_clearance")
+    before = {k: b._wp[k].numpy().copy() for k in sensors}
     b._reset(torch.tensor([True, False, False, False]))
-    # the reset re-scans world 0's LiDAR at its new pose and leaves the other worlds' profiles alone
+    # the reset re-measures world 0's sensors at its new pose and leaves the other worlds' rows alone
     fresh = Lidar2D(N, device="cpu")
-    out = wp.zeros((N, fresh.cfg.num_bins), dtype=wp.float32, device="cpu")
-    fresh.launch(b.grid, b.sim.base_pos_wp, b.sim.base_quat_wp, out)
-    after = b._wp["lidar"].numpy()
-    assert np.array_equal(out.numpy()[0], after[0])
-    assert np.array_equal(before[1:], after[1:])
-    assert not np.array_equal(after[0], a._wp["lidar"].numpy()[0])  # world 0 did move
+    out = {"lidar": wp.zeros((N, fresh.cfg.num_bins), dtype=wp.float32, device="cpu"),
+           "height": wp.zeros_like(b._wp["height"]), "body_clearance": wp.zeros_like(b._wp["body_clearance"])}
+    fresh.launch(b.grid, b.sim.base_pos_wp, b.sim.base_quat_wp, out["lidar"])
+    HeightSampler(device="cpu").launch(b.grid, b.sim.base_pos_wp, b.sim.base_quat_wp, out["height"])
+    BodyClearance(b.spec, b.sim.part_bodies, device="cpu").launch(b.grid, b.sim.state_0.body_q,
+                                                                   b.sim.bodies_per_world, out["body_clearance"])
+    for k in sensors:
+        after = b._wp[k].numpy()
+        assert np.array_equal(out[k].numpy()[0], after[0]), k
+        assert np.array_equal(before[k][1:], after[1:]), k
+        assert not np.array_equal(after[0], a._wp[k].numpy()[0]), k  # world 0 did move
     for k in range(5, 10):
         a.step(_actions(seed=k))
         b.step(_actions(seed=k))

@@ -89,3 +89,19 @@ def test_flat_ground_reads_minus_base_height():
     HeightSampler(device="cpu").launch(grid, wp.array(pos, dtype=wp.vec3, device="cpu"),
                                        wp.array(quat, dtype=wp.quat, device="cpu"), out)
     assert out.numpy() == pytest.approx(-0.5, abs=1e-6)
+
+
+def test_inactive_worlds_keep_their_rows():
+    """``active`` limits the launch (a reset re-samples only its worlds): the others' rows are untouched."""
+    h = np.full((30, 30), 0.2, dtype=np.float32)
+    grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), (-0.75, -0.75), 0.05)
+    pos = np.tile([0.0, 0.0, 0.7], (W, 1)).astype(np.float32)
+    quat = np.tile(quat_xyzw(0.0, 0.0, 0.0), (W, 1)).astype(np.float32)
+    active = np.arange(W) % 3 == 0
+    out = wp.array(np.full((W, 210), 7.0, dtype=np.float32), device="cpu")
+    HeightSampler(device="cpu").launch(grid, wp.array(pos, dtype=wp.vec3, device="cpu"),
+                                       wp.array(quat, dtype=wp.quat, device="cpu"), out,
+                                       wp.array(active, dtype=wp.bool, device="cpu"))
+    got = out.numpy()
+    assert got[active] == pytest.approx(-0.5, abs=1e-6)
+    assert np.all(got[~active] == 7.0)

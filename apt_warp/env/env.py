@@ -130,7 +130,7 @@ class AptEnv(VecEnv):
         levels = self.curriculum.num_levels if self.curriculum is not None else 1
         self._level_cap = torch.tensor(levels - 1, dtype=torch.long, device=self.device)  # set_curriculum_max_level
         self._wp_views()
-        self.sim.add_post_step(lambda: self._launch_sensors(self._wp["scan_due"]))
+        self.sim.add_post_step(lambda: self._launch_sensors(scan=self._wp["scan_due"]))
         self.sim.capture()
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device), first=True)
         self._compute_observations()
@@ -293,16 +293,17 @@ class AptEnv(VecEnv):
         self._log_values(done)
 
     # ------------------------------------------------------------------ per-step physics readout
-    def _launch_sensors(self, active: wp.array | None = None) -> None:
+    def _launch_sensors(self, scan: wp.array | None = None, moved: wp.array | None = None) -> None:
         """Height samples, LiDAR, terrain heights, body clearance: Warp launches, recorded in the sim's step graph.
-        ``active`` limits the LiDAR (the one costly sensor) to some worlds, e.g. those just reset."""
+        ``scan`` [W] wp.bool limits the LiDAR to the worlds due to scan; ``moved`` limits the height
+        samples and body clearance to the worlds whose pose changed since the last launch (a reset's)."""
         sim = self.sim
-        self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"])
-        self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], active)
+        self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"], moved)
+        self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], scan)
         self._launch_terrain_heights()
         wp.launch(roll_pitch_yaw_kernel, dim=self.num_envs, inputs=[sim.base_quat_wp],
                   outputs=[self._wp["roll"], self._wp["pitch"], self._wp["yaw"]], device=sim.device)
-        self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"])
+        self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"], moved)
 
     def _launch_terrain_heights(self) -> None:
         """Base and foot heights above the terrain (``b.base_height``, ``b.foot_height``)."""
@@ -311,11 +312,12 @@ class AptEnv(VecEnv):
                   inputs=[self.grid, sim.base_pos_wp, sim._foot_pos_w, self.spec.foot_radius_m],
                   outputs=[self._wp["base_height"], self._wp["foot_height"]], device=sim.device)
 
-    def _read_sensors(self, launch: bool = True, active: wp.array | None = None) -> None:
-        """Idempotent readout of the current state (also run right after a reset)."""
+    def _read_sensors(self, launch: bool = True, moved: wp.array | None = None) -> None:
+        """Idempotent readout of the current state (also run right after a reset, with ``moved`` the
+        reset worlds: the others' sensors are this step's already)."""
         sim, b = self.sim, self.b
         if launch:
-            self._launch_sensors(active)
+            self._launch_sensors(scan=moved, moved=moved)
         b.lin_vel_b.copy_(sim.base_lin_vel_b)
         b.ang_vel_b.copy_(sim.base_ang_vel_b)
         b.gravity_b.copy_(sim.projected_gravity_b)
@@ -427,7 +429,7 @@ class AptEnv(VecEnv):
         q[:, 2] += torch.where(mask, lift, torch.zeros_like(lift))
         self.sim.reset_worlds(mask, q, qd)
         b.spawn_xy.copy_(torch.where(mask.view(-1, 1), q[:, :2], b.spawn_xy))
-        self._read_sensors(active=self.sim.reset_mask_wp)  # the others' scans are this step's already
+        self._read_sensors(moved=self.sim.reset_mask_wp)
         b.reset(mask, self.sim.q, self.sim.foot_pos_w)
         self.episode_length_buf.masked_fill_(mask, 0)
 
