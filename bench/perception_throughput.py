@@ -50,14 +50,14 @@ def random_poses(terrain, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     return pos.astype(np.float32), quat.astype(np.float32)
 
 
-def time_it(fn, device, iters: int, repeats: int = 5) -> float:
+def time_it(fn, device, iters: int, repeats: int = 5, capture: bool = True) -> float:
     """Seconds per call, best of ``repeats`` timed blocks of ``iters`` calls (robust on a shared
-    machine); on CUDA the call is captured once and replayed as a graph."""
+    machine); on CUDA (with ``capture``) the call is captured once and replayed as a graph."""
     import warp as wp
 
     fn()
     wp.synchronize_device(device)
-    if wp.get_device(device).is_cuda:
+    if capture and wp.get_device(device).is_cuda:
         with wp.ScopedCapture(device=device) as cap:
             fn()
         fn = lambda: wp.capture_launch(cap.graph)  # noqa: E731

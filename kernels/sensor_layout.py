@@ -1,6 +1,6 @@
 """Sensor geometry shared by the Warp kernels and the observation layouts, with no Warp import
 (so that layouts, the dataset and the TVAE stages load without it): the teacher's 210-point
-height-sample pattern and the 2D LiDAR's configuration."""
+height-sample pattern, the 2D LiDAR's and the depth camera's configuration."""
 
 from __future__ import annotations
 
@@ -75,6 +75,48 @@ class LidarConfig:
     def ray_dirs_b(self) -> np.ndarray:
         a = self.beam_angles_rad()
         return np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class DepthCameraConfig:
+    """A pinhole depth camera on the head, as the student sees the terrain (paper: Intel RealSense D435,
+    106 x 60 depth images). Square pixels: the vertical field of view fixes the focal length, and
+    106 x 60 at 58 deg gives 88.8 deg across (D435: 87 x 58 deg)."""
+
+    width: int = 106
+    height: int = 60
+    vfov_deg: float = 58.0
+    """Vertical field of view [deg]."""
+    pos_b: tuple[float, float, float] = (0.38, 0.0, 0.03)
+    """Optical centre in the base frame [m] (just ahead of the MJCF ``head`` site, below the LiDAR)."""
+    pitch_down_deg: float = 30.0
+    """Tilt of the optical axis below the base x axis [deg]: standing on flat ground, the image sees the
+    ground from 0.31 m ahead of the camera, and its centre 0.89 m ahead."""
+    far_m: float = 3.0
+    """Depth of pixels with no surface within range (sky, beyond ``far_m``) [m]; the clip of the image."""
+
+    def __post_init__(self) -> None:
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"width and height must be >= 1, got {self.width} x {self.height}")
+        if not 0.0 < self.vfov_deg < 180.0:
+            raise ValueError(f"vfov_deg must be in (0, 180), got {self.vfov_deg}")
+        if not self.far_m > 0:
+            raise ValueError(f"far_m must be > 0, got {self.far_m}")
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length [px], the same along both image axes."""
+        return 0.5 * self.height / float(np.tan(0.5 * np.deg2rad(self.vfov_deg)))
+
+    def ray_dirs_c(self) -> np.ndarray:
+        """(height * width, 3) float32 unit ray directions in the camera frame (x along the optical
+        axis, y left, z up), row-major from the top-left pixel, through the pixel centres."""
+        f = self.focal_px
+        u = (np.arange(self.width) + 0.5 - 0.5 * self.width) / f  # to the right
+        v = (np.arange(self.height) + 0.5 - 0.5 * self.height) / f  # downwards
+        vv, uu = np.meshgrid(v, u, indexing="ij")
+        d = np.stack([np.ones_like(uu), -uu, -vv], axis=-1).reshape(-1, 3)
+        return (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
 
 
 def scan_phases(num_worlds: int) -> np.ndarray:

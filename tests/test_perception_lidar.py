@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.height_samples import height_grid
-from kernels.lidar import Lidar2D, LidarConfig, raycast_grid
-from kernels.height_samples import HeightGrid
+from kernels.height_samples import HeightGrid, height_grid
+from kernels.lidar import Lidar2D, LidarConfig
+from kernels.raycast import raycast_grid
+from reference_mesh import heightfield_mesh
 
 wp.config.quiet = True
 RES = 0.05
@@ -154,17 +155,6 @@ def _mesh_rays(mesh: wp.uint64, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp
     t[i] = wp.where(q.result, q.t, -1.0)
 
 
-def _mesh_of(h, origin, res):
-    """A Warp BVH mesh of the heightfield's triangles (cells split p00-p11), the reference for the casts."""
-    nrow, ncol = h.shape
-    r, c = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
-    verts = np.stack([origin[0] + c * res, origin[1] + r * res, h], axis=-1).reshape(-1, 3)
-    v = (r * ncol + c)[:-1, :-1].ravel()
-    tris = np.concatenate([np.stack([v, v + 1, v + ncol + 1], 1), np.stack([v, v + ncol + 1, v + ncol], 1)])
-    return wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device="cpu"),
-                   indices=wp.array(tris.ravel().astype(np.int32), dtype=wp.int32, device="cpu"))
-
-
 @pytest.mark.parametrize("block", [1, 5, 16])
 def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     rng = np.random.default_rng(1)
@@ -172,7 +162,7 @@ def test_cell_walk_matches_bvh_ray_query_on_random_surface(block):
     h = rng.uniform(-0.4, 0.4, (nrow, ncol)).astype(np.float32)
     h[10:20, 30:45] += 1.0  # a raised patch: some blocks are skipped, others walked
     grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), origin, res, block=block)
-    mesh = _mesh_of(h, origin, res)
+    mesh = heightfield_mesh(h, origin, res)
     n = 2000
     o = np.column_stack([rng.uniform(-2.5, 4.5, n), rng.uniform(-1.5, 3.5, n), rng.uniform(0.5, 1.5, n)])
     d = rng.normal(size=(n, 3))
@@ -251,7 +241,7 @@ def test_scan_plane_cast_matches_bvh_ray_query_with_roll():
     h[:, 140:150] -= 0.8
     h[40:80, 100:120] += 0.25
     grid = height_grid(wp.array(h, dtype=wp.float32, device="cpu"), origin, res)
-    mesh = _mesh_of(h, origin, res)
+    mesh = heightfield_mesh(h, origin, res)
     n = 16
     pos = np.column_stack([rng.uniform(-1.5, 9.5, n), rng.uniform(-2.5, 2.5, n), rng.uniform(0.4, 0.9, n)])
     quat = _quat(rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n))

@@ -1,0 +1,16 @@
+"""Test helper (no tests here): the heightfield as an explicit Warp BVH mesh, the independent
+reference for the kernels' grid ray casts."""
+
+import numpy as np
+import warp as wp
+
+
+def heightfield_mesh(h, origin, res):
+    """A Warp BVH mesh of the heightfield's triangles (cells split p00-p11, as MuJoCo's hfield)."""
+    nrow, ncol = h.shape
+    r, c = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
+    verts = np.stack([origin[0] + c * res, origin[1] + r * res, h], axis=-1).reshape(-1, 3)
+    v = (r * ncol + c)[:-1, :-1].ravel()
+    tris = np.concatenate([np.stack([v, v + 1, v + ncol + 1], 1), np.stack([v, v + ncol + 1, v + ncol], 1)])
+    return wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device="cpu"),
+                   indices=wp.array(tris.ravel().astype(np.int32), dtype=wp.int32, device="cpu"))
