@@ -5,7 +5,8 @@
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches
-#   depth                             student depth images: ours against Newton's SensorCamera
+#   depth                             student depth images: ours against Newton's SensorCamera, 4096 worlds on
+#                                     DEPTH_PRESET (default: the default course; SensorCamera meshes the paper course into 49 M triangles)
 #   profile                           device time per graphed segment and top kernels of the env step
 #                                     (bench/env_gpu_profile.py, PROFILE_WORLDS, default 8192)
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
@@ -47,7 +48,7 @@ for stage in "$@"; do
            | grep -v '^Module' | tee "$res/profile.log" ;;
     graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
-    depth) timeout 300 python bench/depth_camera_throughput.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
+    depth) timeout 300 python bench/depth_camera_throughput.py --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
            tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")
            timeout 300 python bench/tvae_throughput.py --device cuda --label "$card" \
