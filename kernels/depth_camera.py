@@ -60,11 +60,6 @@ class DepthCamera:
         self.rays_c = wp.array(self.cfg.ray_dirs_c(), dtype=wp.vec3, device=device)
         self._all: wp.array | None = None
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(height, width) [px]."""
-        return self.cfg.height, self.cfg.width
-
     def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
                active: wp.array | None = None) -> None:
         """Render the worlds where ``active`` [W] (wp.bool, default all) is true; the others keep their image."""
@@ -78,4 +73,3 @@ class DepthCamera:
         wp.launch(depth_image_kernel, dim=(n, c.height * c.width),
                   inputs=[grid, base_pos, base_quat, wp.vec3(*c.pos_b), camera_quat_b(c), self.rays_c, c.width,
                           c.far_m, active], outputs=[out], device=out.device)
-
