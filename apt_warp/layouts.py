@@ -126,6 +126,7 @@ NUM_LIDAR_BINS = LidarConfig.num_bins  # 45 bins, 0.6 .. 5.0 m
 EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM_LIDAR_BINS)))
 assert EXTERO.dim == 255
 EXTERO_LATENT_DIM = 32  # teacher extero encoder output; policy input 171 + 32 = 203 (S1)
+DEPTH_OBS_HW = (58, 87)  # the student's depth images as its CNN sees them (rendered 106 x 60; paper, S5) [px]
 
 PRIVILEGED = Layout(
     "privileged",

@@ -355,3 +355,41 @@ def test_running_episodes_get_new_commands_every_resample_interval():
         assert torch.equal(changed, due | done), (length, changed)
     with pytest.raises(ValueError, match="resample_s"):
         replace(CommandConfig(), resample_s=0.0)
+
+
+def test_depth_group_stacks_this_steps_images_and_refills_on_reset():
+    import dataclasses
+    import math
+
+    from apt_warp.env.observations import preprocess_depth
+    from apt_warp.layouts import DEPTH_OBS_HW
+    from kernels.depth_camera import DepthCamera
+    from kernels.sensor_layout import DepthCameraConfig
+
+    cam = DepthCameraConfig()
+    cfg = dataclasses.replace(EnvConfig.preset("default", num_envs=N, seed=5), depth_camera=cam, depth_frames=3)
+    env = AptEnv(cfg)
+    obs = env.get_observations()
+    assert obs["depth"].shape == (N, 3, *DEPTH_OBS_HW)
+    assert "depth" not in AptEnv(EnvConfig.preset("default", num_envs=N, seed=5)).get_observations().keys()
+    first = obs["depth"][:, 0].clone()
+    assert torch.equal(obs["depth"][:, 1], first) and torch.equal(obs["depth"][:, 2], first)  # fresh: all slots
+    # standing on the flat plane, 30 deg down: the image centre sees the ground at height / sin(30 deg)
+    cam_z = env.sim.base_pos_w[:, 2] + cam.pos_b[2]
+    centre = (first[:, 28:30, 42:45].mean(dim=(1, 2)) + 0.5) * cam.far_m
+    assert torch.allclose(centre, cam_z / math.sin(math.radians(cam.pitch_down_deg)), rtol=0.03)
+    frames = [first, first, first]  # what each slot holds: newest first
+    for k in range(3):
+        obs, _, done, _ = env.step(_actions(seed=k))
+        assert not done.any()
+        frames.insert(0, obs["depth"][:, 0].clone())
+        ref = wp.zeros((N, cam.height, cam.width), dtype=wp.float32, device="cpu")  # this step's pose, rendered anew
+        DepthCamera(cam, device="cpu").launch(env.grid, env.sim.base_pos_wp, env.sim.base_quat_wp, ref)
+        torch.testing.assert_close(frames[0], preprocess_depth(wp.to_torch(ref), cam.far_m))
+        for j in range(3):  # slot j holds the image of j steps ago
+            assert torch.equal(obs["depth"][:, j], frames[j])
+    env._reset(torch.tensor([False, True, False, False]))
+    env._compute_observations()
+    d = env.get_observations()["depth"]
+    assert all(torch.equal(d[1, j], d[1, 0]) for j in range(3))  # the reset world starts a new stack
+    assert torch.equal(d[0, 1], frames[0][0]) and torch.equal(d[2, 2], frames[1][2])  # the others shifted on

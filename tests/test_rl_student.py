@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from apt_warp.layouts import EXTERO_LATENT_DIM, POLICY
-from apt_warp.rl.student import StudentEncoder, StudentEncoderConfig, preprocess_depth
+from apt_warp.env.observations import preprocess_depth
+from apt_warp.rl.student import StudentEncoder, StudentEncoderConfig
 
 N = 3
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from apt_warp.sim.config import SimConfig
 from kernels.rewards import REWARD_TERMS
+from kernels.sensor_layout import DepthCameraConfig
 
 
 @dataclass
@@ -160,10 +161,16 @@ class EnvConfig:
     rewards: RewardConfig = field(default_factory=RewardConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    # the student's depth images: observation group "depth" [N, depth_frames, 58, 87], newest first,
+    # rendered at every policy step (off by default: the teacher reads height samples instead)
+    depth_camera: DepthCameraConfig | None = None
+    depth_frames: int = 10
 
     def __post_init__(self) -> None:
         if self.num_envs <= 0:
             raise ValueError(f"num_envs must be positive, got {self.num_envs}")
+        if self.depth_frames < 1:
+            raise ValueError(f"depth_frames must be >= 1, got {self.depth_frames}")
         unknown = set(self.rewards.weights) - {n for n, _ in REWARD_TERMS}
         if unknown:
             raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {[n for n, _ in REWARD_TERMS]}")

@@ -27,12 +27,13 @@ from tensordict import TensorDict
 from apt_warp.env.buffers import EnvBuffers
 from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig, check_reference_init_share
-from apt_warp.env.observations import pack_observations, sanitize_
+from apt_warp.env.observations import pack_observations, preprocess_depth, push_depth_, sanitize_
 from apt_warp.graphs import StepGraphs
-from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.layouts import ACTION, CRITIC, DEPTH_OBS_HW, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
+from kernels.depth_camera import DepthCamera
 from kernels.height_samples import HeightSampler, flat_grid, grid_from_terrain
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
@@ -112,6 +113,11 @@ class AptEnv(VecEnv):
             "critic": torch.zeros(n, CRITIC.dim, device=self.device),
             "estimator_target": torch.zeros(n, ESTIMATOR_TARGET.dim, device=self.device),
         }
+        dc = cfg.depth_camera
+        self.depth_camera = None if dc is None else DepthCamera(dc, device=self.sim.device)
+        self._depth_m = None if dc is None else torch.zeros(n, dc.height, dc.width, device=self.device)
+        if dc is not None:
+            self.obs["depth"] = torch.zeros(n, cfg.depth_frames, *DEPTH_OBS_HW, device=self.device)
         self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._rewards_out = torch.zeros(n, device=self.device)
@@ -208,6 +214,8 @@ class AptEnv(VecEnv):
             "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
             "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
         }
+        if self._depth_m is not None:
+            self._wp["depth_m"] = f(self._depth_m)
 
     # ------------------------------------------------------------------ VecEnv
     def get_observations(self) -> TensorDict:
@@ -294,9 +302,10 @@ class AptEnv(VecEnv):
 
     # ------------------------------------------------------------------ per-step physics readout
     def _launch_sensors(self, scan: wp.array | None = None, moved: wp.array | None = None) -> None:
-        """Height samples, LiDAR, terrain heights, body clearance: Warp launches, recorded in the sim's step graph.
-        ``scan`` [W] wp.bool limits the LiDAR to the worlds due to scan; ``moved`` limits the height
-        samples and body clearance to the worlds whose pose changed since the last launch (a reset's)."""
+        """Height samples, LiDAR, terrain heights, body clearance, depth images (with ``cfg.depth_camera``):
+        Warp launches, recorded in the sim's step graph. ``scan`` [W] wp.bool limits the LiDAR to the
+        worlds due to scan; ``moved`` limits the height samples, body clearance and depth images to the
+        worlds whose pose changed since the last launch (a reset's)."""
         sim = self.sim
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"], moved)
         self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], scan)
@@ -304,6 +313,8 @@ class AptEnv(VecEnv):
         wp.launch(roll_pitch_yaw_kernel, dim=self.num_envs, inputs=[sim.base_quat_wp],
                   outputs=[self._wp["roll"], self._wp["pitch"], self._wp["yaw"]], device=sim.device)
         self.body_clearance.launch(self.grid, sim.state_0.body_q, sim.bodies_per_world, self._wp["body_clearance"], moved)
+        if self.depth_camera is not None:
+            self.depth_camera.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["depth_m"], moved)
 
     def _launch_terrain_heights(self) -> None:
         """Base and foot heights above the terrain (``b.base_height``, ``b.foot_height``)."""
@@ -485,6 +496,8 @@ class AptEnv(VecEnv):
     def _compute_observations(self) -> None:
         o = self.obs
         pack_observations(o, self.b)
+        if self.depth_camera is not None:  # this step's image; a reset world's whole stack is its first image
+            push_depth_(o["depth"], preprocess_depth(self._depth_m, self.depth_camera.cfg.far_m), self._reset_mask)
         for v in o.values():
             sanitize_(v)
 

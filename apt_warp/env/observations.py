@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
-from apt_warp.layouts import CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.layouts import CRITIC, DEPTH_OBS_HW, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO, POLICY
 
 OBS_CLIP = 100.0
 
@@ -50,6 +51,22 @@ def pack_observations(obs: dict[str, torch.Tensor], b) -> None:
     _cat_into(obs["estimator_target"], ESTIMATOR_TARGET, truths)
     _cat_into(obs["extero"], EXTERO, extero)
     _cat_into(obs["critic"], CRITIC, {**policy, **truths, **extero, **privileged})
+
+
+def preprocess_depth(depth_m: torch.Tensor, far_m: float, hw: tuple[int, int] = DEPTH_OBS_HW) -> torch.Tensor:
+    """Rendered depth images [..., H, W] [m] to the student's input: clipped to [0, far_m], resized to
+    ``hw`` (bilinear, the paper's 106 x 60 -> 87 x 58) and mapped to [-0.5, 0.5]."""
+    lead = depth_m.shape[:-2]
+    x = depth_m.clamp(0.0, far_m).reshape(-1, 1, *depth_m.shape[-2:])
+    x = F.interpolate(x, size=hw, mode="bilinear", align_corners=False)
+    return (x / far_m - 0.5).reshape(*lead, *hw)
+
+
+def push_depth_(stack: torch.Tensor, frame: torch.Tensor, fresh: torch.Tensor) -> None:
+    """The depth stack [N, F, h, w] (newest first) takes ``frame`` [N, h, w]: shifted one back, except
+    where ``fresh`` [N] bool (just reset), where every slot becomes the frame."""
+    new = frame.unsqueeze(1)
+    stack.copy_(torch.where(fresh.view(-1, 1, 1, 1), new.expand_as(stack), torch.cat([new, stack[:, :-1]], dim=1)))
 
 
 def sanitize_(x: torch.Tensor) -> torch.Tensor:

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 from rsl_rl.modules import CNN, MLP, RNN
 
-from apt_warp.layouts import EXTERO_LATENT_DIM, POLICY
+from apt_warp.layouts import DEPTH_OBS_HW, EXTERO_LATENT_DIM, POLICY
 
 
 @dataclass(frozen=True)
@@ -32,8 +31,9 @@ class StudentEncoderConfig:
 
     depth_frames: int = 10
     """Depth images stacked as CNN channels, newest first."""
-    depth_hw: tuple[int, int] = (58, 87)
-    """Height and width of the depth images the CNN sees [px] (rendered 60 x 106, see :func:`preprocess_depth`)."""
+    depth_hw: tuple[int, int] = DEPTH_OBS_HW
+    """Height and width of the depth images the CNN sees [px] (the env's "depth" group,
+    :func:`apt_warp.env.observations.preprocess_depth`)."""
     cnn_channels: tuple[int, ...] = (32, 64)
     cnn_kernels: tuple[int, ...] = (5, 3)
     cnn_embedding_dim: int = 128
@@ -53,15 +53,6 @@ class StudentEncoderConfig:
             raise ValueError(f"cnn_channels {self.cnn_channels} and cnn_kernels {self.cnn_kernels} differ in length")
         if self.depth_frames < 1 or min(self.depth_hw) < 1:
             raise ValueError(f"depth_frames and depth_hw must be positive, got {self.depth_frames}, {self.depth_hw}")
-
-
-def preprocess_depth(depth_m: torch.Tensor, far_m: float, hw: tuple[int, int] = (58, 87)) -> torch.Tensor:
-    """Rendered depth images [..., H, W] [m] to the CNN's input: clipped to [0, far_m], resized to
-    ``hw`` (bilinear, the paper's 106 x 60 -> 87 x 58) and mapped to [-0.5, 0.5]."""
-    lead = depth_m.shape[:-2]
-    x = depth_m.clamp(0.0, far_m).reshape(-1, 1, *depth_m.shape[-2:])
-    x = F.interpolate(x, size=hw, mode="bilinear", align_corners=False)
-    return (x / far_m - 0.5).reshape(*lead, *hw)
 
 
 class StudentEncoder(nn.Module):
