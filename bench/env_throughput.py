@@ -10,6 +10,7 @@ torch parts of the step replayed as graphs); 'bare sim, plane' = QuadrupedSim.st
 --env-contacts warp mujoco adds an env row with MuJoCo's collider. Each
 bare-sim row also runs with MuJoCo-Warp's own ground contacts (SimConfig.ground_contacts "mujoco")
 beside ours ("warp", kernels/foot_contacts.py, the default); 'of bare plane' divides by the faster plane.
+--depth-camera adds an env row with the student's depth images (EnvConfig.depth_camera).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_
                           time_stance_sim, write_json)
 
 
-def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
+def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False):
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -35,10 +36,15 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
 
     sync = device_sync(device)
 
-    def timed_env(contacts):
-        """An env with that ground-contact path, its random actions, and a row of its plain step."""
+    def timed_env(contacts, depth=False):
+        """An env with that ground-contact path (and the student's depth camera), its random actions,
+        and a row of its plain step."""
         cfg = EnvConfig.preset(preset, num_envs=n, device=device)
         cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=contacts)
+        if depth:
+            from kernels.sensor_layout import DepthCameraConfig
+
+            cfg.depth_camera = DepthCameraConfig()
         t0 = time.perf_counter()
         env = AptEnv(cfg)
         build_s = time.perf_counter() - t0
@@ -52,6 +58,8 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",)):
     rows = []
     for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
         rows.append({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
+    if depth_camera:  # the student's env: depth images rendered and stacked at every step
+        rows.append({"variant": f"env ({preset} course), depth camera", **timed_env(env_contacts[0], True)[2]})
     env, actions, row = timed_env(env_contacts[0])
     rows.append({"variant": f"env ({preset} course)", **row})
     if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
@@ -115,6 +123,8 @@ def main() -> int:
     p.add_argument("--env-contacts", nargs="+", default=["warp"], choices=["warp", "mujoco"],
                    help="ground contacts of the env rows (SimConfig.ground_contacts); the first also gets the "
                         "CUDA-graph row (default: warp)")
+    p.add_argument("--depth-camera", action="store_true",
+                   help="add a row of the env with the student's depth camera (EnvConfig.depth_camera)")
     args = p.parse_args()
     gpu = init_bench(args.device)
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
@@ -124,7 +134,7 @@ def main() -> int:
     name = device_name(args.device)
     out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
     for n in worlds:
-        rows += run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts))
+        rows += run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera)
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         # written after every world count: a run cut short by a time limit keeps its rows
         write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
