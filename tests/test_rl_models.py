@@ -184,3 +184,23 @@ def test_aux_stance_init_shifts_only_the_aux_bias():
     assert d[:, keep].abs().max() < 1e-6
     # off (the default): no bias, whatever the env offers
     assert teacher_config("paper").train_cfg(stance_aux=stance)["actor"]["aux_init_bias"] is None
+
+
+def test_act_from_extero_latent_replaces_only_the_encoder_output():
+    """The student's entry point: with the teacher's own latent it is the teacher's action; with another
+    latent, only the latent's columns of the first layer's input change."""
+    actor, _ = _models()
+    actor.update_normalization(_obs(64, seed=5))
+    actor.eval()
+    obs = _obs(5, seed=9)
+    with torch.no_grad():
+        own = actor.act_from_extero_latent(obs["policy"], actor.extero_latent(obs))
+        torch.testing.assert_close(own, actor(obs), atol=1e-6, rtol=1e-6)
+        z = torch.rand(5, 32) * 2 - 1
+        other = actor.act_from_extero_latent(obs["policy"], z)
+        # by hand: the actor's first input, [normalised filled policy, z], through the MLP's mean output
+        p = (actor.fill_estimates(obs["policy"]) - actor.obs_normalizer._mean[0, :POLICY.dim]) / (
+            actor.obs_normalizer._std[0, :POLICY.dim] + actor.obs_normalizer.eps)
+        want = actor.mlp(torch.cat([p, z], dim=-1))
+        torch.testing.assert_close(other, want, atol=1e-5, rtol=1e-5)
+        assert not torch.allclose(other, own)

@@ -155,6 +155,15 @@ class AptActor(MLPModel):
         """The teacher's 32-d exteroceptive latent (the student's regression target)."""
         return self.extero_encoder(self._normalized_input(obs)[..., POLICY.dim:])
 
+    def act_from_extero_latent(self, policy: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+        """The deterministic action [N, 29] with ``extero_latent`` [N, 32] (the student's) in place of the
+        encoder's output; the policy group [N, 171] is filled and normalised as in ``forward``."""
+        filled = self.fill_estimates(policy)
+        pad = filled.new_zeros(*filled.shape[:-1], EXTERO.dim)  # the normaliser is per element: any extero will do
+        p = self.obs_normalizer(torch.cat([filled, pad], dim=-1))[..., :POLICY.dim]
+        out = self.mlp(torch.cat([p, extero_latent], dim=-1))
+        return out if self.distribution is None else self.distribution.deterministic_output(out)
+
     def estimator_parameters(self) -> list[nn.Parameter]:
         return list(self.estimator.parameters())
 
