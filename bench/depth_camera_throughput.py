@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-from bench.perception_throughput import random_poses, time_it  # noqa: E402
+from bench.perception_throughput import add_course_args, random_poses, time_it  # noqa: E402
 
 TO_SENSOR_CAMERA = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], dtype=np.float64)
 """Our camera frame (x optical axis, y left, z up) to SensorCamera's (looks along -z, y up, x right)."""
@@ -135,10 +135,7 @@ COLUMNS = [("renderer", "renderer", "s"), ("worlds", "worlds", "d"), ("ms", "ms/
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--worlds", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
-    p.add_argument("--preset", default=None, choices=["default", "paper"], help="course (default: paper on CUDA)")
-    p.add_argument("--iters", type=int, default=None)
+    add_course_args(p)
     p.add_argument("--no-sensor-camera", action="store_true", help="skip Newton's SensorCamera")
     p.add_argument("--out", default=None, help="JSON path (default bench/results/depth_camera_<card>.json)")
     args = p.parse_args()

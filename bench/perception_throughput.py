@@ -250,12 +250,17 @@ COLUMNS = [
 ]
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_course_args(p: argparse.ArgumentParser) -> None:
+    """The arguments the perception benches share: device, world count, course, timed launches."""
     p.add_argument("--device", default="cpu")
     p.add_argument("--worlds", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
     p.add_argument("--preset", default=None, choices=["default", "paper"], help="course (default: paper on CUDA)")
     p.add_argument("--iters", type=int, default=None)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_course_args(p)
     p.add_argument("--no-mesh", action="store_true", help="skip the wp.mesh_query_ray comparison")
     p.add_argument("--no-sim-step", action="store_true",
                    help="on CUDA, take the policy step from the card's committed bench JSONs instead of timing "
