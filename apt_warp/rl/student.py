@@ -95,8 +95,13 @@ class StudentEncoder(nn.Module):
 
     def reset(self, dones: torch.Tensor | None = None, hidden_state: torch.Tensor | None = None) -> None:
         """Clear the recurrent state of the envs where ``dones`` is 1; with no ``dones``, set the whole
-        state to ``hidden_state`` (None: a fresh start)."""
-        self.rnn.reset(dones, hidden_state)
+        state to ``hidden_state`` (None: a fresh start). Out of place (rsl-rl's RNN zeroes in place), so
+        a state still in an unfinished backpropagation window can be reset."""
+        h = self.rnn.hidden_state
+        if dones is None or h is None:
+            self.rnn.reset(None, hidden_state if dones is None else None)
+            return
+        self.rnn.hidden_state = h * (1.0 - dones.to(h.dtype)).view(1, -1, 1)
 
     def detach_hidden_state(self, dones: torch.Tensor | None = None) -> None:
         """Cut the gradient at the current state (of the ``dones`` envs only, if given): the truncation

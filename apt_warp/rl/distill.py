@@ -1,0 +1,87 @@
+"""DAgger distillation of the teacher's exteroceptive latent onto the student encoder (paper:
+"Distillation of exteroception latent using teacher-student framework"; SPEC 8).
+
+At every policy step the student encodes (depth stack, LiDAR, proprioception) to a 32-d latent and
+the frozen teacher actor acts on it (:meth:`AptActor.act_from_extero_latent`): the student drives,
+so it learns on the states its own mistakes lead to (DAgger). The label is the teacher encoder's
+latent of the privileged height samples at the same step. The loss is the MSE between the two,
+summed over ``gradient_length`` steps and then backpropagated through the GRU over those steps
+(truncated BPTT); the state is detached after each update. Why not rsl-rl's ``Distillation``: it
+distils actions of size ``num_actions`` from a rollout storage (SPEC 11), while the student here
+regresses the 32-d latent, online, so no rollout of depth stacks (200 kB per env and step) is stored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from tensordict import TensorDict
+
+from apt_warp.layouts import EXTERO
+from apt_warp.rl.models import AptActor
+from apt_warp.rl.student import StudentEncoder
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    learning_rate: float = 1e-3
+    """Adam step size (not in the paper; the usual value for such regressions)."""
+    gradient_length: int = 24
+    """Policy steps per truncated-BPTT window and optimiser step."""
+    max_grad_norm: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.learning_rate > 0 or self.gradient_length < 1 or not self.max_grad_norm > 0:
+            raise ValueError(f"learning_rate and max_grad_norm must be > 0 and gradient_length >= 1, got {self}")
+
+
+class LatentDistillation:
+    """``act(obs)`` -> actions for the env (and the step's loss kept for the window);
+    ``process_env_step(dones)`` after ``env.step``: resets the done envs' GRU state and, every
+    ``gradient_length`` steps, takes an optimiser step and returns the window's mean loss."""
+
+    def __init__(self, actor: AptActor, student: StudentEncoder, cfg: DistillConfig | None = None) -> None:
+        self.cfg = cfg or DistillConfig()
+        self.actor, self.student = actor, student
+        actor.eval()
+        for p in actor.parameters():
+            p.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(student.parameters(), lr=self.cfg.learning_rate)
+        self._loss: torch.Tensor | None = None
+        self._steps = 0
+
+    @staticmethod
+    def inputs(obs: TensorDict) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
+        """(depth stack or None, LiDAR bins, policy group) from the env's observation groups."""
+        depth = obs["depth"] if "depth" in obs.keys() else None
+        return depth, obs["extero"][..., EXTERO["lidar"]], obs["policy"]
+
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        # copies: the env rewrites its observation buffers in place at every step, and the window's
+        # backward pass still needs these inputs
+        depth, lidar, policy = (None if t is None else t.clone() for t in self.inputs(obs))
+        c = self.student.cfg
+        z = self.student(depth if c.use_depth else None, lidar if c.use_lidar else None, policy)
+        with torch.no_grad():
+            target = self.actor.extero_latent(obs)
+            actions = self.actor.act_from_extero_latent(policy, z.detach())
+        loss = F.mse_loss(z, target)
+        self._loss = loss if self._loss is None else self._loss + loss
+        return actions
+
+    def process_env_step(self, dones: torch.Tensor) -> float | None:
+        self.student.reset(dones.view(-1).float())
+        self._steps += 1
+        if self._steps % self.cfg.gradient_length:
+            return None
+        loss = self._loss / self.cfg.gradient_length
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.student.parameters(), self.cfg.max_grad_norm)
+        self.optimizer.step()
+        self.student.detach_hidden_state()
+        self._loss = None
+        return float(loss.detach())
