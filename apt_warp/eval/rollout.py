@@ -11,9 +11,6 @@ number of policy steps and accumulates, per agent and on the device, what the me
 
 from __future__ import annotations
 
-import contextlib
-import copy
-import io
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -119,26 +116,11 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
 
 def load_policy(path, env, device: str):
     """The deterministic actor (action mean) of a teacher checkpoint, through rsl-rl's
-    ``get_inference_policy``. Only the actor is loaded, so ``env`` may have any number of envs.
-    Raises :class:`~apt_warp.rl.checkpoint.CheckpointError` with the reason."""
-    from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint, resolve_checkpoint_path
-    from apt_warp.rl.runner import AptRunner, layout_signature
+    ``get_inference_policy`` (:func:`apt_warp.rl.runner.runner_from_checkpoint`)."""
+    from apt_warp.rl.runner import runner_from_checkpoint
 
-    path = resolve_checkpoint_path(path)
-    payload = read_checkpoint(path, map_location="cpu")
-    sig, want = payload.get("signature", {}), layout_signature(env.num_envs)
-    bad = [f"{k}: checkpoint {sig.get(k)}, this env {v}" for k, v in want.items() if k != "num_envs" and sig.get(k) != v]
-    if not isinstance(payload.get("train_cfg"), dict) or "actor_state_dict" not in payload:
-        bad.append("train_cfg or actor_state_dict missing")
-    if bad:
-        raise CheckpointError(f"{path} does not fit this code's layouts:\n  " + "\n  ".join(bad))
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models and observation sets
-        runner = AptRunner(env, copy.deepcopy(payload["train_cfg"]), log_dir=None, device=device)
-    try:
-        runner.alg.load(payload, {"actor": True}, strict=True)
-    except (RuntimeError, KeyError, ValueError) as e:
-        raise CheckpointError(f"{path}: the actor does not load ({type(e).__name__}: {str(e).splitlines()[0]})") from None
-    return runner.get_inference_policy(device), {"path": str(path), "iteration": int(payload.get("iteration", -1))}
+    runner, info = runner_from_checkpoint(path, env, device)
+    return runner.get_inference_policy(device), info
 
 
 def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[str, np.ndarray]:

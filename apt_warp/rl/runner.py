@@ -16,6 +16,9 @@ Over the stock runner (its loop, logging and save cadence are unchanged):
 
 from __future__ import annotations
 
+import contextlib
+import copy
+import io
 import json
 import os
 import statistics
@@ -35,6 +38,7 @@ from apt_warp.rl.checkpoint import (
     capture_rng,
     from_plain,
     read_checkpoint,
+    resolve_checkpoint_path,
     restore_rng,
     state_dict_mismatches,
     to_plain,
@@ -325,3 +329,24 @@ class AptRunner(OnPolicyRunner):
                 group["lr"] = self.alg.learning_rate
         self._continue_at(int(payload["iteration"]))
         return self.completed_iterations
+
+
+def runner_from_checkpoint(path, env, device: str) -> tuple[AptRunner, dict]:
+    """A runner on ``env`` with the actor of a teacher checkpoint or policy file loaded (only the actor,
+    so ``env`` may have any number of envs), and ``{"path", "iteration"}``. Raises
+    :class:`~apt_warp.rl.checkpoint.CheckpointError` with the reason when the file does not fit."""
+    path = resolve_checkpoint_path(path)
+    payload = read_checkpoint(path, map_location="cpu")
+    sig, want = payload.get("signature", {}), layout_signature(env.num_envs)
+    bad = [f"{k}: checkpoint {sig.get(k)}, this env {v}" for k, v in want.items() if k != "num_envs" and sig.get(k) != v]
+    if not isinstance(payload.get("train_cfg"), dict) or "actor_state_dict" not in payload:
+        bad.append("train_cfg or actor_state_dict missing")
+    if bad:
+        raise CheckpointError(f"{path} does not fit this code's layouts:\n  " + "\n  ".join(bad))
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models and observation sets
+        runner = AptRunner(env, copy.deepcopy(payload["train_cfg"]), log_dir=None, device=device)
+    try:
+        runner.alg.load(payload, {"actor": True}, strict=True)
+    except (RuntimeError, KeyError, ValueError) as e:
+        raise CheckpointError(f"{path}: the actor does not load ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    return runner, {"path": str(path), "iteration": int(payload.get("iteration", -1))}
