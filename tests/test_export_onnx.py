@@ -164,7 +164,7 @@ def test_metadata_carries_the_pd_law_and_layouts(decoders, tmp_path):
 
 
 def test_student_graph_hook_says_what_is_missing(tmp_path):
-    with pytest.raises(NotImplementedError, match="--task student"):
+    with pytest.raises(NotImplementedError, match="not exported yet"):
         export_student_onnx(None, tmp_path / "student.onnx")
 
 

@@ -181,5 +181,5 @@ def export_student_onnx(student: nn.Module | None, path: str | Path) -> Path:
     input (``AptActorExport`` encodes extero itself today).
     """
     raise NotImplementedError(
-        "the student encoder graph needs the student stage (`train.py --task student`), which does not exist yet; "
+        "the student encoder's ONNX graph is not exported yet (docs/export.md); "
         "export the teacher policy (--what onnx) meanwhile")

@@ -124,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     if args.student:
-        raise _fail("--student: the student encoder graph needs `train.py --task student`, which does not exist yet")
+        raise _fail("--student: the student encoder's ONNX graph is not exported yet (docs/export.md); "
+                    "export the teacher policy (--what onnx) meanwhile")
     torch.manual_seed(args.seed)
     actor, info = _actor(args)
     if info.get("checkpoint"):
