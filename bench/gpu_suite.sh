@@ -5,6 +5,8 @@
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches
+#   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
+#                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   depth                             student depth images: ours against Newton's SensorCamera, 4096 worlds on
 #                                     DEPTH_PRESET (default: the default course; SensorCamera meshes the paper course into 49 M triangles)
 #   profile                           device time per graphed segment and top kernels of the env step
@@ -48,6 +50,11 @@ for stage in "$@"; do
            | grep -v '^Module' | tee "$res/profile.log" ;;
     graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
     perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
+    student) timeout 590 python train.py --task student --preset paper --device "${DEVICE:-cuda}" --out "$art/student" \
+           --checkpoint "${STUDENT_TEACHER:-pretrained/teacher_gpu_bc/teacher_policy.pt}" --decoders pretrained/tvae/apt_module.pt \
+           --time-budget-min "${STUDENT_MIN:-5}" --no-progress $(ls "$art/student/student.pt" >/dev/null 2>&1 && echo --resume "$art/student/student.pt") \
+           2>&1 | grep -v '^Module' | tee -a "$res/student.log"
+          cp "$art"/student/summary.json "$res/student_summary_$(date +%H%M).json" 2>/dev/null ;;
     depth) timeout 300 python bench/depth_camera_throughput.py --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
            tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")

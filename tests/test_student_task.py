@@ -38,3 +38,10 @@ def test_bad_input_is_a_usage_error(tmp_path, capsys):
     assert main(["--task", "student", *TEACHER, *SHORT, "--resume", str(out / "student.pt"), "--max-iterations", "1",
                  "--out", str(tmp_path / "x")]) == 2  # a LiDAR-only student cannot continue as depth + LiDAR
     assert "--resume" in capsys.readouterr().err
+
+
+def test_time_budget_stops_after_the_window_that_passes_it(tmp_path):
+    out = tmp_path / "b"
+    assert main(["--task", "student", *TEACHER, *SHORT, "--max-iterations", "50", "--time-budget-min", "1e-6",
+                 "--out", str(out)]) == 0
+    assert torch.load(out / "student.pt", weights_only=False)["iteration"] == 1

@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the student's sensors (default depth_lidar)")
     parser.add_argument("--gradient-length", type=int, default=24, help="policy steps per BPTT window (default 24)")
     parser.add_argument("--learning-rate", type=float, default=1e-3, help="Adam step size (default 1e-3)")
+    parser.add_argument("--time-budget-min", type=float, default=None,
+                        help="stop after the window that passes this many minutes of distillation")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
@@ -66,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
     from kernels.sensor_layout import DepthCameraConfig
 
     env_preset, env_default, windows_default = PRESETS[args.preset]
+    budget_min = getattr(args, "time_budget_min", None)
+    if budget_min is not None and not budget_min > 0:
+        raise UsageError(f"--time-budget-min must be > 0, got {budget_min}")
     try:
         dcfg = DistillConfig(learning_rate=args.learning_rate, gradient_length=args.gradient_length)
         use_depth, use_lidar = VARIANTS[args.variant]
@@ -94,12 +99,15 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start, history = 0, []
     if args.resume:
+        if not Path(args.resume).is_file():
+            raise UsageError(f"--resume {args.resume}: no such student.pt")
         state = torch.load(args.resume, map_location=env.device, weights_only=False)
         if state.get("student_cfg") != dataclasses.asdict(scfg):
             raise UsageError(f"--resume {args.resume}: its student is {state.get('student_cfg')}, this run's {dataclasses.asdict(scfg)}")
         student.load_state_dict(state["student"])
         alg.optimizer.load_state_dict(state["optimizer"])
         start, history = int(state["iteration"]), list(state.get("losses", []))
+    start_losses = len(history)
     windows = args.max_iterations or windows_default
     from torch.utils.tensorboard import SummaryWriter
 
@@ -117,8 +125,11 @@ def run(args: argparse.Namespace) -> int:
         history.append(loss)
         writer.add_scalar("Loss/latent_mse", loss, it)
         bar.set_postfix(mse=f"{loss:.4f}")
+        if budget_min is not None and time.perf_counter() - t0 > 60.0 * budget_min:
+            break
     bar.close()
     wall = time.perf_counter() - t0
+    windows = len(history) - start_losses
     steps = windows * dcfg.gradient_length * env.num_envs
     writer.add_scalar("Perf/steps_per_s", steps / wall, start + windows)
     writer.close()
@@ -127,8 +138,8 @@ def run(args: argparse.Namespace) -> int:
                  "teacher": info["path"], "variant": args.variant}, out / "student.pt")
     summary = {"teacher": info["path"], "variant": args.variant, "device": args.device, "num_envs": env.num_envs,
                "iterations": start + windows, "env_steps_this_run": steps, "wall_time_s": wall,
-               "env_steps_per_s": steps / wall, "first_window_mse": history[0], "last_window_mse": history[-1]}
+               "env_steps_per_s": steps / wall, "first_window_mse": history[start_losses], "last_window_mse": history[-1]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(f"[student] latent MSE {history[0]:.4f} (first window) -> {history[-1]:.4f} (last); "
+    print(f"[student] latent MSE {history[start_losses]:.4f} (first window of this run) -> {history[-1]:.4f} (last); "
           f"{steps / wall:,.0f} env steps/s; wrote {out / 'student.pt'}")
     return 0
