@@ -45,3 +45,10 @@ def test_time_budget_stops_after_the_window_that_passes_it(tmp_path):
     assert main(["--task", "student", *TEACHER, *SHORT, "--max-iterations", "50", "--time-budget-min", "1e-6",
                  "--out", str(out)]) == 0
     assert torch.load(out / "student.pt", weights_only=False)["iteration"] == 1
+
+
+def test_runs_after_the_teacher_in_task_all():
+    from apt_warp.tasks.all import stages
+
+    names = [t.name for t in stages()]
+    assert names.index("teacher") < names.index("student") < names.index("export")

@@ -9,7 +9,7 @@ student (``--variant``: depth_lidar, lidar or depth, the paper's sensor ablation
 ``--gradient-length`` policy steps. Writes ``student.pt`` (student weights, optimiser, iteration,
 configs), ``summary.json`` and tensorboard scalars under ``--out`` (default ``artifacts/student``);
 ``--resume`` continues from a ``student.pt`` (the env starts afresh: its state is not saved).
-Not part of ``--task all`` yet.
+In ``--task all`` it runs after ``eval``.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     "distil the teacher's extero latent onto depth + 2D LiDAR (DAgger, CNN-GRU) -> artifacts/student/student.pt",
     add_arguments=add_arguments,
     presets=tuple(PRESETS),
-    order=100,
+    order=50,
 )
 def run(args: argparse.Namespace) -> int:
     import torch
