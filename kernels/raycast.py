@@ -53,6 +53,23 @@ def cell_hit(grid: HeightGrid, r: int, c: int, o: wp.vec3, d: wp.vec3, z_low: fl
 
 
 @wp.func
+def dda_step(next_u: float, next_v: float, delta_u: float, delta_v: float, i: int, j: int, step_i: int,
+             step_j: int):
+    """One Amanatides-Woo step: cross the nearer of the next u and v grid lines.
+    Returns (t at the crossing, next_u, next_v, i, j) after the step."""
+    t = float(0.0)
+    if next_u < next_v:
+        t = next_u
+        next_u = next_u + delta_u
+        i = i + step_i
+    else:
+        t = next_v
+        next_v = next_v + delta_v
+        j = j + step_j
+    return t, next_u, next_v, i, j
+
+
+@wp.func
 def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float, c_lo: int, c_hi: int,
                r_lo: int, r_hi: int) -> float:
     """Amanatides-Woo walk over the cells in [c_lo, c_hi] x [r_lo, r_hi] from ``t`` to ``t_end``."""
@@ -70,14 +87,7 @@ def walk_cells(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t: float, t_end: float,
         t_out = wp.min(wp.min(next_u, next_v), t_end)
         z_low = o[2] + d[2] * wp.where(d[2] < 0.0, t_out, t) - 1.0e-4
         t_hit = cell_hit(grid, r, c, o, d, z_low)
-        if next_u < next_v:
-            t = next_u
-            next_u = next_u + delta_u
-            c = c + step_c
-        else:
-            t = next_v
-            next_v = next_v + delta_v
-            r = r + step_r
+        t, next_u, next_v, c, r = dda_step(next_u, next_v, delta_u, delta_v, c, r, step_c, step_r)
         inside = c >= c_lo and c <= c_hi and r >= r_lo and r <= r_hi
     return t_hit
 
@@ -120,14 +130,7 @@ def raycast_grid(grid: HeightGrid, o: wp.vec3, d: wp.vec3, t_max: float) -> floa
         if grid.block_max[bj, bi] >= z_low:
             t_hit = walk_cells(grid, o, d, t, t_end, bi * k, wp.min(bi * k + k - 1, ncol - 2), bj * k,
                                wp.min(bj * k + k - 1, nrow - 2))
-        if next_u < next_v:
-            t = next_u
-            next_u = next_u + delta_u
-            bi = bi + step_i
-        else:
-            t = next_v
-            next_v = next_v + delta_v
-            bj = bj + step_j
+        t, next_u, next_v, bi, bj = dda_step(next_u, next_v, delta_u, delta_v, bi, bj, step_i, step_j)
         inside = bi >= 0 and bi < nbi and bj >= 0 and bj < nbj
     if t_hit > t_max:
         t_hit = -1.0
