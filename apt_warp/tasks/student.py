@@ -26,6 +26,7 @@ DEFAULT_OUT = Path("artifacts/student")
 VARIANTS = {"depth_lidar": (True, True), "lidar": (False, True), "depth": (True, False)}
 PRESETS = {  # env preset, num_envs, windows
     "default": ("default", 4, 10),  # a CPU smoke run on the flat plane
+    "obstacles": ("obstacles", 4, 60),  # the small obstacle course, on a CPU in minutes
     "paper": ("paper", 1024, 2000),  # our choice: the paper gives no distillation batch or length
 }
 
