@@ -127,6 +127,7 @@ EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM
 assert EXTERO.dim == 255
 EXTERO_LATENT_DIM = 32  # teacher extero encoder output; policy input 171 + 32 = 203 (S1)
 DEPTH_OBS_HW = (58, 87)  # the student's depth images as its CNN sees them (rendered 106 x 60; paper, S5) [px]
+DEPTH_FRAMES = 10  # depth images stacked for the student's CNN (paper: a history of 10 steps)
 
 PRIVILEGED = Layout(
     "privileged",

@@ -31,26 +31,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
 from bench.perception_throughput import add_course_args, random_poses, time_it  # noqa: E402
 
-TO_SENSOR_CAMERA = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], dtype=np.float64)
+TO_SENSOR_CAMERA = ((0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 """Our camera frame (x optical axis, y left, z up) to SensorCamera's (looks along -z, y up, x right)."""
 
 
 def camera_transforms(cfg, pos: np.ndarray, quat: np.ndarray) -> list:
-    """SensorCamera's world transform of every world's camera (wp.transformf)."""
+    """SensorCamera's world transform of every world's camera (wp.transformf): base pose, then the
+    mount (:func:`kernels.depth_camera.camera_quat_b`), then the change of camera convention."""
     import warp as wp
 
-    a = math.radians(cfg.pitch_down_deg)
-    mount = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    from kernels.depth_camera import camera_quat_b
+
+    mount = camera_quat_b(cfg) * wp.quat_from_matrix(wp.mat33(*[v for row in TO_SENSOR_CAMERA for v in row]))
     out = []
-    for p, q in zip(pos.astype(np.float64), quat.astype(np.float64)):
-        x, y, z, w = q
-        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        m = r @ mount @ TO_SENSOR_CAMERA
-        qw = 0.5 * math.sqrt(max(1e-12, 1 + np.trace(m)))
-        rq = wp.quat((m[2, 1] - m[1, 2]) / (4 * qw), (m[0, 2] - m[2, 0]) / (4 * qw), (m[1, 0] - m[0, 1]) / (4 * qw), qw)
-        out.append(wp.transform(wp.vec3(*(p + r @ np.asarray(cfg.pos_b))), wp.normalize(rq)))
+    for p, q in zip(pos, quat):
+        base = wp.quat(*[float(v) for v in q])
+        centre = wp.vec3(*[float(v) for v in p]) + wp.quat_rotate(base, wp.vec3(*cfg.pos_b))
+        out.append(wp.transform(centre, base * mount))
     return out
 
 

@@ -91,7 +91,6 @@ class BodyClearance:
         self.radius = wp.array(radius, dtype=wp.float32, device=device)
         self.part_body = wp.array(np.asarray(part_body, dtype=np.int32), dtype=wp.int32, device=device)
         self.num_points = len(pts)
-        self._all: wp.array | None = None
 
     def launch(self, grid: HeightGrid, body_q: wp.array, bodies_per_world: int, out: wp.array,
                active: wp.array | None = None) -> None:
@@ -100,10 +99,7 @@ class BodyClearance:
         if out.shape[1] != NUM_PARTS or body_q.shape[0] != n * bodies_per_world:
             raise ValueError(f"out must be (W, {NUM_PARTS}) and body_q hold W * {bodies_per_world} poses, "
                              f"got {tuple(out.shape)} and {body_q.shape[0]}")
-        if active is None:
-            if self._all is None or self._all.shape[0] != n:
-                self._all = all_worlds(n, out.device)
-            active = self._all
+        active = all_worlds(n, out.device) if active is None else active
         wp.launch(_clear_kernel, dim=out.shape, inputs=[active], outputs=[out], device=out.device)
         wp.launch(body_clearance_kernel, dim=(n, self.num_points),
                   inputs=[grid, body_q, bodies_per_world, self.part_body, self.points, self.part, self.radius, active],

@@ -58,7 +58,6 @@ class DepthCamera:
     def __init__(self, cfg: DepthCameraConfig | None = None, device=None):
         self.cfg = cfg or DepthCameraConfig()
         self.rays_c = wp.array(self.cfg.ray_dirs_c(), dtype=wp.vec3, device=device)
-        self._all: wp.array | None = None
 
     def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
                active: wp.array | None = None) -> None:
@@ -66,10 +65,7 @@ class DepthCamera:
         c, n = self.cfg, base_pos.shape[0]
         if tuple(out.shape) != (n, c.height, c.width):
             raise ValueError(f"out must have shape ({n}, {c.height}, {c.width}), got {tuple(out.shape)}")
-        if active is None:
-            if self._all is None or self._all.shape[0] != n:
-                self._all = all_worlds(n, out.device)
-            active = self._all
         wp.launch(depth_image_kernel, dim=(n, c.height * c.width),
                   inputs=[grid, base_pos, base_quat, wp.vec3(*c.pos_b), camera_quat_b(c), self.rays_c, c.width,
-                          c.far_m, active], outputs=[out], device=out.device)
+                          c.far_m, all_worlds(n, out.device) if active is None else active], outputs=[out],
+                  device=out.device)

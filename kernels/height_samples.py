@@ -161,9 +161,17 @@ def height_samples_kernel(
     out[w, i] = grid_height(grid, x, y) - p[2]
 
 
+_ALL_WORLDS: dict[tuple[int, str], wp.array] = {}
+
+
 def all_worlds(n: int, device) -> wp.array:
-    """A [n] wp.bool mask of true: the default ``active`` of the sensor launches."""
-    return wp.ones(n, dtype=wp.bool, device=device)
+    """A shared, read-only [n] wp.bool mask of true: the default ``active`` of the sensor launches.
+    Allocated at the first call for (n, device); a launch that will be graph-captured should get a
+    mask made before the capture (the env makes its own)."""
+    key = (int(n), str(wp.get_device(device)))
+    if key not in _ALL_WORLDS:
+        _ALL_WORLDS[key] = wp.ones(n, dtype=wp.bool, device=device)
+    return _ALL_WORLDS[key]
 
 
 class HeightSampler:
@@ -173,7 +181,6 @@ class HeightSampler:
         pts = sample_points_b() if points_b is None else np.asarray(points_b, dtype=np.float32)
         self.points_b = wp.array(pts, dtype=wp.vec2, device=device)
         self.num_points = int(pts.shape[0])
-        self._all: wp.array | None = None
 
     def launch(self, grid: HeightGrid, base_pos: wp.array, base_quat: wp.array, out: wp.array,
                active: wp.array | None = None) -> None:
@@ -181,9 +188,6 @@ class HeightSampler:
         n = base_pos.shape[0]
         if tuple(out.shape) != (n, self.num_points):
             raise ValueError(f"out must have shape ({n}, {self.num_points}), got {tuple(out.shape)}")
-        if active is None:
-            if self._all is None or self._all.shape[0] != n:
-                self._all = all_worlds(n, out.device)
-            active = self._all
         wp.launch(height_samples_kernel, dim=(n, self.num_points),
-                  inputs=[grid, self.points_b, base_pos, base_quat, active], outputs=[out], device=out.device)
+                  inputs=[grid, self.points_b, base_pos, base_quat, all_worlds(n, out.device) if active is None else active],
+                  outputs=[out], device=out.device)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from apt_warp.layouts import DEPTH_FRAMES
 from apt_warp.sim.config import SimConfig
 from kernels.rewards import REWARD_TERMS
 from kernels.sensor_layout import DepthCameraConfig
@@ -164,7 +165,7 @@ class EnvConfig:
     # the student's depth images: observation group "depth" [N, depth_frames, 58, 87], newest first,
     # rendered at every policy step (off by default: the teacher reads height samples instead)
     depth_camera: DepthCameraConfig | None = None
-    depth_frames: int = 10
+    depth_frames: int = DEPTH_FRAMES
 
     def __post_init__(self) -> None:
         if self.num_envs <= 0:

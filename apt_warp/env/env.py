@@ -34,7 +34,7 @@ from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
 from kernels.depth_camera import DepthCamera
-from kernels.height_samples import HeightSampler, flat_grid, grid_from_terrain
+from kernels.height_samples import HeightSampler, all_worlds, flat_grid, grid_from_terrain
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
@@ -135,6 +135,7 @@ class AptEnv(VecEnv):
         self._reset_mask = torch.zeros(n, dtype=torch.bool, device=self.device)
         levels = self.curriculum.num_levels if self.curriculum is not None else 1
         self._level_cap = torch.tensor(levels - 1, dtype=torch.long, device=self.device)  # set_curriculum_max_level
+        self._all_worlds = all_worlds(n, self.sim.device)  # made here: the step graph's launches must not allocate
         self._wp_views()
         self.sim.add_post_step(lambda: self._launch_sensors(scan=self._wp["scan_due"]))
         self.sim.capture()
@@ -307,6 +308,7 @@ class AptEnv(VecEnv):
         worlds due to scan; ``moved`` limits the height samples, body clearance and depth images to the
         worlds whose pose changed since the last launch (a reset's)."""
         sim = self.sim
+        moved = self._all_worlds if moved is None else moved
         self.height_sampler.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["height"], moved)
         self.lidar.launch(self.grid, sim.base_pos_wp, sim.base_quat_wp, self._wp["lidar"], scan)
         self._launch_terrain_heights()

@@ -2,7 +2,7 @@
 "Distillation of exteroception latent using teacher-student framework"; SPEC 8).
 
 At every policy step the student encodes (depth stack, LiDAR, proprioception) to a 32-d latent and
-the frozen teacher actor acts on it (:meth:`AptActor.act_from_extero_latent`): the student drives,
+the frozen teacher actor acts on it (:meth:`AptActor.act_from_normalized`): the student drives,
 so it learns on the states its own mistakes lead to (DAgger). The label is the teacher encoder's
 latent of the privileged height samples at the same step. The loss is the MSE between the two,
 summed over ``gradient_length`` steps and then backpropagated through the GRU over those steps
@@ -65,9 +65,10 @@ class LatentDistillation:
         depth, lidar, policy = (None if t is None else t.clone() for t in self.inputs(obs))
         c = self.student.cfg
         z = self.student(depth if c.use_depth else None, lidar if c.use_lidar else None, policy)
-        with torch.no_grad():
-            target = self.actor.extero_latent(obs)
-            actions = self.actor.act_from_extero_latent(policy, z.detach())
+        with torch.no_grad():  # the teacher's estimator and normaliser run once for label and action
+            p, e = self.actor.normalized_parts(obs)
+            target = self.actor.extero_encoder(e)
+            actions = self.actor.act_from_normalized(p, z.detach())
         loss = F.mse_loss(z, target)
         self._loss = loss if self._loss is None else self._loss + loss
         return actions

@@ -95,8 +95,7 @@ class AptActor(MLPModel):
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None
                    ) -> torch.Tensor:
-        x = self._normalized_input(obs)
-        p, e = x.split([POLICY.dim, EXTERO.dim], dim=-1)
+        p, e = self.normalized_parts(obs)
         return torch.cat([p, self.extero_encoder(e)], dim=-1)
 
     def update_normalization(self, obs: TensorDict) -> None:
@@ -151,18 +150,27 @@ class AptActor(MLPModel):
         policy = obs[self.policy_group]
         return self.obs_normalizer(torch.cat([self.fill_estimates(policy), obs[self.extero_group]], dim=-1))
 
+    def normalized_parts(self, obs: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(policy with the estimates [N, 171], extero [N, 255]), normalised as ``forward`` sees them."""
+        return self._normalized_input(obs).split([POLICY.dim, EXTERO.dim], dim=-1)
+
     def extero_latent(self, obs: TensorDict) -> torch.Tensor:
         """The teacher's 32-d exteroceptive latent (the student's regression target)."""
-        return self.extero_encoder(self._normalized_input(obs)[..., POLICY.dim:])
+        return self.extero_encoder(self.normalized_parts(obs)[1])
+
+    def act_from_normalized(self, policy_normalized: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+        """The deterministic action [N, 29] from the normalised policy part (:meth:`normalized_parts`) and a
+        32-d extero latent."""
+        out = self.mlp(torch.cat([policy_normalized, extero_latent], dim=-1))
+        return out if self.distribution is None else self.distribution.deterministic_output(out)
 
     def act_from_extero_latent(self, policy: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
         """The deterministic action [N, 29] with ``extero_latent`` [N, 32] (the student's) in place of the
         encoder's output; the policy group [N, 171] is filled and normalised as in ``forward``."""
         filled = self.fill_estimates(policy)
         pad = filled.new_zeros(*filled.shape[:-1], EXTERO.dim)  # the normaliser is per element: any extero will do
-        p = self.obs_normalizer(torch.cat([filled, pad], dim=-1))[..., :POLICY.dim]
-        out = self.mlp(torch.cat([p, extero_latent], dim=-1))
-        return out if self.distribution is None else self.distribution.deterministic_output(out)
+        return self.act_from_normalized(self.obs_normalizer(torch.cat([filled, pad], dim=-1))[..., :POLICY.dim],
+                                        extero_latent)
 
     def estimator_parameters(self) -> list[nn.Parameter]:
         return list(self.estimator.parameters())

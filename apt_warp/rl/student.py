@@ -22,14 +22,14 @@ import torch
 import torch.nn as nn
 from rsl_rl.modules import CNN, MLP, RNN
 
-from apt_warp.layouts import DEPTH_OBS_HW, EXTERO_LATENT_DIM, POLICY
+from apt_warp.layouts import DEPTH_FRAMES, DEPTH_OBS_HW, EXTERO_LATENT_DIM, POLICY
 
 
 @dataclass(frozen=True)
 class StudentEncoderConfig:
     """Table S5, plus the input sizes (SPEC 8)."""
 
-    depth_frames: int = 10
+    depth_frames: int = DEPTH_FRAMES
     """Depth images stacked as CNN channels, newest first."""
     depth_hw: tuple[int, int] = DEPTH_OBS_HW
     """Height and width of the depth images the CNN sees [px] (the env's "depth" group,

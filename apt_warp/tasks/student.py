@@ -39,8 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stub-decoders", action="store_true", help="random frozen decoders of --seed")
     parser.add_argument("--variant", default="depth_lidar", choices=tuple(VARIANTS),
                         help="the student's sensors (default depth_lidar)")
-    parser.add_argument("--gradient-length", type=int, default=24, help="policy steps per BPTT window (default 24)")
-    parser.add_argument("--learning-rate", type=float, default=1e-3, help="Adam step size (default 1e-3)")
+    parser.add_argument("--gradient-length", type=int, default=None,
+                        help="policy steps per BPTT window (default: DistillConfig's, 24)")
+    parser.add_argument("--learning-rate", type=float, default=None, help="Adam step size (default: DistillConfig's, 1e-3)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop after the window that passes this many minutes of distillation")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
@@ -73,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     if budget_min is not None and not budget_min > 0:
         raise UsageError(f"--time-budget-min must be > 0, got {budget_min}")
     try:
-        dcfg = DistillConfig(learning_rate=args.learning_rate, gradient_length=args.gradient_length)
+        flags = {"learning_rate": args.learning_rate, "gradient_length": args.gradient_length}
+        dcfg = DistillConfig(**{k: v for k, v in flags.items() if v is not None})
         use_depth, use_lidar = VARIANTS[args.variant]
         scfg = StudentEncoderConfig(use_depth=use_depth, use_lidar=use_lidar)
     except ValueError as e:
