@@ -123,21 +123,15 @@ def test_config_rejects_bad_values():
             DepthCameraConfig(**bad)
 
 
-def test_matches_newton_sensor_camera_where_both_triangulate_alike():
-    """Newton's SensorCamera renders the heightfield through its own mesh, whose cells are split
-    along the other diagonal than MuJoCo's collision surface (and ours). On a surface that is
-    constant across the heading (steps, walls, gaps along x) both splits give the same surface,
-    so the two renderers must agree there."""
+def _sensor_camera_depth(h, origin, res, poses):
+    """Newton SensorCamera's forward depth of the heightfield at the poses, no-hit and beyond far_m as far_m."""
     newton = pytest.importorskip("newton")
     from newton.sensors import SensorCamera
 
     from terrains.newton_terrain import heightfield_of
 
-    nrow, ncol, res, origin = 60, 140, 0.05, (-2.0, -1.5)
-    x = origin[0] + res * np.arange(ncol)
-    profile = np.where(x > 1.0, 0.3, 0.0) + np.where((x > -0.2) & (x < 0.2), -0.4, 0.0) + 0.05 * np.sin(3 * x)
-    h = np.tile(profile.astype(np.float32), (nrow, 1))
-    w = 3
+    nrow, ncol = h.shape
+    w = len(poses)
     b = newton.ModelBuilder()
     for _ in range(w):  # SensorCamera renders view i in world i: give every world a (shapeless) body
         b.begin_world()
@@ -148,9 +142,6 @@ def test_matches_newton_sensor_camera_where_both_triangulate_alike():
     hf, xf = heightfield_of(terrain)
     b.add_shape_heightfield(heightfield=hf, xform=xf)
     model = b.finalize(device="cpu")
-    poses = [((-1.0, 0.0, 0.55), _quat(0, 0, 0)), ((-0.6, 0.2, 0.6), _quat(0.0, 0.15, 0.0)),
-             ((-1.2, -0.3, 0.5), _quat(0.05, -0.1, 0.0))]
-    ours = _render(h, origin, res, poses)
     to_usd = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], float)  # SensorCamera looks along -z, y up
     xforms = []
     for p, q in poses:
@@ -165,8 +156,51 @@ def test_matches_newton_sensor_camera_where_both_triangulate_alike():
     depth = cam.allocate_image_depth_forward(w, CFG.width, CFG.height)
     cam.update(model.state(), wp.array(xforms, dtype=wp.transformf, device="cpu"), rays, forward_depth_image=depth)
     theirs = depth.numpy()
-    theirs = np.where((theirs <= 0) | (theirs > CFG.far_m), CFG.far_m, theirs)  # 0 = no hit
+    return np.where((theirs <= 0) | (theirs > CFG.far_m), CFG.far_m, theirs)  # 0 = no hit
+
+
+def _mesh_image(mesh, pose):
+    """Depth image of one pose by Warp's BVH ray query on ``mesh``, through the pinhole model directly."""
+    c, _, dw, dc = _camera_rays_w(CFG, *pose)
+    n = dw.shape[0] * dw.shape[1]
+    t = wp.zeros(n, dtype=float, device="cpu")
+    wp.launch(_mesh_depth, dim=n, inputs=[mesh.id, wp.array(np.tile(c, (n, 1)).astype(np.float32), dtype=wp.vec3,
+              device="cpu"), wp.array(dw.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu"), t],
+              device="cpu")
+    t = t.numpy().reshape(dw.shape[:2])
+    return np.where(t >= 0, np.minimum(t * dc[..., 0], CFG.far_m), CFG.far_m)
+
+
+def test_matches_newton_sensor_camera_where_both_triangulate_alike():
+    """Newton's SensorCamera renders the heightfield through its own mesh, whose cells are split
+    along the other diagonal than MuJoCo's collision surface (and ours). On a surface that is
+    constant across the heading (steps, walls, gaps along x) both splits give the same surface,
+    so the two renderers must agree there."""
+    nrow, ncol, res, origin = 60, 140, 0.05, (-2.0, -1.5)
+    x = origin[0] + res * np.arange(ncol)
+    profile = np.where(x > 1.0, 0.3, 0.0) + np.where((x > -0.2) & (x < 0.2), -0.4, 0.0) + 0.05 * np.sin(3 * x)
+    h = np.tile(profile.astype(np.float32), (nrow, 1))
+    poses = [((-1.0, 0.0, 0.55), _quat(0, 0, 0)), ((-0.6, 0.2, 0.6), _quat(0.0, 0.15, 0.0)),
+             ((-1.2, -0.3, 0.5), _quat(0.05, -0.1, 0.0))]
+    ours = _render(h, origin, res, poses)
+    theirs = _sensor_camera_depth(h, origin, res, poses)
     near = ours < CFG.far_m - 0.05  # the clip edge: a hair either side of far_m
     assert near.mean() > 0.3
     np.testing.assert_allclose(ours[near], theirs[near], atol=2e-3)
     assert np.mean(np.abs(ours - theirs) < 2e-3) > 0.99
+
+
+def test_sensor_camera_splits_cells_along_the_other_diagonal():
+    """On rough ground SensorCamera's image is the p01-p10 triangulation's (a BVH query on that mesh
+    reproduces it), while ours is the collision surface's p00-p11, and the two differ."""
+    rng = np.random.default_rng(5)
+    res, origin = 0.05, (-2.0, -1.5)
+    h = rng.uniform(0.0, 0.05, (60, 120)).astype(np.float32)
+    h[:, 70:80] += 0.3
+    poses = [((-0.5, 0.0, 0.55), _quat(0, 0, 0)), ((0.0, 0.3, 0.6), _quat(0.1, 0.2, 0.3))]
+    theirs = _sensor_camera_depth(h, origin, res, poses)
+    other = heightfield_mesh(h, origin, res, split="p01-p10")
+    for k, pose in enumerate(poses):
+        d = np.abs(theirs[k] - _mesh_image(other, pose))
+        assert np.mean(d < 1e-5) > 0.99 and d.max() < 1e-3  # float32 rounding of two BVH walks
+    assert np.mean(np.abs(_render(h, origin, res, poses) - theirs) > 1e-3) > 0.2
