@@ -85,6 +85,18 @@ def _mesh_depth(mesh: wp.uint64, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=w
     t[i] = wp.where(q.result, q.t, -1.0)
 
 
+def _mesh_image(mesh, pose):
+    """Depth image of one pose by Warp's BVH ray query on ``mesh``, through the pinhole model directly."""
+    c, _, dw, dc = _camera_rays_w(CFG, *pose)
+    n = dw.shape[0] * dw.shape[1]
+    t = wp.zeros(n, dtype=float, device="cpu")
+    wp.launch(_mesh_depth, dim=n, inputs=[mesh.id, wp.array(np.tile(c, (n, 1)).astype(np.float32), dtype=wp.vec3,
+              device="cpu"), wp.array(dw.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu"), t],
+              device="cpu")
+    t = t.numpy().reshape(dw.shape[:2])
+    return np.where(t >= 0, np.minimum(t * dc[..., 0], CFG.far_m), CFG.far_m)
+
+
 def test_random_surface_matches_bvh_ray_query():
     rng = np.random.default_rng(3)
     nrow, ncol, res, origin = 80, 120, 0.05, (-2.0, -2.0)
@@ -95,15 +107,8 @@ def test_random_surface_matches_bvh_ray_query():
               _quat(*rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.6, 0.6))) for _ in range(4)]
     img = _render(h, origin, res, poses)
     mesh = heightfield_mesh(h, origin, res)
-    for k, (p, q) in enumerate(poses):
-        c, _, dw, dc = _camera_rays_w(CFG, p, q)
-        n = dw.shape[0] * dw.shape[1]
-        t = wp.zeros(n, dtype=float, device="cpu")
-        wp.launch(_mesh_depth, dim=n, inputs=[mesh.id, wp.array(np.tile(c, (n, 1)).astype(np.float32), dtype=wp.vec3,
-                  device="cpu"), wp.array(dw.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu"), t],
-                  device="cpu")
-        t = t.numpy().reshape(dw.shape[:2])
-        want = np.where(t >= 0, np.minimum(t * dc[..., 0], CFG.far_m), CFG.far_m)
+    for k, pose in enumerate(poses):
+        want = _mesh_image(mesh, pose)
         np.testing.assert_allclose(img[k], want, atol=2e-4)
         assert np.mean(want < CFG.far_m) > 0.3
 
@@ -157,18 +162,6 @@ def _sensor_camera_depth(h, origin, res, poses):
     cam.update(model.state(), wp.array(xforms, dtype=wp.transformf, device="cpu"), rays, forward_depth_image=depth)
     theirs = depth.numpy()
     return np.where((theirs <= 0) | (theirs > CFG.far_m), CFG.far_m, theirs)  # 0 = no hit
-
-
-def _mesh_image(mesh, pose):
-    """Depth image of one pose by Warp's BVH ray query on ``mesh``, through the pinhole model directly."""
-    c, _, dw, dc = _camera_rays_w(CFG, *pose)
-    n = dw.shape[0] * dw.shape[1]
-    t = wp.zeros(n, dtype=float, device="cpu")
-    wp.launch(_mesh_depth, dim=n, inputs=[mesh.id, wp.array(np.tile(c, (n, 1)).astype(np.float32), dtype=wp.vec3,
-              device="cpu"), wp.array(dw.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device="cpu"), t],
-              device="cpu")
-    t = t.numpy().reshape(dw.shape[:2])
-    return np.where(t >= 0, np.minimum(t * dc[..., 0], CFG.far_m), CFG.far_m)
 
 
 def test_matches_newton_sensor_camera_where_both_triangulate_alike():
