@@ -4,12 +4,15 @@
 The paper ran its actor with ONNXRuntime on the robot's CPU at 100 Hz (a 10 ms budget). This
 exports :class:`apt_warp.export.onnx_policy.DeployablePolicy` (paper-sized networks: actor MLP
 512-256-128, extero encoder 128-64-32, estimator 256-128, both TVAE decoders) and, for comparison,
-the actor alone, then times ``session.run`` one call at a time (batch 1 unless ``--batch``) with 1
+the actor alone, and the student's graph (:class:`~apt_warp.export.onnx_policy.DeployableStudentPolicy`:
+table-S5 encoder on a 10-image depth stack, LiDAR and the GRU state, then the same actor and decoders),
+then times ``session.run`` one call at a time (batch 1 unless ``--batch``) with 1
 and 2 intra-op threads, and the same module in eager PyTorch; of ``--repeats`` blocks of calls the
 one with the lowest median is kept (the cores are shared). Prints a table, writes JSON.
 
     python bench/onnx_latency.py --label "CPU, 2 cores"
-    python bench/onnx_latency.py --checkpoint artifacts/teacher --decoders artifacts/tvae/apt_module.pt
+    python bench/onnx_latency.py --checkpoint artifacts/teacher --decoders artifacts/tvae/apt_module.pt \
+        --student artifacts/student/student.pt
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ def main() -> int:
     p.add_argument("--label", default="CPU, 2 cores", help="device label written to the JSON")
     p.add_argument("--checkpoint", default=None, help="teacher checkpoint (default: a freshly initialised actor)")
     p.add_argument("--decoders", default=None, help="TVAE artefact (default: random decoders of the same size)")
+    p.add_argument("--student", default=None, help="student.pt (default: a freshly initialised depth + LiDAR student)")
     p.add_argument("--calls", type=int, default=2000)
     p.add_argument("--warmup", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3, help="blocks of --calls; the quietest block is reported")
@@ -70,49 +74,64 @@ def main() -> int:
     import torch
 
     from apt_warp.export.onnx_policy import (
-        OUTPUT_NAMES,
         example_inputs,
         export_policy_onnx,
         make_deployable,
+        make_deployable_student,
         onnx_session,
     )
-    from apt_warp.export.policy_io import load_actor, stub_actor
+    from apt_warp.export.policy_io import load_actor, load_student, stub_actor
+    from apt_warp.rl.student import StudentEncoder
     from apt_warp.tvae.frozen import FrozenDecoders
 
     actor = load_actor(args.checkpoint)[0] if args.checkpoint else stub_actor(0)
     decoders = FrozenDecoders.from_artifact(args.decoders) if args.decoders else FrozenDecoders.random_init(seed=0)
+    torch.manual_seed(0)
+    student = load_student(args.student)[0] if args.student else StudentEncoder().eval()
     full = make_deployable(actor, decoders)
     tmp = Path(tempfile.mkdtemp(prefix="onnx_latency_"))
-    graphs = {"policy (actor + decoders + PD target)": (export_policy_onnx(full, tmp / "policy.onnx"), OUTPUT_NAMES)}
+    graphs = {"policy (actor + decoders + PD target)": (full, export_policy_onnx(full, tmp / "policy.onnx"))}
     actor_path = tmp / "actor.onnx"
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy (dynamo=False) exporter's deprecation notice
         torch.onnx.export(actor, example_inputs(2), str(actor_path), input_names=["policy", "extero"],
                           output_names=["action_mean"], opset_version=17, dynamo=False,
                           dynamic_axes={"policy": {0: "N"}, "extero": {0: "N"}, "action_mean": {0: "N"}})
-    graphs["actor only"] = (actor_path, ("action_mean",))
+    graphs["actor only"] = (None, actor_path)
+    variant = "depth + LiDAR" if student.cfg.use_depth and student.cfg.use_lidar else (
+        "depth" if student.cfg.use_depth else "LiDAR")
+    deploy_student = make_deployable_student(actor, student.as_onnx(), decoders)
+    graphs[f"student ({variant} encoder + actor + decoders)"] = (
+        deploy_student, export_policy_onnx(deploy_student, tmp / "student_policy.onnx"))
+
+    def feed_of(module, batch):
+        """(input names, tensors, output names) of a graph at ``batch``."""
+        if module is None:
+            return ("policy", "extero"), example_inputs(batch, seed=1), ("action_mean",)
+        return module.input_names, module.example_inputs(batch, seed=1), module.output_names
 
     load_before = os.getloadavg()[0]
     rows = []
     for batch in args.batch:
-        policy, extero = example_inputs(batch, seed=1)
-        feed = {"policy": policy.numpy(), "extero": extero.numpy()}
-        for name, (path, outputs) in graphs.items():
+        for name, (module, path) in graphs.items():
+            names, tensors, outputs = feed_of(module, batch)
+            feed = {k: v.numpy() for k, v in zip(names, tensors)}
             for threads in args.threads:
                 sess = onnx_session(path, threads=threads)
                 r = _time_calls(lambda: sess.run(list(outputs), feed), args.calls, args.warmup, args.repeats)
                 rows.append({"graph": name, "runtime": f"onnxruntime {ort.__version__}", "threads": threads,
                              "batch": batch, **r})
-        for threads in args.threads[:1]:
-            torch.set_num_threads(threads)
+            if module is None:
+                continue
+            torch.set_num_threads(args.threads[0])
 
             def eager():
                 with torch.no_grad():
-                    full(policy, extero)
+                    module(*tensors)
 
             r = _time_calls(eager, max(args.calls // 4, 100), args.warmup // 4, args.repeats)
-            rows.append({"graph": "policy (actor + decoders + PD target)", "runtime": f"torch {torch.__version__} eager",
-                         "threads": threads, "batch": batch, **r})
+            rows.append({"graph": name, "runtime": f"torch {torch.__version__} eager",
+                         "threads": args.threads[0], "batch": batch, **r})
 
     print(f"ONNX policy latency per call on {args.label} ({platform.processor() or platform.machine()}); "
           f"budget at 100 Hz: 10,000 us")
@@ -124,7 +143,8 @@ def main() -> int:
         "machine": platform.machine(),
         "policy": args.checkpoint or "freshly initialised actor (paper-sized networks)",
         "decoders": args.decoders or "random decoders (TVAENetConfig sizes)",
-        "graph_bytes": {name: Path(path).stat().st_size for name, (path, _) in graphs.items()},
+        "student": args.student or "freshly initialised student (table S5 sizes)",
+        "graph_bytes": {name: Path(path).stat().st_size for name, (_, path) in graphs.items()},
         "note": "one session.run per call, inputs prepared once; the CPU cores are shared with other processes",
         "load_average_1min_before": load_before,
         "load_average_1min_after": os.getloadavg()[0],

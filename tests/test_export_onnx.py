@@ -13,10 +13,11 @@ from apt_warp.export.onnx_policy import (
     DeployablePolicy,
     example_inputs,
     export_policy_onnx,
-    export_student_onnx,
     make_deployable,
+    make_deployable_student,
     onnx_session,
     policy_metadata,
+    student_metadata,
 )
 from apt_warp.layouts import ACTION, ESTIMATED_FIELDS, EXTERO, POLICY
 from apt_warp.tvae.frozen import FrozenDecoders
@@ -43,8 +44,8 @@ def decoders():
     return FrozenDecoders.random_init(seed=3)
 
 
-def _training_actor(path):
-    """The actor as the runner trains it (rsl-rl MLPModel forward on a TensorDict), rebuilt from the file."""
+def _training_actor_module(path):
+    """The actor as the runner trains it (the rsl-rl MLPModel subclass), rebuilt from the file."""
     from rsl_rl.utils import resolve_class
     from tensordict import TensorDict
 
@@ -53,7 +54,14 @@ def _training_actor(path):
     obs = TensorDict({"policy": torch.zeros(1, POLICY.dim), "extero": torch.zeros(1, EXTERO.dim)}, batch_size=[1])
     actor = cls(obs, payload["train_cfg"]["obs_groups"], "actor", ACTION.dim, **kw)
     actor.load_state_dict(payload["actor_state_dict"])
-    actor.eval()
+    return actor.eval()
+
+
+def _training_actor(path):
+    """``(policy, extero) -> action mean`` through rsl-rl's MLPModel forward on a TensorDict."""
+    from tensordict import TensorDict
+
+    actor = _training_actor_module(path)
     return lambda p, e: actor(TensorDict({"policy": p, "extero": e}, batch_size=[p.shape[0]]))
 
 
@@ -163,9 +171,82 @@ def test_metadata_carries_the_pd_law_and_layouts(decoders, tmp_path):
     assert max(op.version for op in model.opset_import if op.domain in ("", "ai.onnx")) >= 17
 
 
-def test_student_graph_hook_says_what_is_missing(tmp_path):
-    with pytest.raises(NotImplementedError, match="not exported yet"):
-        export_student_onnx(None, tmp_path / "student.onnx")
+# ---------------------------------------------------------------------------------- student graph
+def _student(seed, **cfg):
+    from apt_warp.rl.student import StudentEncoder, StudentEncoderConfig
+
+    torch.manual_seed(seed)
+    return StudentEncoder(StudentEncoderConfig(**cfg)).eval()
+
+
+def test_student_graph_steps_like_the_training_time_student_and_actor(checkpoint, decoders, tmp_path):
+    """Three steps through onnxruntime, the GRU state fed back by hand, against the modules the
+    distillation runs (StudentEncoder with rsl-rl's stateful RNN, AptActor.act_from_extero_latent)
+    and SPEC 3 by hand; junk in the estimated slots changes nothing (the env gives zeros there)."""
+    from apt_warp.export.policy_io import load_actor
+    from apt_warp.rl.models import estimated_slots_mask
+
+    student = _student(0)
+    module = make_deployable_student(load_actor(checkpoint)[0], student.as_onnx(), decoders)
+    path = export_policy_onnx(module, tmp_path / "student_policy.onnx")
+    session = onnx_session(path)
+    assert [i.name for i in session.get_inputs()] == ["depth", "lidar", "policy", "h"]
+    actor = _training_actor_module(checkpoint)
+    names = list(module.output_names)
+    n, h = 6, np.zeros((1, 6, 512), np.float32)
+    student.reset()
+    for t in range(3):
+        depth, lidar, policy, _ = module.example_inputs(n, seed=10 + t)
+        clean = policy.masked_fill(estimated_slots_mask(), 0.0)
+        junk = clean + 50.0 * torch.randn_like(policy) * estimated_slots_mask()
+        got = dict(zip(names, session.run(names, {"depth": depth.numpy(), "lidar": lidar.numpy(),
+                                                  "policy": junk.numpy(), "h": h})))
+        with torch.no_grad():
+            z = student(depth, lidar, clean)
+            mean = actor.act_from_extero_latent(clean, z)
+        tol = dict(rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got["extero_latent"], z.numpy(), **tol)
+        np.testing.assert_allclose(got["h_next"], student.get_hidden_state().numpy(), **tol)
+        np.testing.assert_allclose(got["action_mean"], mean.numpy(), **tol)
+        np.testing.assert_allclose(got["q_target"][:, 0] - got["q_target"][:, 1],
+                                   (module.q_default_rad[0, 0] - module.q_default_rad[0, 1]).item()
+                                   + 0.2 * (mean[:, ACTION["aux"]][:, 0] - mean[:, ACTION["aux"]][:, 1]).numpy(), **tol)
+        with torch.no_grad():
+            trot = decoders(mean[:, ACTION["latent"]], torch.zeros(n, dtype=torch.long))
+        np.testing.assert_allclose(got["tau_dec_per_gait"][:, 0], trot.numpy(), **tol)
+        h = got["h_next"]
+    assert np.abs(h).max() > 1e-2  # the state moved: the steps depend on each other
+
+
+def test_student_variants_drop_their_missing_sensor(checkpoint, decoders, tmp_path):
+    from apt_warp.export.policy_io import load_actor
+    from apt_warp.rl.models import estimated_slots_mask
+
+    actor = load_actor(checkpoint)[0]
+    for variant, cfg, inputs in (("lidar", {"use_depth": False}, ["lidar", "policy", "h"]),
+                                 ("depth", {"use_lidar": False}, ["depth", "policy", "h"])):
+        student = _student(1, **cfg)
+        module = make_deployable_student(actor, student.as_onnx(), decoders)
+        path = export_policy_onnx(module, tmp_path / f"{variant}.onnx")
+        session = onnx_session(path)
+        assert [i.name for i in session.get_inputs()] == inputs
+        x = module.example_inputs(3, seed=4)
+        got = session.run(["extero_latent"], {k: v.numpy() for k, v in zip(inputs, x)})[0]
+        feed = dict(zip(inputs, x))
+        student.reset(hidden_state=feed["h"])  # a mid-episode state
+        with torch.no_grad():
+            z = student(feed.get("depth"), feed.get("lidar"), feed["policy"].masked_fill(estimated_slots_mask(), 0.0))
+        np.testing.assert_allclose(got, z.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_student_metadata_says_how_to_feed_the_graph():
+    from apt_warp.rl.student import StudentEncoderConfig
+    from kernels.sensor_layout import DepthCameraConfig
+
+    meta = student_metadata(StudentEncoderConfig(), DepthCameraConfig(), "src")
+    assert json.loads(meta["depth_camera"])["width"] == 106 and json.loads(meta["student_cfg"])["depth_frames"] == 10
+    assert "58x87" in meta["depth_preprocessing"] and "zeros [1, N, 512]" in meta["h_reset"]
+    assert json.loads(meta["kp_Nm_per_rad"]) == 80.0 and meta["source"] == "src"
 
 
 # ---------------------------------------------------------------------------------- CLI

@@ -25,6 +25,39 @@ def test_runs_writes_a_checkpoint_and_resumes(tmp_path):
                  "--out", str(more)]) == 0
     resumed = torch.load(more / "student.pt", weights_only=False)
     assert resumed["iteration"] == 3 and resumed["losses"][:2] == state["losses"]
+    _exports_the_student_graph(more / "student.pt", tmp_path)
+
+
+def _exports_the_student_graph(student_pt, tmp_path):
+    """``--task export --student``: the teacher and decoders come from what the student recorded."""
+    import numpy as np
+
+    from apt_warp.export.onnx_policy import onnx_session
+
+    out = tmp_path / "export"
+    assert main(["--task", "export", "--what", "onnx", "--student", str(student_pt), "--out", str(out)]) == 0
+    summary = json.loads((out / "export_summary.json").read_text())
+    assert summary["policy"]["checkpoint"] == TEACHER[1] and summary["student"]["iteration"] == 3
+    assert max(summary["student_onnx"]["max_abs_error_vs_torch"].values()) < 1e-3  # [N m], on decoder torques up to ~90 N m
+    session = onnx_session(out / "student_policy.onnx")
+    feed = {i.name: np.zeros([1 if isinstance(d, str) else d for d in i.shape], np.float32) for i in session.get_inputs()}
+    assert set(feed) == {"depth", "lidar", "policy", "h"} and (out / "policy.onnx").is_file()
+    assert np.isfinite(session.run(["tau_dec"], feed)[0]).all()
+
+
+def test_export_refuses_a_bad_student_clearly(tmp_path, capsys):
+    bad = tmp_path / "student.pt"
+    bad.write_bytes(b"\x00junk" * 50)
+    for argv, words in ((["--student", str(tmp_path / "none.pt")], ["none.pt", "--task student"]),
+                        (["--student", str(bad), *TEACHER[:2]], ["student.pt", "corrupt"]),
+                        (["--student", str(bad), "--stub-policy"], ["--stub-policy"]),
+                        (["--student", str(bad), "--what", "usd"], ["--what onnx"])):
+        assert main(["--task", "export", *argv, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert all(w in err for w in words), (argv, err)
+    torch.save({"iteration": 1}, bad)
+    assert main(["--task", "export", "--student", str(bad), *TEACHER[:2], "--out", str(tmp_path / "o")]) == 2
+    assert "not a student checkpoint" in capsys.readouterr().err
 
 
 def test_bad_input_is_a_usage_error(tmp_path, capsys):

@@ -19,8 +19,17 @@ the paper) only switch gait at 2 Hz and hold it for 0.5 s, which the robot does 
 
 The actor is anything with ``forward(policy [N,171], extero [N,255]) -> action_mean [N,29]``; the
 stock rsl-rl exporters would drop our encoder and estimator, so every module is exported here
-explicitly with ``torch.onnx.export(..., dynamo=False)``. The student graph (SPEC 8) has a hook,
-:func:`export_student_onnx`, that says what it needs until ``--task student`` exists.
+explicitly with ``torch.onnx.export(..., dynamo=False)``.
+
+Graph ``student_policy.onnx`` (SPEC 8, 10; :class:`DeployableStudentPolicy`): what the robot runs,
+with the student encoder in place of the height samples::
+
+    inputs   depth  [N, 10, 58, 87]  depth stack, newest first, preprocessed (metadata ``depth_preprocessing``);
+                                     absent in the ``lidar`` variant
+             lidar  [N, 45]          EXTERO's LiDAR bins; absent in the ``depth`` variant
+             policy [N, 171]         as above
+             h      [1, N, 512]      the student's GRU state: zeros at an episode's start, else last step's h_next
+    outputs  the five above, then extero_latent [N, 32] and h_next [1, N, 512]
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ import torch
 from torch import nn
 
 from apt_warp.layouts import ACTION, DECODER_GAITS, EXTERO, POLICY, TORQUE_DIM
+from apt_warp.rl.models import estimated_slots_mask
 
 FORMAT = "apt_warp.policy/1"
 OPSET = 17
@@ -48,7 +58,13 @@ class DeployablePolicy(nn.Module):
     ``actor``: ``(policy, extero) -> action_mean [N, 29]`` (deterministic); ``decoders``:
     ``(latent [N,16], gait [N] int64) -> torque [N,12]`` (:class:`apt_warp.tvae.frozen.FrozenDecoders`);
     ``q_default_rad`` [12] and ``a_scale_rad`` define the PD target. Shapes and units as in the module doc.
+    ``input_names``, ``output_names``, ``batch_axes`` and :meth:`example_inputs` describe the graph.
     """
+
+    input_names: tuple[str, ...] = INPUT_NAMES
+    output_names: tuple[str, ...] = OUTPUT_NAMES
+    batch_axes: dict[str, int] = {}
+    """The batch axis of inputs and outputs where it is not 0."""
 
     def __init__(self, actor: nn.Module, decoders: nn.Module, q_default_rad, a_scale_rad: float) -> None:
         super().__init__()
@@ -61,8 +77,8 @@ class DeployablePolicy(nn.Module):
         self.requires_grad_(False)
         self.eval()
 
-    def forward(self, policy: torch.Tensor, extero: torch.Tensor):
-        action = self.actor(policy, extero)
+    def controls(self, action: torch.Tensor):
+        """(tau_dec, q_target, a_gait, tau_dec_per_gait, action) of an action mean [N, 29]."""
         latent, aux = action[:, ACTION["latent"]], action[:, ACTION["aux"]]
         a_gait = torch.sigmoid(action[:, ACTION["gait_logit"]])  # [N, 1]
         per_gait = self.decoders.all_gaits(latent)  # [N, G, 12]: every decoder once, stacked weights
@@ -71,14 +87,66 @@ class DeployablePolicy(nn.Module):
         q_target = self.q_default_rad + self.a_scale_rad * aux
         return tau_dec, q_target, a_gait, per_gait, action
 
+    def forward(self, policy: torch.Tensor, extero: torch.Tensor):
+        return self.controls(self.actor(policy, extero))
 
-def make_deployable(actor: nn.Module, decoders: nn.Module) -> DeployablePolicy:
-    """Wrap an actor and the frozen decoders with the robot's default pose and a_scale (SPEC 3)."""
+    def example_inputs(self, num_envs: int = 2, seed: int = 0) -> tuple[torch.Tensor, ...]:
+        return example_inputs(num_envs, seed)
+
+
+class DeployableStudentPolicy(DeployablePolicy):
+    """``forward([depth], [lidar], policy, h)`` (inputs as in ``input_names``, by variant) -> the teacher
+    graph's five outputs, ``extero_latent`` [N, 32] and ``h_next`` [1, N, 512].
+
+    ``actor``: :class:`apt_warp.rl.models.AptActorExport` (its ``from_extero_latent``); ``student``:
+    :class:`apt_warp.rl.student.StudentEncoderExport`. The student reads the policy group with the
+    estimated slots zeroed, as the env gives it in training, so they are ignored here too.
+    """
+
+    output_names = (*OUTPUT_NAMES, "extero_latent", "h_next")
+    batch_axes = {"h": 1, "h_next": 1}
+
+    def __init__(self, actor: nn.Module, student: nn.Module, decoders: nn.Module, q_default_rad,
+                 a_scale_rad: float) -> None:
+        super().__init__(actor, decoders, q_default_rad, a_scale_rad)
+        self.student = student
+        c = student.cfg
+        self.input_names = (*(("depth",) if c.use_depth else ()), *(("lidar",) if c.use_lidar else ()), "policy", "h")
+        self.register_buffer("keep", (~estimated_slots_mask()).float())
+        self.requires_grad_(False)
+        self.eval()
+
+    def forward(self, *inputs: torch.Tensor):
+        x = dict(zip(self.input_names, inputs))
+        latent, h_next = self.student(x.get("depth"), x.get("lidar"), x["policy"] * self.keep, x["h"])
+        return (*self.controls(self.actor.from_extero_latent(x["policy"], latent)), latent, h_next)
+
+    def example_inputs(self, num_envs: int = 2, seed: int = 0) -> tuple[torch.Tensor, ...]:
+        """Random float32 inputs of plausible scale: depth in [-0.5, 0.5], a GRU state in (-1, 1)."""
+        c = self.student.cfg
+        policy, extero = example_inputs(num_envs, seed)
+        g = torch.Generator().manual_seed(seed + 1)
+        x = {"depth": torch.rand(num_envs, c.depth_frames, *c.depth_hw, generator=g) - 0.5,
+             "lidar": extero[:, EXTERO["lidar"]], "policy": policy,
+             "h": torch.tanh(torch.randn(1, num_envs, c.gru_hidden_dim, generator=g))}
+        return tuple(x[name] for name in self.input_names)
+
+
+def _robot_pd():
     from apt_warp.sim.config import SimConfig
     from robots import load_robot_spec
 
-    spec = load_robot_spec()
-    return DeployablePolicy(actor, decoders, spec.q_default_rad, SimConfig().a_scale_rad)
+    return load_robot_spec().q_default_rad, SimConfig().a_scale_rad
+
+
+def make_deployable(actor: nn.Module, decoders: nn.Module) -> DeployablePolicy:
+    """Wrap an actor and the frozen decoders with the robot's default pose and a_scale (SPEC 3)."""
+    return DeployablePolicy(actor, decoders, *_robot_pd())
+
+
+def make_deployable_student(actor: nn.Module, student: nn.Module, decoders: nn.Module) -> DeployableStudentPolicy:
+    """The student graph: an ``AptActorExport``, a ``StudentEncoderExport`` and the frozen decoders."""
+    return DeployableStudentPolicy(actor, student, decoders, *_robot_pd())
 
 
 def policy_metadata(source: str | None = None) -> dict[str, str]:
@@ -110,6 +178,26 @@ def policy_metadata(source: str | None = None) -> dict[str, str]:
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
 
 
+def student_metadata(student_cfg, camera, source: str | None = None) -> dict[str, str]:
+    """:func:`policy_metadata` plus what the student graph's inputs need: the encoder config, the depth
+    camera (``kernels.sensor_layout.DepthCameraConfig``), the image preprocessing and the GRU reset."""
+    import dataclasses
+
+    meta = policy_metadata(source)
+    extra = {
+        "student_cfg": dataclasses.asdict(student_cfg),
+        "depth_camera": dataclasses.asdict(camera),
+        "depth_preprocessing": (f"forward depth [m] clipped to [0, {camera.far_m}] (no return: {camera.far_m}), bilinear "
+                                f"resize (half-pixel centres) from {camera.height}x{camera.width} to "
+                                f"{student_cfg.depth_hw[0]}x{student_cfg.depth_hw[1]}, then d / {camera.far_m} - 0.5; "
+                                f"{student_cfg.depth_frames} images at the policy rate, newest first; at an episode's "
+                                f"start every slot holds the first image"),
+        "h_reset": f"zeros [1, N, {student_cfg.gru_hidden_dim}] at an episode's start, else the previous step's h_next",
+    }
+    meta.update({k: json.dumps(v) if not isinstance(v, str) else v for k, v in extra.items()})
+    return meta
+
+
 def example_inputs(num_envs: int = 2, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """Random float32 observations (policy, extero) of plausible scale, for tracing and checks."""
     g = torch.Generator().manual_seed(seed)
@@ -126,21 +214,26 @@ def export_policy_onnx(module: nn.Module, path: str | Path, metadata: dict[str, 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     module = module.eval()
-    inputs = example_inputs(2)
-    axes = {name: {0: "N"} for name in (*INPUT_NAMES, *OUTPUT_NAMES)}
+    inputs = module.example_inputs(2)
+    names = (*module.input_names, *module.output_names)
+    axes = {name: {module.batch_axes.get(name, 0): "N"} for name in names}
     with warnings.catch_warnings(), torch.no_grad():
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.filterwarnings("ignore", category=FutureWarning)
-        torch.onnx.export(module, inputs, str(path), input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
-                          dynamic_axes=axes, opset_version=opset, dynamo=False, do_constant_folding=True)
+        warnings.filterwarnings("ignore", message=".*batch_size other than 1.*", category=UserWarning)
+        torch.onnx.export(module, inputs, str(path), input_names=list(module.input_names),
+                          output_names=list(module.output_names), dynamic_axes=axes, opset_version=opset,
+                          dynamo=False, do_constant_folding=True)
     model = onnx.load(str(path))
     with torch.no_grad():  # the tracer leaves some non-batch output dims symbolic: pin them
-        shapes = [tuple(t.shape[1:]) for t in module(*inputs)]
+        shapes = [tuple(t.shape) for t in module(*inputs)]
     for out, shape in zip(model.graph.output, shapes):
-        for d, size in zip(out.type.tensor_type.shape.dim[1:], shape):
-            d.Clear()
-            d.dim_value = int(size)
+        batch = module.batch_axes.get(out.name, 0)
+        for axis, (d, size) in enumerate(zip(out.type.tensor_type.shape.dim, shape)):
+            if axis != batch:
+                d.Clear()
+                d.dim_value = int(size)
     del model.metadata_props[:]
     for k, v in sorted((metadata or {}).items()):
         entry = model.metadata_props.add()
@@ -164,22 +257,10 @@ def onnx_session(path: str | Path, threads: int = 1):
 
 def compare_with_torch(module: nn.Module, path: str | Path, num_envs: int = 64, seed: int = 1
                        ) -> dict[str, float]:
-    """Max |onnxruntime - torch| per output on random observations (tau_dec only where both agree on the gait)."""
-    policy, extero = example_inputs(num_envs, seed)
+    """Max |onnxruntime - torch| per output on random inputs (``module.example_inputs``)."""
+    inputs = module.example_inputs(num_envs, seed)
     with torch.no_grad():
-        ref = [t.numpy() for t in module(policy, extero)]
-    got = onnx_session(path).run(list(OUTPUT_NAMES), {"policy": policy.numpy(), "extero": extero.numpy()})
-    return {name: float(np.max(np.abs(r - g))) for name, r, g in zip(OUTPUT_NAMES, ref, got)}
-
-
-def export_student_onnx(student: nn.Module | None, path: str | Path) -> Path:
-    """Hook for the second graph, the student encoder (SPEC 8): not available until ``--task student`` exists.
-
-    Planned graph: inputs ``depth [N, 10, 58, 87]``, ``lidar [N, 45]``, ``proprio [N, 117]``,
-    ``action_history``, ``h [1, N, 512]`` (GRU state) -> outputs ``extero_latent [N, 32]``, ``h_next``;
-    the actor then needs an entry point that takes the 32-d latent in place of the 255-d extero
-    input (``AptActorExport`` encodes extero itself today).
-    """
-    raise NotImplementedError(
-        "the student encoder's ONNX graph is not exported yet (docs/export.md); "
-        "export the teacher policy (--what onnx) meanwhile")
+        ref = [t.numpy() for t in module(*inputs)]
+    feed = {name: t.numpy() for name, t in zip(module.input_names, inputs)}
+    got = onnx_session(path).run(list(module.output_names), feed)
+    return {name: float(np.max(np.abs(r - g))) for name, r, g in zip(module.output_names, ref, got)}

@@ -66,3 +66,34 @@ def load_actor(path: str | Path) -> tuple[torch.nn.Module, dict]:
                               f"{msg})") from None
     info = {"checkpoint": str(file), "iteration": int(payload.get("iteration", -1))}
     return actor.as_onnx().eval(), info
+
+
+def load_student(path: str | Path) -> tuple[torch.nn.Module, dict]:
+    """(student encoder, info) from a ``--task student`` ``student.pt``; info holds its variant, iteration
+    and the teacher it was distilled from. Raises :class:`apt_warp.rl.checkpoint.CheckpointError` naming
+    the file and what is wrong."""
+    from apt_warp.rl.checkpoint import CheckpointError
+    from apt_warp.rl.student import StudentEncoder, StudentEncoderConfig
+
+    file = Path(path)
+    if not file.is_file():
+        raise CheckpointError(f"student checkpoint not found: {file}. Distil one with `python train.py --task student`")
+    try:
+        state = torch.load(file, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many kinds on a truncated or foreign file
+        raise CheckpointError(f"{file}: not a readable student checkpoint (corrupt or another format: "
+                              f"{type(e).__name__})") from None
+    if not isinstance(state, dict) or not {"student", "student_cfg"} <= state.keys():
+        raise CheckpointError(f"{file}: not a student checkpoint (no 'student' weights or 'student_cfg'); "
+                              f"`--task student` writes student.pt")
+    try:
+        cfg = dict(state["student_cfg"])
+        cfg.update({k: tuple(v) for k, v in cfg.items() if isinstance(v, list)})
+        student = StudentEncoder(StudentEncoderConfig(**cfg))
+        student.load_state_dict(state["student"], strict=True)
+    except (RuntimeError, KeyError, ValueError, TypeError) as e:
+        msg = str(e).splitlines()[0] if str(e) else ""
+        raise CheckpointError(f"{file}: the student could not be rebuilt ({type(e).__name__}: {msg})") from None
+    info = {"checkpoint": str(file), "iteration": int(state.get("iteration", -1)), "variant": state.get("variant"),
+            "teacher": state.get("teacher")}
+    return student.eval(), info

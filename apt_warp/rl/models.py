@@ -28,7 +28,8 @@ from apt_warp.layouts import ACTION, ESTIMATED_FIELDS, ESTIMATOR_TARGET, EXTERO,
 CONTACT_FIELD = "foot_contact"  # the estimator outputs logits there; the policy sees sigmoid(logit)
 
 
-def _estimated_mask() -> torch.Tensor:
+def estimated_slots_mask() -> torch.Tensor:
+    """[171] bool: the POLICY columns the concurrent estimator fills (zero placeholders in the env)."""
     mask = torch.zeros(POLICY.dim, dtype=torch.bool)
     for f in ESTIMATED_FIELDS:
         mask[POLICY[f]] = True
@@ -66,7 +67,7 @@ class AptActor(MLPModel):
         self.extero_encoder = MLP(EXTERO.dim, EXTERO_LATENT_DIM, extero_hidden_dims, activation, last_activation="tanh")
         self.estimator = MLP(POLICY.dim, ESTIMATOR_TARGET.dim, estimator_hidden_dims, activation)
         self.estimator_normalizer = EmpiricalNormalization(POLICY.dim) if obs_normalization else nn.Identity()
-        self.register_buffer("estimated_mask", _estimated_mask(), persistent=False)
+        self.register_buffer("estimated_mask", estimated_slots_mask(), persistent=False)
         # estimator output / target column -> policy column, in ESTIMATOR_TARGET order
         cols = torch.cat([torch.arange(POLICY[f].start, POLICY[f].stop) for f in ESTIMATOR_TARGET.names()])
         self.register_buffer("estimate_columns", cols, persistent=False)
@@ -210,13 +211,24 @@ class AptActorExport(nn.Module):
         self.register_buffer("contact", actor.contact_mask.float().clone())
         self.policy_dim = POLICY.dim
 
-    def forward(self, policy: torch.Tensor, extero: torch.Tensor) -> torch.Tensor:
+    def _normalized(self, policy: torch.Tensor, extero: torch.Tensor) -> torch.Tensor:
+        """[policy with the estimates, extero], normalised: [N, 171 + 255]."""
         zeroed = policy * self.keep
         raw = self.estimator(self.estimator_normalizer(zeroed))
         est = self.contact * torch.sigmoid(raw) + (1.0 - self.contact) * raw
-        x = self.obs_normalizer(torch.cat([zeroed + est @ self.scatter, extero], dim=-1))
-        latent = torch.cat([x[:, : self.policy_dim], self.extero_encoder(x[:, self.policy_dim :])], dim=-1)
-        return self.deterministic_output(self.mlp(latent))
+        return self.obs_normalizer(torch.cat([zeroed + est @ self.scatter, extero], dim=-1))
+
+    def forward(self, policy: torch.Tensor, extero: torch.Tensor) -> torch.Tensor:
+        x = self._normalized(policy, extero)
+        return self.from_normalized(x[:, : self.policy_dim], self.extero_encoder(x[:, self.policy_dim :]))
+
+    def from_normalized(self, policy_normalized: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+        return self.deterministic_output(self.mlp(torch.cat([policy_normalized, extero_latent], dim=-1)))
+
+    def from_extero_latent(self, policy: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+        """The action mean [N, 29] with a 32-d extero latent (the student's) in place of the encoder's."""
+        pad = policy.new_zeros(policy.shape[0], EXTERO.dim)  # the normaliser is per element: any extero will do
+        return self.from_normalized(self._normalized(policy, pad)[:, : self.policy_dim], extero_latent)
 
     @torch.jit.export
     def reset(self) -> None:

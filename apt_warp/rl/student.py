@@ -16,6 +16,7 @@ gradient (truncated backpropagation through time, as rsl-rl's ``Distillation`` d
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -111,3 +112,24 @@ class StudentEncoder(nn.Module):
     def get_hidden_state(self) -> torch.Tensor | None:
         """The GRU state [1, N, 512] (None before the first step)."""
         return self.rnn.hidden_state
+
+    def as_onnx(self) -> nn.Module:
+        return StudentEncoderExport(self)
+
+
+class StudentEncoderExport(nn.Module):
+    """Stateless copy for export: ``forward(depth, lidar, proprio [N, 171], h [1, N, 512]) -> (latent [N, 32],
+    h_next [1, N, 512])``; the GRU state is an input and an output (zeros at an episode's start), not kept.
+    ``depth`` / ``lidar`` are ignored (may be None) where the variant does not read them."""
+
+    def __init__(self, student: StudentEncoder) -> None:
+        super().__init__()
+        self.student = copy.deepcopy(student).cpu().eval()
+        self.student.rnn.hidden_state = None
+        self.cfg = self.student.cfg
+
+    def forward(self, depth: torch.Tensor | None, lidar: torch.Tensor | None, proprio: torch.Tensor,
+                h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        s = self.student
+        out, h_next = s.rnn.rnn(s.embed(depth, lidar, proprio).unsqueeze(0), h)
+        return torch.tanh(s.head(out.squeeze(0))), h_next

@@ -2,9 +2,11 @@
 
     python train.py --task export --checkpoint artifacts/teacher --what all --out artifacts/export
     python train.py --task export --stub-policy --what all --out /tmp/export      # smoke test
+    python train.py --task export --student artifacts/student/student.pt --what onnx  # + the student graph
 
 Writes under ``--out`` (default ``artifacts/export``): ``policy.onnx`` (see
-:mod:`apt_warp.export.onnx_policy`), ``rollout.usdc`` (or ``.usda``; see
+:mod:`apt_warp.export.onnx_policy`; with ``--student`` also ``student_policy.onnx``, the robot's graph on
+depth images and LiDAR, whose teacher is ``--checkpoint`` or else the one the student recorded), ``rollout.usdc`` (or ``.usda``; see
 :mod:`apt_warp.export.rollout_usd`) and ``export_summary.json`` (onnxruntime-vs-torch errors,
 rollout statistics). Recording runs here, on demand, never inside training. ``docs/export.md``.
 """
@@ -19,6 +21,7 @@ from apt_warp.tasks.registry import register_task
 
 DEFAULT_OUT = Path("artifacts/export")
 DEFAULT_CHECKPOINT = Path("artifacts/teacher")
+DEFAULT_STUDENT = Path("artifacts/student/student.pt")
 WHAT = ("usd", "onnx", "all")
 
 
@@ -38,7 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="usdc binary (default, small) or usda text")
     p.add_argument("--terrain-stride", type=int, default=None,
                    help="keep every N-th heightfield grid line in the course mesh (default: auto, <= 250k vertices)")
-    p.add_argument("--student", default=None, help="student checkpoint for the second ONNX graph (not available yet)")
+    p.add_argument("--student", default=None,
+                   help="a --task student student.pt: also export student_policy.onnx (depth + LiDAR in place of the "
+                        "height samples); the teacher is --checkpoint, else the one the student was distilled from")
 
 
 def _fail(msg: str):
@@ -54,6 +59,50 @@ def _decoders(args: argparse.Namespace):
     if args.stub_policy:
         args.stub_decoders = True
     return load_decoders(args, "cpu"), decoders_source(args)
+
+
+def _default_student(args: argparse.Namespace) -> str | None:
+    """``artifacts/student/student.pt`` where it was distilled from the teacher being exported (as in
+    ``--task all``), else None."""
+    from apt_warp.export.policy_io import load_student
+    from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path
+
+    if args.stub_policy or not DEFAULT_STUDENT.is_file():
+        return None
+    try:
+        teacher = load_student(DEFAULT_STUDENT)[1]["teacher"]
+        same = resolve_checkpoint_path(teacher).resolve() == resolve_checkpoint_path(
+            args.checkpoint or DEFAULT_CHECKPOINT).resolve()
+    except (CheckpointError, TypeError):
+        same = False
+    if not same:
+        print(f"[export] not exporting {DEFAULT_STUDENT}: it was not distilled from this teacher (pass --student to force)")
+        return None
+    return str(DEFAULT_STUDENT)
+
+
+def _student(args: argparse.Namespace):
+    """(student encoder, info) of ``--student`` (or of :func:`_default_student`), else (None, None);
+    without ``--checkpoint``, point it at the student's teacher."""
+    from apt_warp.export.policy_io import load_student
+    from apt_warp.files import file_sha256
+    from apt_warp.rl.checkpoint import CheckpointError
+
+    if args.student and args.stub_policy:
+        raise _fail("--student needs the teacher it was distilled from, not --stub-policy")
+    path = args.student or _default_student(args)
+    if path is None:
+        return None, None
+    try:
+        student, info = load_student(path)
+    except CheckpointError as e:
+        raise _fail(str(e)) from None
+    if not args.checkpoint:
+        if not info["teacher"] or not Path(info["teacher"]).exists():
+            raise _fail(f"--student {path}: its teacher {info['teacher']} is not here; pass --checkpoint PATH")
+        args.checkpoint = info["teacher"]
+    info["checkpoint_sha256"] = file_sha256(info["checkpoint"])
+    return student, info
 
 
 def _actor(args: argparse.Namespace):
@@ -87,6 +136,22 @@ def _export_onnx(args, actor, decoders, info, out: Path) -> dict:
     print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB); onnxruntime vs torch, max |diff| on 64 random "
           f"observations: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
     return {"path": str(path), "max_abs_error_vs_torch": errors}
+
+
+def _export_student_onnx(student, actor, decoders, info, out: Path) -> dict:
+    from apt_warp.export.onnx_policy import (compare_with_torch, export_policy_onnx, make_deployable_student,
+                                             student_metadata)
+    from kernels.sensor_layout import DepthCameraConfig
+
+    module = make_deployable_student(actor, student.as_onnx(), decoders)
+    source = (f"student {info['student']['checkpoint_sha256']} (iteration {info['student']['iteration']}, variant "
+              f"{info['student']['variant']}); teacher {info['checkpoint_sha256']}; decoders: {info['decoders']}")
+    path = export_policy_onnx(module, out / "student_policy.onnx",
+                              student_metadata(student.cfg, DepthCameraConfig(), source))
+    errors = compare_with_torch(module, path)
+    print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB, inputs {', '.join(module.input_names)}); onnxruntime "
+          f"vs torch, max |diff| on 64 random inputs: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
+    return {"path": str(path), "inputs": list(module.input_names), "max_abs_error_vs_torch": errors}
 
 
 def _export_usd(args, actor, decoders, out: Path) -> dict:
@@ -123,10 +188,10 @@ def _export_usd(args, actor, decoders, out: Path) -> dict:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    if args.student:
-        raise _fail("--student: the student encoder's ONNX graph is not exported yet (docs/export.md); "
-                    "export the teacher policy (--what onnx) meanwhile")
+    if args.student and args.what == "usd":
+        raise _fail("--student adds an ONNX graph: use --what onnx or all (the USD rollout is the teacher's)")
     torch.manual_seed(args.seed)
+    student, student_info = _student(args) if args.what != "usd" else (None, None)
     actor, info = _actor(args)
     if info.get("checkpoint"):
         from apt_warp.tasks.teacher import match_checkpoint_file_decoders
@@ -138,6 +203,10 @@ def run(args: argparse.Namespace) -> int:
     summary = {"what": args.what, "seed": args.seed, "policy": info}
     if args.what in ("onnx", "all"):
         summary["onnx"] = _export_onnx(args, actor, decoders, info, out)
+        if student is not None:
+            summary["student"] = student_info
+            summary["student_onnx"] = _export_student_onnx(student, actor, decoders, {**info, "student": student_info},
+                                                           out)
     if args.what in ("usd", "all"):
         summary["usd"] = _export_usd(args, actor, decoders, out)
     (out / "export_summary.json").write_text(json.dumps(summary, indent=2))
