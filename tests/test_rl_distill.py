@@ -95,3 +95,24 @@ def test_a_depth_student_without_depth_is_a_clear_error():
     alg = LatentDistillation(_actor(obs), StudentEncoder(StudentEncoderConfig()))
     with pytest.raises(ValueError, match="depth"):
         alg.act(obs)
+
+
+def test_student_policy_acts_without_gradient_and_resets_only_the_done_envs():
+    """``StudentPolicy``: a reset env's next action is the one a fresh policy gives on the same
+    observation; the other envs keep their GRU memory (their action differs from a fresh start)."""
+    from apt_warp.rl.distill import StudentPolicy
+
+    env, obs, alg = _setup()
+    policy = StudentPolicy(alg.actor, alg.student)
+    for _ in range(3):
+        actions = policy(obs)
+        obs, _, _, _ = env.step(actions)
+    assert not actions.requires_grad
+    done = torch.tensor([True, False, False, False])
+    policy.reset(done)
+    stepped = policy(obs)
+    fresh = StudentPolicy(alg.actor, copy.deepcopy(alg.student))
+    fresh.student.reset()
+    start = fresh(obs)
+    torch.testing.assert_close(stepped[0], start[0], rtol=1e-6, atol=1e-6)
+    assert (stepped[1:] - start[1:]).abs().max() > 1e-4

@@ -26,6 +26,20 @@ def test_runs_writes_a_checkpoint_and_resumes(tmp_path):
     resumed = torch.load(more / "student.pt", weights_only=False)
     assert resumed["iteration"] == 3 and resumed["losses"][:2] == state["losses"]
     _exports_the_student_graph(more / "student.pt", tmp_path)
+    _evaluates_with_the_student_in_the_loop(more / "student.pt", tmp_path)
+
+
+def _evaluates_with_the_student_in_the_loop(student_pt, tmp_path):
+    """``--task eval --student``: the env renders depth, the run records the student, and two runs of one
+    case agree (the GRU state does not leak from the first run into the second)."""
+    out = tmp_path / "eval"
+    assert main(["--task", "eval", "--student", str(student_pt), "--num-envs", "2", "--duration", "0.3",
+                 "--speeds", "1", "1", "--tau-dec-scales", "1", "--no-progress", "--out", str(out)]) == 0
+    result = json.loads((out / "eval.json").read_text())
+    assert result["checkpoint"] == TEACHER[1] and result["student"]["iteration"] == 3
+    assert result["extero"].startswith("student")
+    a, b = result["runs"]
+    assert a["agents"]["distance_m"] == b["agents"]["distance_m"] and a["tracking_score"] == b["tracking_score"]
 
 
 def _exports_the_student_graph(student_pt, tmp_path):

@@ -103,24 +103,33 @@ def hold_commands(env, case: EvalCase) -> None:
 
 
 def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
-                  seed: int = 0):
+                  seed: int = 0, depth_camera=None, depth_frames: int | None = None):
+    """The run's env; ``depth_camera`` (a ``DepthCameraConfig``) adds the student's "depth" group of
+    ``depth_frames`` images."""
     from apt_warp.env import AptEnv, CommandConfig, EnvConfig
 
+    extra = {} if depth_camera is None else {"depth_camera": depth_camera, "depth_frames": depth_frames}
     cfg = EnvConfig.preset("default", num_envs=num_envs, device=device, seed=seed, evaluation=True,
                            episode_length_s=duration_s + EPISODE_MARGIN_S,
-                           commands=fixed_commands(CommandConfig(), case))
+                           commands=fixed_commands(CommandConfig(), case), **extra)
     env = AptEnv(cfg, decoders=ScaledDecoders(decoders, case.tau_dec_scale))
     hold_commands(env, case)
     return env
 
 
-def load_policy(path, env, device: str):
+def load_policy(path, env, device: str, student: nn.Module | None = None):
     """The deterministic actor (action mean) of a teacher checkpoint, through rsl-rl's
-    ``get_inference_policy`` (:func:`apt_warp.rl.runner.runner_from_checkpoint`)."""
+    ``get_inference_policy`` (:func:`apt_warp.rl.runner.runner_from_checkpoint`); with a
+    ``student`` (:class:`~apt_warp.rl.student.StudentEncoder`) the actor acts on the student's latent
+    (:class:`~apt_warp.rl.distill.StudentPolicy`)."""
     from apt_warp.rl.runner import runner_from_checkpoint
 
     runner, info = runner_from_checkpoint(path, env, device)
-    return runner.get_inference_policy(device), info
+    if student is None:
+        return runner.get_inference_policy(device), info
+    from apt_warp.rl.distill import StudentPolicy
+
+    return StudentPolicy(runner.alg.actor, student.to(env.device)), info
 
 
 def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -149,10 +158,14 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     last_xy = start_xy.clone()
     override = GaitOverride(case.gait, n, dev, torch.Generator(device=dev).manual_seed(seed))
     obs = env.get_observations()
+    if hasattr(policy, "reset"):  # a policy reused from an earlier run starts afresh
+        policy.reset(torch.ones(n, dtype=torch.bool, device=dev))
     for _ in range(num_steps):
         with torch.no_grad():
             actions = policy(obs)
         obs, _, done, _ = env.step(override(actions, env))
+        if hasattr(policy, "reset"):  # rsl-rl's hook: a no-op for the teacher's MLP, clears the student's GRU
+            policy.reset(done)
         hold_commands(env, case)
         alive &= ~done
         ok = alive.float()

@@ -97,3 +97,16 @@ def load_student(path: str | Path) -> tuple[torch.nn.Module, dict]:
     info = {"checkpoint": str(file), "iteration": int(state.get("iteration", -1)), "variant": state.get("variant"),
             "teacher": state.get("teacher")}
     return student.eval(), info
+
+
+def student_and_teacher(path: str | Path, checkpoint: str | Path | None = None) -> tuple[torch.nn.Module, dict, str]:
+    """(student, its info, the teacher checkpoint): ``checkpoint`` if given, else the teacher the student
+    recorded at distillation. Raises :class:`apt_warp.rl.checkpoint.CheckpointError` when neither is there."""
+    from apt_warp.rl.checkpoint import CheckpointError
+
+    student, info = load_student(path)
+    if checkpoint:
+        return student, info, str(checkpoint)
+    if not info["teacher"] or not Path(info["teacher"]).exists():
+        raise CheckpointError(f"{path}: its teacher {info['teacher']} is not here; pass --checkpoint PATH")
+    return student, info, str(info["teacher"])

@@ -86,3 +86,23 @@ class LatentDistillation:
         self.student.detach_hidden_state()
         self._loss = None
         return float(loss.detach())
+
+
+class StudentPolicy:
+    """Inference with the student in the loop: ``policy(obs)`` -> the frozen teacher actor's deterministic
+    action on the student's latent (no gradient); ``reset(dones)`` clears the GRU state of the done envs
+    (call it after every ``env.step``; rsl-rl's inference-policy convention)."""
+
+    def __init__(self, actor: AptActor, student: StudentEncoder) -> None:
+        self.actor, self.student = actor.eval(), student.eval()
+        self.student.reset()
+
+    def __call__(self, obs: TensorDict) -> torch.Tensor:
+        depth, lidar, policy = LatentDistillation.inputs(obs)
+        c = self.student.cfg
+        with torch.no_grad():
+            z = self.student(depth if c.use_depth else None, lidar if c.use_lidar else None, policy)
+            return self.actor.act_from_extero_latent(policy, z)
+
+    def reset(self, dones: torch.Tensor) -> None:
+        self.student.reset(dones.view(-1).float())

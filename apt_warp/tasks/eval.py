@@ -9,6 +9,11 @@ mechanical COT, bound fraction (docs/eval.md). Reads ``--checkpoint`` (a ``model
 ``--task teacher`` or its run directory; default the newest in ``artifacts/teacher``) and the same
 decoders the teacher used (``--decoders`` / ``--stub-decoders``, as for the teacher). Writes
 ``eval.json`` and ``eval.png`` under ``--out`` (default ``artifacts/eval``).
+
+``--student PATH`` (a ``--task student`` ``student.pt``) puts the student in the loop: the env renders
+the head depth camera, and the teacher's actor acts on the student's latent instead of the height-map
+encoder's; the teacher is ``--checkpoint`` or else the one the student recorded; default ``--out``
+``artifacts/eval/student``.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gaits", nargs="+", default=["auto"], metavar="MODE",
                         help="gait modes: auto (the policy's choice), trot, bound (forced), random (a coin per "
                              "agent at every 2 Hz switch instant) (default auto)")
+    parser.add_argument("--student", default=None,
+                        help="a --task student student.pt: evaluate with the student's latent (depth + LiDAR) in "
+                             "place of the height samples (teacher: --checkpoint, else the one it was distilled from)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
@@ -105,6 +113,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--gaits takes distinct modes from {', '.join(GAIT_MODES)}, got {gaits}")
 
     given = getattr(args, "checkpoint", None)
+    student = None
+    if getattr(args, "student", None):
+        from apt_warp.export.policy_io import student_and_teacher
+
+        try:
+            student, student_info, given = student_and_teacher(args.student, given)
+        except CheckpointError as e:
+            raise UsageError(f"--student: {e}") from None
+        args.student_info = student_info
     try:
         ckpt = resolve_checkpoint_path(given if given else default_checkpoint())
     except CheckpointError as e:
@@ -120,13 +137,13 @@ def run(args: argparse.Namespace) -> int:
         # 2-core machine 200 steps of 4 envs took 14 s with 2 threads, 1.2 s with 1)
         torch.set_num_threads(1)
     try:
-        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales, gaits)
+        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales, gaits, student)
     finally:
         torch.set_num_threads(threads)
 
 
 def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list,
-              gaits: list) -> int:
+              gaits: list, student=None) -> int:
     import torch
     from tqdm import tqdm
 
@@ -140,21 +157,28 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     torch.manual_seed(args.seed)
     match_checkpoint_file_decoders(args, ckpt)
     decoders = load_decoders(args, device)
-    out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
+    out = Path(args.out) if getattr(args, "out", None) else (DEFAULT_OUT / "student" if student else DEFAULT_OUT)
     out.mkdir(parents=True, exist_ok=True)
+    camera = {}
+    if student is not None and student.cfg.use_depth:
+        from kernels.sensor_layout import DepthCameraConfig
+
+        camera = {"depth_camera": DepthCameraConfig(), "depth_frames": student.cfg.depth_frames}
     cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g) for g in gaits for s in scales for v in speeds]
     print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales x "
           f"{len(gaits)} gait modes) of "
-          f"{num_envs} envs x {duration:g} s on flat ground, device {device}")
+          f"{num_envs} envs x {duration:g} s on flat ground, device {device}"
+          + (f"; student {args.student} in the loop" if student is not None else ""))
 
     policy, info, runs, meta = None, {}, [], {}
     bar = tqdm(cases, desc="eval", unit="run", disable=getattr(args, "no_progress", False), dynamic_ncols=True)
     for case in bar:
         bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}")
-        env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration, device=device, seed=args.seed)
+        env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration, device=device, seed=args.seed,
+                            **camera)
         if policy is None:
             try:
-                policy, info = load_policy(ckpt, env, device)
+                policy, info = load_policy(ckpt, env, device, student=student)
             except CheckpointError as e:
                 raise UsageError(str(e)) from None
             mass = float(env.spec.total_mass_kg + env.b.added_mass.mean().item())
@@ -181,7 +205,9 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         "decoders": "stub (random, seed %d)" % args.seed if getattr(args, "stub_decoders", False)
         else str(getattr(args, "decoders", None) or "artifacts/tvae/apt_module.pt"),
         "terrain": "flat plane", "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
-        "speeds_m_s": speeds, "tau_dec_scales": scales, "gaits": gaits, "runs": runs,
+        "speeds_m_s": speeds, "tau_dec_scales": scales, "gaits": gaits,
+        "extero": "student (depth camera + LiDAR)" if student is not None else "teacher (height samples + LiDAR)",
+        **({"student": args.student_info} if student is not None else {}), "runs": runs,
     }
     result = _plain(result)
     (out / "eval.json").write_text(json.dumps(result, indent=1))

@@ -84,7 +84,7 @@ def _default_student(args: argparse.Namespace) -> str | None:
 def _student(args: argparse.Namespace):
     """(student encoder, info) of ``--student`` (or of :func:`_default_student`), else (None, None);
     without ``--checkpoint``, point it at the student's teacher."""
-    from apt_warp.export.policy_io import load_student
+    from apt_warp.export.policy_io import student_and_teacher
     from apt_warp.files import file_sha256
     from apt_warp.rl.checkpoint import CheckpointError
 
@@ -94,13 +94,9 @@ def _student(args: argparse.Namespace):
     if path is None:
         return None, None
     try:
-        student, info = load_student(path)
+        student, info, args.checkpoint = student_and_teacher(path, args.checkpoint)
     except CheckpointError as e:
-        raise _fail(str(e)) from None
-    if not args.checkpoint:
-        if not info["teacher"] or not Path(info["teacher"]).exists():
-            raise _fail(f"--student {path}: its teacher {info['teacher']} is not here; pass --checkpoint PATH")
-        args.checkpoint = info["teacher"]
+        raise _fail(f"--student: {e}") from None
     info["checkpoint_sha256"] = file_sha256(info["checkpoint"])
     return student, info
 
