@@ -7,6 +7,8 @@
 #   sim env perception tvae-bench     the benches
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
+#   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
+#                                     x 10 s at 1, 1.5, 2 m/s on flat ground)
 #   depth                             student depth images: ours against Newton's SensorCamera, 4096 worlds on
 #                                     DEPTH_PRESET (default: the default course; SensorCamera meshes the paper course into 49 M triangles)
 #   profile                           device time per graphed segment and top kernels of the env step
@@ -55,6 +57,10 @@ for stage in "$@"; do
            --time-budget-min "${STUDENT_MIN:-5}" --no-progress $(ls "$art/student/student.pt" >/dev/null 2>&1 && echo --resume "$art/student/student.pt") \
            2>&1 | grep -v '^Module' | tee -a "$res/student.log"
           cp "$art"/student/summary.json "$res/student_summary_$(date +%H%M).json" 2>/dev/null ;;
+    student-eval) timeout 300 python train.py --task eval --student "$art/student/student.pt" --device "${DEVICE:-cuda}" \
+           --num-envs "${STUDENT_EVAL_ENVS:-64}" --duration 10 --speeds 1 1.5 2 --tau-dec-scales 1 --no-progress \
+           --out "$art/student_eval" 2>&1 | grep -v '^Module' | tee "$res/student_eval.log"
+          cp "$art/student_eval/eval.json" "$res/student_eval_$(date +%H%M).json" 2>/dev/null ;;
     depth) timeout 300 python bench/depth_camera_throughput.py --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
            tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")
