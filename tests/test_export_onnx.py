@@ -185,7 +185,9 @@ def test_student_graph_steps_like_the_training_time_student_and_actor(checkpoint
     and SPEC 3 by hand; junk in the estimated slots changes nothing (the env gives zeros there)."""
     from apt_warp.export.policy_io import load_actor
     from apt_warp.rl.models import estimated_slots_mask
+    from robots import load_robot_spec
 
+    q0 = torch.as_tensor(load_robot_spec().q_default_rad, dtype=torch.float32)
     student = _student(0)
     module = make_deployable_student(load_actor(checkpoint)[0], student.as_onnx(), decoders)
     path = export_policy_onnx(module, tmp_path / "student_policy.onnx")
@@ -208,9 +210,7 @@ def test_student_graph_steps_like_the_training_time_student_and_actor(checkpoint
         np.testing.assert_allclose(got["extero_latent"], z.numpy(), **tol)
         np.testing.assert_allclose(got["h_next"], student.get_hidden_state().numpy(), **tol)
         np.testing.assert_allclose(got["action_mean"], mean.numpy(), **tol)
-        np.testing.assert_allclose(got["q_target"][:, 0] - got["q_target"][:, 1],
-                                   (module.q_default_rad[0, 0] - module.q_default_rad[0, 1]).item()
-                                   + 0.2 * (mean[:, ACTION["aux"]][:, 0] - mean[:, ACTION["aux"]][:, 1]).numpy(), **tol)
+        np.testing.assert_allclose(got["q_target"], (q0 + 0.2 * mean[:, ACTION["aux"]]).numpy(), **tol)  # SPEC 3
         with torch.no_grad():
             trot = decoders(mean[:, ACTION["latent"]], torch.zeros(n, dtype=torch.long))
         np.testing.assert_allclose(got["tau_dec_per_gait"][:, 0], trot.numpy(), **tol)

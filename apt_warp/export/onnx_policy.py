@@ -133,6 +133,7 @@ class DeployableStudentPolicy(DeployablePolicy):
 
 
 def _robot_pd():
+    """(q_default_rad [12], a_scale_rad) of the robot and the sim config (SPEC 3)."""
     from apt_warp.sim.config import SimConfig
     from robots import load_robot_spec
 
