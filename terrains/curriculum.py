@@ -35,6 +35,9 @@ class CurriculumConfig:
     """New envs start uniformly in levels 0..init_max_level (the two flat levels)."""
     type_weights: tuple[float, ...] | None = None
     """Share of envs per terrain type (``None``: equal); envs are dealt out in this proportion."""
+    fixed_level: int | None = None
+    """Evaluation: every env stays on this level index and the rule never moves it; the terrain may
+    then be built with only this level (``TerrainConfig.levels``)."""
 
 
 class LaneCurriculum:
@@ -43,9 +46,13 @@ class LaneCurriculum:
     def __init__(self, terrain: Terrain, num_envs: int, device: str | torch.device = "cpu",
                  cfg: CurriculumConfig | None = None, seed: int = 0):
         tc = terrain.config
-        if tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
-            raise ValueError("the curriculum needs every level; build the terrain with levels=None")
         self.cfg = cfg or CurriculumConfig()
+        fixed = self.cfg.fixed_level
+        if fixed is not None:
+            if fixed not in tc.level_indices:
+                raise ValueError(f"fixed_level {fixed} is not among the terrain's levels {tc.level_indices}")
+        elif tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
+            raise ValueError("the curriculum needs every level; build the terrain with levels=None")
         self.device = torch.device(device)
         self.num_envs = int(num_envs)
         self.num_types = len(tc.types)
@@ -61,8 +68,11 @@ class LaneCurriculum:
 
         self.env_type = self._deal_types().to(self.device)
         self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
-        self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
-                                       generator=self.generator)
+        if fixed is None:
+            self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
+                                           generator=self.generator)
+        else:
+            self.env_level = torch.full((self.num_envs,), int(fixed), dtype=torch.long, device=self.device)
 
     def _deal_types(self) -> torch.Tensor:
         """Env -> type column, round-robin, or in proportion to ``type_weights``."""
@@ -108,6 +118,8 @@ class LaneCurriculum:
         [0, 1) draws for the wrap's random level, per entry (default: from the curriculum's generator).
         """
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
+        if self.cfg.fixed_level is not None:
+            return self.origins(env_ids)
         d = torch.as_tensor(distance_m, device=self.device, dtype=torch.float32)
         c = torch.clamp(torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32),
                         max=self.lane_length_m)

@@ -71,6 +71,32 @@ def test_corrupt_checkpoint_and_bad_flags_are_usage_errors(tmp_path, capsys):
     assert main(["--task", "eval", "--checkpoint", str(bad), "--tau-dec-scales", "-1"]) == 2
     assert main(["--task", "eval", "--checkpoint", str(bad), "--gaits", "auto", "gallop"]) == 2
     assert "--gaits" in capsys.readouterr().err
+    assert main(["--task", "eval", "--checkpoint", str(bad), "--terrain", "lava"]) == 2
+    assert "--terrain" in capsys.readouterr().err
+    assert main(["--task", "eval", "--checkpoint", str(bad), "--terrain", "gap", "--levels", "11"]) == 2
+    assert "--levels" in capsys.readouterr().err
+
+
+def test_terrain_run_puts_every_robot_before_obstacles_of_its_type_and_level(decoders):
+    """A terrain case: only lanes of its type at its level (paper level 4 = index 5), long enough for the
+    commanded run; the ground along each robot's +x path rises by the level's high step, measured on the
+    heightfield (paper range 0 .. 0.9 m over levels 1..10: level 4 is 0.30 m; the rough noise is on top)."""
+    from apt_warp.eval.rollout import EvalCase, make_eval_env
+
+    case = EvalCase(vx_m_s=2.0, tau_dec_scale=1.0, terrain="high_step", level=4)
+    env = make_eval_env(case, decoders, num_envs=3, duration_s=2.0, device="cpu", seed=SEED)
+    tc = env.terrain.config
+    assert tc.types == ("high_step",) and tc.levels == (5,) and tc.replicas == 3
+    assert env.curriculum.env_level.tolist() == [5, 5, 5]
+    assert tc.lane_course_length_m - 0.5 * tc.spawn_length_m >= 1.2 * 2.0 * 2.0
+    for x0, y0 in env.sim.base_pos_w[:, :2].tolist():
+        xs = np.arange(x0, x0 + tc.section_length_m, tc.resolution_m)
+        h = env.terrain.height_at(xs, np.full_like(xs, y0))
+        assert h.max() - h[0] == pytest.approx(0.30, abs=0.05)
+    with pytest.raises(ValueError, match="levels 1..10"):
+        EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, terrain="gap", level=0)
+    with pytest.raises(ValueError, match="needs a terrain"):
+        EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, level=2)
 
 
 def test_fixed_command_config_can_only_sample_the_run_command():
@@ -226,3 +252,14 @@ def test_end_to_end_writes_json_and_png(checkpoint, tmp_path, capsys):
             assert 0.0 < r["bound_probability"] < 1.0
         assert (r["tau_dec_abs_mean_Nm"] == 0.0) == (r["tau_dec_scale"] == 0.0)
         assert all(math.isfinite(x) for x in a["energy_J"])
+
+
+def test_end_to_end_on_terrain_lanes_records_each_run_s_lane(checkpoint, tmp_path):
+    out = tmp_path / "eval"
+    assert main(["--task", "eval", "--checkpoint", str(checkpoint), "--stub-decoders", "--seed", str(SEED),
+                 "--num-envs", "2", "--duration", "0.3", "--speeds", "1", "--tau-dec-scales", "1",
+                 "--terrain", "gap", "stairs", "--levels", "2", "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "eval.json").read_text())
+    assert [(r["terrain_type"], r["level"], r["terrain"]) for r in res["runs"]] == \
+        [("gap", 2, "gap level 2"), ("stairs", 2, "stairs level 2")]
+    assert res["terrain"] == "gap level 2, stairs level 2" and (out / "eval.png").stat().st_size > 20_000

@@ -127,3 +127,23 @@ def test_state_round_trip_reproduces_future_updates(terrain):
         assert torch.equal(x, y)
     with pytest.raises(ValueError):
         LaneCurriculum(terrain, N + 1).load_state_dict(state)
+
+
+def test_a_fixed_level_holds_every_env_on_it_even_on_a_one_level_course():
+    """Evaluation lanes: a course built with only level 7 is accepted when the curriculum is pinned to it;
+    envs stay there whatever they travel, and spawn on lanes of that level."""
+    course = generate_terrain(TerrainConfig(types=("gap", "hurdle"), levels=(7,), replicas=2, lane_width_m=1.0,
+                                            num_sections=2), device="cpu")
+    with pytest.raises(ValueError, match="every level"):
+        LaneCurriculum(course, 8)
+    with pytest.raises(ValueError, match="fixed_level 3"):
+        LaneCurriculum(course, 8, cfg=CurriculumConfig(fixed_level=3))
+    cur = LaneCurriculum(course, 8, cfg=CurriculumConfig(fixed_level=7))
+    assert cur.env_level.tolist() == [7] * 8
+    before = cur.origins().clone()
+    cur.update_masked(torch.ones(8, dtype=torch.bool), torch.full((8,), 100.0), torch.full((8,), 20.0))
+    cur.update(torch.arange(8), torch.zeros(8), torch.full((8,), 20.0))
+    assert cur.env_level.tolist() == [7] * 8 and torch.equal(cur.origins(), before)
+    lanes = cur.env_lane
+    assert (lanes >= 0).all() and set(torch.as_tensor(course.lanes.level)[lanes].tolist()) == {7}
+    assert set(cur.env_replica.tolist()) == {0, 1}

@@ -152,7 +152,7 @@ class EnvConfig:
     episode_length_s: float = 20.0
     gait_switch_period_steps: int = 50  # 2 Hz at 100 Hz policy; the chosen decoder is held 0.5 s
     terrain: object | None = None  # terrains.TerrainConfig, or None for a flat plane
-    curriculum: bool = True
+    curriculum: object | None = None  # terrains.curriculum.CurriculumConfig of the lanes (None: its defaults)
     evaluation: bool = False  # fixed friction (eval_friction), no mass randomisation
     # replay the torch parts of the step as CUDA graphs (GPU only, apt_warp/graphs.py): far fewer
     # host launches per step; config values read by those parts are frozen at capture

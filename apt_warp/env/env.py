@@ -164,7 +164,7 @@ class AptEnv(VecEnv):
             from terrains.terrain import generate_terrain
 
             self.terrain = generate_terrain(cfg.terrain, device=cfg.device)
-            self.curriculum = LaneCurriculum(self.terrain, n, device=self.device, seed=cfg.seed)
+            self.curriculum = LaneCurriculum(self.terrain, n, device=self.device, cfg=cfg.curriculum, seed=cfg.seed)
             terrain_fn = lambda builder: add_terrain(builder, self.terrain)  # noqa: E731
             from terrains.newton_terrain import contact_budget
 

@@ -1,4 +1,5 @@
-"""PNG of an evaluation: one panel per metric, bars per commanded speed, one bar per (gait mode, tau_dec scale)."""
+"""PNG of an evaluation: one panel per metric, bars per commanded speed, one bar per (terrain, gait mode,
+tau_dec scale)."""
 
 from __future__ import annotations
 
@@ -19,14 +20,23 @@ def _value(run: dict, key: str) -> float:
     return np.nan if v is None else float(v)
 
 
-def _series(runs: list) -> list[tuple[str, float]]:
-    """(gait mode, tau_dec scale) pairs in run order; a run without ``gait`` is ``auto``."""
+def _key(run: dict) -> tuple[str, str, float]:
+    """(terrain, gait mode, tau_dec scale) of a run; older JSONs without them: flat plane, ``auto``."""
+    return run.get("terrain", "flat plane"), run.get("gait", "auto"), run["tau_dec_scale"]
+
+
+def _series(runs: list) -> list[tuple[str, str, float]]:
+    """The runs' distinct :func:`_key` in run order."""
     seen = []
     for r in runs:
-        key = (r.get("gait", "auto"), r["tau_dec_scale"])
-        if key not in seen:
-            seen.append(key)
+        if _key(r) not in seen:
+            seen.append(_key(r))
     return seen
+
+
+def _label(key: tuple[str, str, float], terrains: bool, gaits: bool) -> str:
+    t, g, s = key
+    return ", ".join([*([t] if terrains else []), *([g] if gaits else []), f"tau_dec x {s:g}"])
 
 
 def plot_eval(result: dict, path: str | Path) -> Path:
@@ -40,17 +50,16 @@ def plot_eval(result: dict, path: str | Path) -> Path:
     runs = result["runs"]
     speeds = sorted({r["speed_m_s"] for r in runs})
     series = _series(runs)
-    one_gait = len({g for g, _ in series}) == 1
+    many_terrains, many_gaits = len({k[0] for k in series}) > 1, len({k[1] for k in series}) > 1
     width = 0.8 / max(len(series), 1)
     colors = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, max(len(series), 1)))
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     for ax, (key, title, ylim) in zip(axes.flat, PANELS):
-        for k, (g, s) in enumerate(series):
-            by_speed = {r["speed_m_s"]: _value(r, key) for r in runs
-                        if r["tau_dec_scale"] == s and r.get("gait", "auto") == g}
+        for k, sk in enumerate(series):
+            by_speed = {r["speed_m_s"]: _value(r, key) for r in runs if _key(r) == sk}
             y = np.array([by_speed.get(v, np.nan) for v in speeds])
             x = np.arange(len(speeds)) + (k - (len(series) - 1) / 2) * width
-            label = f"tau_dec x {s:g}" if one_gait else f"{g}, tau_dec x {s:g}"
+            label = _label(sk, many_terrains, many_gaits)
             ax.bar(x, np.nan_to_num(y), width, color=colors[k], label=label)
             for xi, yi in zip(x, y):
                 below = not np.isnan(yi) and yi < 0
@@ -72,7 +81,9 @@ def plot_eval(result: dict, path: str | Path) -> Path:
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper right", bbox_to_anchor=(0.99, 0.955), ncol=min(len(series), 4), fontsize=8,
                frameon=False)
-    fig.suptitle(f"teacher eval: {Path(result['checkpoint']).name} (iteration {result['iteration']}), flat, "
+    who = "student" if "student" in result else "teacher"
+    where = result.get("terrain", "flat plane") if not many_terrains else "terrain lanes"
+    fig.suptitle(f"{who} eval: {Path(result['checkpoint']).name} (iteration {result['iteration']}), {where}, "
                  f"friction {result['friction']:g}, {result['num_envs']} envs x {result['duration_s']:g} s",
                  fontsize=11, x=0.02, ha="left")
     fig.tight_layout(rect=(0, 0, 1, 0.93))  # the title, then the legend's row

@@ -1,8 +1,9 @@
-"""One evaluation run: a fixed command, a tau_dec scale and a gait mode, the deterministic teacher, flat ground.
+"""One evaluation run: a fixed command, a tau_dec scale and a gait mode, the deterministic teacher, flat
+ground or lanes of one terrain type and level.
 
 :func:`make_eval_env` builds a fresh :class:`~apt_warp.env.AptEnv` per run (``evaluation=True``:
-friction 0.85, no added mass; a flat plane; episodes longer than the run, so no time-out ends
-one), whose command sampler can only draw the run's command; :func:`rollout` steps it for a fixed
+friction 0.85, no added mass; a flat plane, or :func:`eval_terrain`'s lanes; episodes longer than
+the run, so no time-out ends one), whose command sampler can only draw the run's command; :func:`rollout` steps it for a fixed
 number of policy steps and accumulates, per agent and on the device, what the metrics need
 (:mod:`apt_warp.eval.metrics`). A gait mode other than ``auto`` overrides the policy's gait logit
 (:class:`GaitOverride`): the paper's Auto vs fixed Trot vs fixed Bound comparison and its random
@@ -27,19 +28,41 @@ coin per agent at every 2 Hz switch instant, held until the next."""
 FORCED_LOGIT = 8.0  # sigmoid(8) = 0.9997: a forced gait output reads as a clear choice in the observations
 
 
+EVAL_LANES = 8  # at most this many replica lanes per terrain run: neighbouring robots see other obstacle draws
+
+
 @dataclass(frozen=True)
 class EvalCase:
-    """One run: command (vx, vy) [m/s] in the base frame, heading [rad] in the world frame."""
+    """One run: command (vx, vy) [m/s] in the base frame, heading [rad] in the world frame; on the flat
+    plane, or with ``terrain`` (a ``terrains.config.TERRAIN_TYPES`` name) on lanes of that type at the
+    paper's curriculum ``level`` (1..10)."""
 
     vx_m_s: float
     tau_dec_scale: float
     vy_m_s: float = 0.0
     heading_rad: float = 0.0
     gait: str = "auto"  # one of GAIT_MODES
+    terrain: str | None = None
+    level: int | None = None
 
     def __post_init__(self) -> None:
+        from terrains.config import TERRAIN_TYPES, TerrainConfig
+
         if self.gait not in GAIT_MODES:
             raise ValueError(f"gait must be one of {GAIT_MODES}, got {self.gait!r}")
+        if self.terrain is None:
+            if self.level is not None:
+                raise ValueError("a level needs a terrain type")
+            return
+        if self.terrain not in TERRAIN_TYPES:
+            raise ValueError(f"terrain must be one of {', '.join(TERRAIN_TYPES)}, got {self.terrain!r}")
+        top = TerrainConfig().num_curriculum_levels
+        if self.level is None or not 1 <= self.level <= top:
+            raise ValueError(f"level must be one of the paper's curriculum levels 1..{top}, got {self.level}")
+
+    @property
+    def terrain_label(self) -> str:
+        return "flat plane" if self.terrain is None else f"{self.terrain} level {self.level}"
 
     @property
     def speed_m_s(self) -> float:
@@ -102,6 +125,23 @@ def hold_commands(env, case: EvalCase) -> None:
     c.standing.fill_(False)
 
 
+def eval_terrain(case: EvalCase, num_envs: int, duration_s: float, seed: int = 0):
+    """(TerrainConfig, CurriculumConfig) of a terrain run: lanes of the case's type, only its level, up
+    to :data:`EVAL_LANES` replicas, long enough for the commanded run plus 20 %; every env stays on it."""
+    import math
+
+    from terrains.config import TerrainConfig
+    from terrains.curriculum import CurriculumConfig
+
+    tc = TerrainConfig()
+    index = tc.num_flat_levels + case.level - 1
+    run_m = 1.2 * case.speed_m_s * duration_s + 0.5 * tc.spawn_length_m
+    sections = max(tc.num_sections, math.ceil(run_m / tc.section_length_m))
+    tc = tc.replace(types=(case.terrain,), levels=(index,), replicas=max(1, min(num_envs, EVAL_LANES)),
+                    num_sections=sections, seed=seed)
+    return tc, CurriculumConfig(fixed_level=index)
+
+
 def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
                   seed: int = 0, depth_camera=None, depth_frames: int | None = None):
     """The run's env; ``depth_camera`` (a ``DepthCameraConfig``) adds the student's "depth" group of
@@ -109,6 +149,8 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
     from apt_warp.env import AptEnv, CommandConfig, EnvConfig
 
     extra = {} if depth_camera is None else {"depth_camera": depth_camera, "depth_frames": depth_frames}
+    if case.terrain is not None:
+        extra["terrain"], extra["curriculum"] = eval_terrain(case, num_envs, duration_s, seed)
     cfg = EnvConfig.preset("default", num_envs=num_envs, device=device, seed=seed, evaluation=True,
                            episode_length_s=duration_s + EPISODE_MARGIN_S,
                            commands=fixed_commands(CommandConfig(), case), **extra)

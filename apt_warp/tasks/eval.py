@@ -1,4 +1,4 @@
-"""``train.py --task eval``: the teacher's deterministic policy on flat ground, measured as the paper does.
+"""``train.py --task eval``: the teacher's deterministic policy on flat ground or obstacle lanes, measured as the paper does.
 
 For every commanded speed (``--speeds``, default vx = 1, 2, 3 m/s, vy = 0, heading 0) and every
 decoder-torque scale (``--tau-dec-scales``, default 0, 0.5, 1: the Fig. S9 ablation) and every gait
@@ -9,6 +9,9 @@ mechanical COT, bound fraction (docs/eval.md). Reads ``--checkpoint`` (a ``model
 ``--task teacher`` or its run directory; default the newest in ``artifacts/teacher``) and the same
 decoders the teacher used (``--decoders`` / ``--stub-decoders``, as for the teacher). Writes
 ``eval.json`` and ``eval.png`` under ``--out`` (default ``artifacts/eval``).
+
+``--terrain TYPE ... --levels L ...`` runs every case on lanes of each (type, paper level 1..10) instead
+of the flat plane (:func:`apt_warp.eval.rollout.eval_terrain`).
 
 ``--student PATH`` (a ``--task student`` ``student.pt``) puts the student in the loop: the env renders
 the head depth camera, and the teacher's actor acts on the student's latent instead of the height-map
@@ -49,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gaits", nargs="+", default=["auto"], metavar="MODE",
                         help="gait modes: auto (the policy's choice), trot, bound (forced), random (a coin per "
                              "agent at every 2 Hz switch instant) (default auto)")
+    parser.add_argument("--terrain", nargs="+", default=None, metavar="TYPE",
+                        help="evaluate on lanes of these terrain types (terrains.config.TERRAIN_TYPES: stairs, "
+                             "hurdle, high_step, gap, ...) instead of the flat plane")
+    parser.add_argument("--levels", type=int, nargs="+", default=[3], metavar="L",
+                        help="with --terrain: the paper's curriculum levels 1..10 to run (default 3)")
     parser.add_argument("--student", default=None,
                         help="a --task student student.pt: evaluate with the student's latent (depth + LiDAR) in "
                              "place of the height samples (teacher: --checkpoint, else the one it was distilled from)")
@@ -112,6 +120,18 @@ def run(args: argparse.Namespace) -> int:
     if any(g not in GAIT_MODES for g in gaits) or len(set(gaits)) != len(gaits):
         raise UsageError(f"--gaits takes distinct modes from {', '.join(GAIT_MODES)}, got {gaits}")
 
+    terrains = list(getattr(args, "terrain", None) or [])
+    levels = list(getattr(args, "levels", None) or [3])
+    from terrains.config import TERRAIN_TYPES, TerrainConfig
+
+    bad = [t for t in terrains if t not in TERRAIN_TYPES]
+    if bad or len(set(terrains)) != len(terrains):
+        raise UsageError(f"--terrain takes distinct types from {', '.join(TERRAIN_TYPES)}, got {terrains}")
+    top = TerrainConfig().num_curriculum_levels
+    if any(not 1 <= lv <= top for lv in levels) or len(set(levels)) != len(levels):
+        raise UsageError(f"--levels takes distinct curriculum levels 1..{top}, got {levels}")
+    args.lanes = [(t, lv) for t in terrains for lv in levels] or [(None, None)]
+
     given = getattr(args, "checkpoint", None)
     student = None
     if getattr(args, "student", None):
@@ -164,16 +184,20 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         from kernels.sensor_layout import DepthCameraConfig
 
         camera = {"depth_camera": DepthCameraConfig(), "depth_frames": student.cfg.depth_frames}
-    cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g) for g in gaits for s in scales for v in speeds]
+    lanes = getattr(args, "lanes", None) or [(None, None)]
+    cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g, terrain=t, level=lv)
+             for t, lv in lanes for g in gaits for s in scales for v in speeds]
+    where = "flat ground" if lanes[0][0] is None else f"{len(lanes)} terrain lanes"
     print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales x "
-          f"{len(gaits)} gait modes) of "
-          f"{num_envs} envs x {duration:g} s on flat ground, device {device}"
+          f"{len(gaits)} gait modes{'' if lanes[0][0] is None else f' x {len(lanes)} (terrain, level)'}) of "
+          f"{num_envs} envs x {duration:g} s on {where}, device {device}"
           + (f"; student {args.student} in the loop" if student is not None else ""))
 
     policy, info, runs, meta = None, {}, [], {}
     bar = tqdm(cases, desc="eval", unit="run", disable=getattr(args, "no_progress", False), dynamic_ncols=True)
     for case in bar:
-        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}")
+        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}"
+                            + ("" if case.terrain is None else f" {case.terrain_label}"))
         env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration, device=device, seed=args.seed,
                             **camera)
         if policy is None:
@@ -194,6 +218,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
+                     "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,
                      "num_steps": num_steps,
                      **numbers, "agents": agents})
         bar.set_postfix(success=_fmt(numbers["success_rate"], ".2f"), track=_fmt(numbers["tracking_score"], ".2f"))
@@ -204,7 +229,8 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         "checkpoint": info["path"], "iteration": info["iteration"], "device": device, "seed": args.seed,
         "decoders": "stub (random, seed %d)" % args.seed if getattr(args, "stub_decoders", False)
         else str(getattr(args, "decoders", None) or "artifacts/tvae/apt_module.pt"),
-        "terrain": "flat plane", "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
+        "terrain": "flat plane" if lanes[0][0] is None else ", ".join(f"{t} level {lv}" for t, lv in lanes),
+        "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
         "speeds_m_s": speeds, "tau_dec_scales": scales, "gaits": gaits,
         "extero": "student (depth camera + LiDAR)" if student is not None else "teacher (height samples + LiDAR)",
         **({"student": args.student_info} if student is not None else {}), "runs": runs,
@@ -212,10 +238,11 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     result = _plain(result)
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     png = plot_eval(result, out / "eval.png")
-    print(f"[eval] {'vx':>4} {'tau_dec':>7} {'gait':>6} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
+    terrain_col = lanes[0][0] is not None
+    print(f"[eval] {'terrain':>18} " * terrain_col + f"{'vx':>4} {'tau_dec':>7} {'gait':>6} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
           f"{'p_bound':>7} {'v [m/s]':>7}")
     for r in result["runs"]:
-        print(f"[eval] {r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {r['gait']:>6} {_fmt(r['success_rate'], '7.2f')} "
+        print(f"[eval] {r['terrain']:>18} " * terrain_col + f"{r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {r['gait']:>6} {_fmt(r['success_rate'], '7.2f')} "
               f"{_fmt(r['tracking_score'], '8.3f')} {_fmt(r['cot_mech'], '7.3f')} {_fmt(r['inv_cot_mech'], '7.3f')} "
               f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['bound_probability'], '7.3f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
     print(f"[eval] wrote {out / 'eval.json'} and {png}")
