@@ -263,3 +263,11 @@ def test_end_to_end_on_terrain_lanes_records_each_run_s_lane(checkpoint, tmp_pat
     assert [(r["terrain_type"], r["level"], r["terrain"]) for r in res["runs"]] == \
         [("gap", 2, "gap level 2"), ("stairs", 2, "stairs level 2")]
     assert res["terrain"] == "gap level 2, stairs level 2" and (out / "eval.png").stat().st_size > 20_000
+    import csv
+
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert [(r["terrain"], r["level"]) for r in rows] == [("gap level 2", "2"), ("stairs level 2", "2")]
+    for row, run in zip(rows, res["runs"]):  # the CSV holds the JSON's numbers, not the per-agent arrays
+        assert "agents" not in row
+        for key in ("success_rate", "tracking_score", "mean_speed_m_s", "tau_dec_scale"):
+            assert float(row[key]) == pytest.approx(run[key])

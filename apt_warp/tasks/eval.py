@@ -8,7 +8,8 @@ at random on the 2 Hz grid: the paper's Auto vs fixed gait comparison), one run 
 mechanical COT, bound fraction (docs/eval.md). Reads ``--checkpoint`` (a ``model_<it>.pt`` of
 ``--task teacher`` or its run directory; default the newest in ``artifacts/teacher``) and the same
 decoders the teacher used (``--decoders`` / ``--stub-decoders``, as for the teacher). Writes
-``eval.json`` and ``eval.png`` under ``--out`` (default ``artifacts/eval``).
+``eval.json``, ``eval.csv`` (one row per run, no per-agent arrays) and ``eval.png`` under ``--out``
+(default ``artifacts/eval``).
 
 ``--terrain TYPE ... --levels L ...`` runs every case on lanes of each (type, paper level 1..10) instead
 of the flat plane (:func:`apt_warp.eval.rollout.eval_terrain`).
@@ -80,6 +81,17 @@ def _plain(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+def _write_csv(runs: list[dict], path: Path) -> None:
+    """One row per run: every scalar of the run (command, case, numbers), in the JSON's key order."""
+    import csv
+
+    cols = [k for k, v in runs[0].items() if not isinstance(v, (dict, list))]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows({k: ("" if r.get(k) is None else r.get(k)) for k in cols} for r in runs)
 
 
 def _fmt(x, spec: str = ".3f") -> str:
@@ -237,6 +249,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     }
     result = _plain(result)
     (out / "eval.json").write_text(json.dumps(result, indent=1))
+    _write_csv(result["runs"], out / "eval.csv")
     png = plot_eval(result, out / "eval.png")
     terrain_col = lanes[0][0] is not None
     print(f"[eval] {'terrain':>18} " * terrain_col + f"{'vx':>4} {'tau_dec':>7} {'gait':>6} {'success':>7} {'tracking':>8} {'COT':>7} {'1/COT':>7} {'bound':>6} "
@@ -245,5 +258,5 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         print(f"[eval] {r['terrain']:>18} " * terrain_col + f"{r['vx_m_s']:4g} {r['tau_dec_scale']:7g} {r['gait']:>6} {_fmt(r['success_rate'], '7.2f')} "
               f"{_fmt(r['tracking_score'], '8.3f')} {_fmt(r['cot_mech'], '7.3f')} {_fmt(r['inv_cot_mech'], '7.3f')} "
               f"{_fmt(r['bound_fraction'], '6.2f')} {_fmt(r['bound_probability'], '7.3f')} {_fmt(r['mean_speed_m_s'], '7.2f')}")
-    print(f"[eval] wrote {out / 'eval.json'} and {png}")
+    print(f"[eval] wrote {out / 'eval.json'}, {out / 'eval.csv'} and {png}")
     return 0
