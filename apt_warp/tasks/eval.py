@@ -134,15 +134,16 @@ def run(args: argparse.Namespace) -> int:
 
     terrains = list(getattr(args, "terrain", None) or [])
     levels = list(getattr(args, "levels", None) or [3])
-    from terrains.config import TERRAIN_TYPES, TerrainConfig
-
-    bad = [t for t in terrains if t not in TERRAIN_TYPES]
-    if bad or len(set(terrains)) != len(terrains):
-        raise UsageError(f"--terrain takes distinct types from {', '.join(TERRAIN_TYPES)}, got {terrains}")
-    top = TerrainConfig().num_curriculum_levels
-    if any(not 1 <= lv <= top for lv in levels) or len(set(levels)) != len(levels):
-        raise UsageError(f"--levels takes distinct curriculum levels 1..{top}, got {levels}")
+    if len(set(terrains)) != len(terrains) or len(set(levels)) != len(levels):
+        raise UsageError(f"--terrain and --levels take distinct values, got {terrains} and {levels}")
     args.lanes = [(t, lv) for t in terrains for lv in levels] or [(None, None)]
+    from apt_warp.eval.rollout import EvalCase
+
+    for t, lv in args.lanes:  # the case checks type and level
+        try:
+            EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, terrain=t, level=lv)
+        except ValueError as e:
+            raise UsageError(f"--terrain / --levels: {e}") from None
 
     given = getattr(args, "checkpoint", None)
     student = None
