@@ -20,9 +20,9 @@ class _SwitchingActor:
     def __init__(self, env):
         self.env, self.calls, self.psi = env, 0, []
 
-    def __call__(self, policy, extero):
+    def __call__(self, obs):
         self.psi.append(self.env.b.psi.clone())
-        a = torch.zeros(policy.shape[0], ACTION.dim)
+        a = torch.zeros(obs["policy"].shape[0], ACTION.dim)
         a[:, ACTION["gait_logit"]] = 5.0 if self.calls < 50 else -5.0
         self.calls += 1
         return a

@@ -43,14 +43,21 @@ def _evaluates_with_the_student_in_the_loop(student_pt, tmp_path):
 
 
 def _exports_the_student_graph(student_pt, tmp_path):
-    """``--task export --student``: the teacher and decoders come from what the student recorded."""
+    """``--task export --student``: the teacher and decoders come from what the student recorded; both
+    graphs and both rollouts (teacher, student driving) are written."""
     import numpy as np
 
     from apt_warp.export.onnx_policy import onnx_session
 
+    from pxr import Usd
+
     out = tmp_path / "export"
-    assert main(["--task", "export", "--what", "onnx", "--student", str(student_pt), "--out", str(out)]) == 0
+    assert main(["--task", "export", "--what", "all", "--student", str(student_pt), "--num-envs", "2",
+                 "--seconds", "0.2", "--usd-format", "usda", "--out", str(out)]) == 0
     summary = json.loads((out / "export_summary.json").read_text())
+    assert summary["usd"]["frames"] == summary["usd_student"]["frames"] == 21  # the teacher's and the student's
+    stage = Usd.Stage.Open(str(out / "rollout_student.usda"))
+    assert stage.GetEndTimeCode() == 20 and stage.GetPrimAtPath("/World/robots/env_001").IsValid()
     assert summary["policy"]["checkpoint"] == TEACHER[1] and summary["student"]["iteration"] == 3
     assert max(summary["student_onnx"]["max_abs_error_vs_torch"].values()) < 1e-3  # [N m], on decoder torques up to ~90 N m
     session = onnx_session(out / "student_policy.onnx")
@@ -64,8 +71,7 @@ def test_export_refuses_a_bad_student_clearly(tmp_path, capsys):
     bad.write_bytes(b"\x00junk" * 50)
     for argv, words in ((["--student", str(tmp_path / "none.pt")], ["none.pt", "--task student"]),
                         (["--student", str(bad), *TEACHER[:2]], ["student.pt", "corrupt"]),
-                        (["--student", str(bad), "--stub-policy"], ["--stub-policy"]),
-                        (["--student", str(bad), "--what", "usd"], ["--what onnx"])):
+                        (["--student", str(bad), "--stub-policy"], ["--stub-policy"])):
         assert main(["--task", "export", *argv, "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err
         assert all(w in err for w in words), (argv, err)

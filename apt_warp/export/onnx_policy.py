@@ -98,7 +98,7 @@ class DeployableStudentPolicy(DeployablePolicy):
     """``forward([depth], [lidar], policy, h)`` (inputs as in ``input_names``, by variant) -> the teacher
     graph's five outputs, ``extero_latent`` [N, 32] and ``h_next`` [1, N, 512].
 
-    ``actor``: :class:`apt_warp.rl.models.AptActorExport` (its ``from_extero_latent``); ``student``:
+    ``actor``: :class:`apt_warp.rl.models.AptActorExport` (its ``act_from_extero_latent``); ``student``:
     :class:`apt_warp.rl.student.StudentEncoderExport`. The student reads the policy group with the
     estimated slots zeroed, as the env gives it in training, so they are ignored here too.
     """
@@ -119,7 +119,7 @@ class DeployableStudentPolicy(DeployablePolicy):
     def forward(self, *inputs: torch.Tensor):
         x = dict(zip(self.input_names, inputs))
         latent, h_next = self.student(x.get("depth"), x.get("lidar"), x["policy"] * self.keep, x["h"])
-        return (*self.controls(self.actor.from_extero_latent(x["policy"], latent)), latent, h_next)
+        return (*self.controls(self.actor.act_from_extero_latent(x["policy"], latent)), latent, h_next)
 
     def example_inputs(self, num_envs: int = 2, seed: int = 0) -> tuple[torch.Tensor, ...]:
         """Random float32 inputs of plausible scale: depth in [-0.5, 0.5], a GRU state in (-1, 1)."""

@@ -223,9 +223,16 @@ def auto_terrain_stride(terrain, max_vertices: int = 250_000) -> int:
     return stride
 
 
-def record_rollout(env, actor, seconds: float, path: str | Path, terrain_stride: int | None = None) -> dict:
-    """Run ``actor`` (``(policy, extero) -> action_mean``, deterministic) on ``env`` for ``seconds`` and
-    write every policy step to ``path``. Returns a summary (frames, resets, bound fraction, stride).
+def actor_policy(actor):
+    """``obs -> action`` of an actor ``(policy, extero) -> action_mean`` (:class:`AptActorExport`)."""
+    return lambda obs: actor(obs["policy"], obs["extero"])
+
+
+def record_rollout(env, policy, seconds: float, path: str | Path, terrain_stride: int | None = None) -> dict:
+    """Run ``policy`` (``obs -> action``, deterministic; :func:`actor_policy`, or the student's
+    :class:`apt_warp.rl.distill.StudentPolicy`, whose ``reset(dones)`` is called after every step) on
+    ``env`` for ``seconds`` and write every policy step to ``path``. Returns a summary (frames, resets,
+    bound fraction, stride).
 
     ``env`` is an :class:`apt_warp.env.AptEnv` (its ``sim``, ``terrain``, ``b.psi``); the env is used
     as it is, so resets of fallen robots show up as jumps (``resets`` counts them).
@@ -245,8 +252,10 @@ def record_rollout(env, actor, seconds: float, path: str | Path, terrain_stride:
     frames, gaits, resets = [sim.state_0.body_q.numpy().copy()], [], 0
     with torch.no_grad():
         for _ in range(steps):
-            action = actor(obs["policy"], obs["extero"])
+            action = policy(obs)
             obs, _, done, _ = env.step(action)
+            if hasattr(policy, "reset"):
+                policy.reset(done)
             frames.append(sim.state_0.body_q.numpy().copy())
             gaits.append(env.b.psi.detach().cpu().numpy().astype(np.int64).copy())
             resets += int(done.sum())

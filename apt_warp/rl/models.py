@@ -220,15 +220,15 @@ class AptActorExport(nn.Module):
 
     def forward(self, policy: torch.Tensor, extero: torch.Tensor) -> torch.Tensor:
         x = self._normalized(policy, extero)
-        return self.from_normalized(x[:, : self.policy_dim], self.extero_encoder(x[:, self.policy_dim :]))
+        return self.act_from_normalized(x[:, : self.policy_dim], self.extero_encoder(x[:, self.policy_dim :]))
 
-    def from_normalized(self, policy_normalized: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+    def act_from_normalized(self, policy_normalized: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
         return self.deterministic_output(self.mlp(torch.cat([policy_normalized, extero_latent], dim=-1)))
 
-    def from_extero_latent(self, policy: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
+    def act_from_extero_latent(self, policy: torch.Tensor, extero_latent: torch.Tensor) -> torch.Tensor:
         """The action mean [N, 29] with a 32-d extero latent (the student's) in place of the encoder's."""
         pad = policy.new_zeros(policy.shape[0], EXTERO.dim)  # the normaliser is per element: any extero will do
-        return self.from_normalized(self._normalized(policy, pad)[:, : self.policy_dim], extero_latent)
+        return self.act_from_normalized(self._normalized(policy, pad)[:, : self.policy_dim], extero_latent)
 
     @torch.jit.export
     def reset(self) -> None:

@@ -7,7 +7,7 @@
 Writes under ``--out`` (default ``artifacts/export``): ``policy.onnx`` (see
 :mod:`apt_warp.export.onnx_policy`; with ``--student`` also ``student_policy.onnx``, the robot's graph on
 depth images and LiDAR, whose teacher is ``--checkpoint`` or else the one the student recorded), ``rollout.usdc`` (or ``.usda``; see
-:mod:`apt_warp.export.rollout_usd`) and ``export_summary.json`` (onnxruntime-vs-torch errors,
+:mod:`apt_warp.export.rollout_usd`; with a student also ``rollout_student.usdc``, the student driving) and ``export_summary.json`` (onnxruntime-vs-torch errors,
 rollout statistics). Recording runs here, on demand, never inside training. ``docs/export.md``.
 """
 
@@ -43,7 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep every N-th heightfield grid line in the course mesh (default: auto, <= 250k vertices)")
     p.add_argument("--student", default=None,
                    help="a --task student student.pt: also export student_policy.onnx (depth + LiDAR in place of the "
-                        "height samples); the teacher is --checkpoint, else the one the student was distilled from")
+                        "height samples) and rollout_student.usdc; the teacher is --checkpoint, else the one the "
+                        "student was distilled from")
 
 
 def _fail(msg: str):
@@ -150,13 +151,16 @@ def _export_student_onnx(student, actor, decoders, info, out: Path) -> dict:
     return {"path": str(path), "inputs": list(module.input_names), "max_abs_error_vs_torch": errors}
 
 
-def _export_usd(args, actor, decoders, out: Path) -> dict:
+def _export_usd(args, actor, decoders, out: Path, student=None) -> dict:
+    """``rollout.<fmt>`` of the teacher's actor; with ``student``, ``rollout_student.<fmt>`` of the student
+    driving that actor instead (the env then renders the depth camera)."""
     import copy
+    import dataclasses
 
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
-    from apt_warp.export.rollout_usd import record_rollout
+    from apt_warp.export.rollout_usd import actor_policy, record_rollout
 
     if args.seconds <= 0:
         raise _fail(f"--seconds must be positive, got {args.seconds}")
@@ -167,14 +171,23 @@ def _export_usd(args, actor, decoders, out: Path) -> dict:
         cfg = EnvConfig.preset(args.env_preset, num_envs=num_envs, device=args.device, seed=args.seed, evaluation=True)
     except ValueError as e:
         raise _fail(f"--env-preset: {e}") from None
+    name, who = "rollout", "teacher"
+    if student is not None:
+        from apt_warp.rl.distill import StudentPolicy
+        from kernels.sensor_layout import DepthCameraConfig
+
+        if student.cfg.use_depth:
+            cfg = dataclasses.replace(cfg, depth_camera=DepthCameraConfig(), depth_frames=student.cfg.depth_frames)
+        name, who = "rollout_student", "student"
     # the env moves its decoders to its device in place: give it copies, keep the caller's on the CPU
     env = AptEnv(cfg, decoders=copy.deepcopy(decoders))
     actor = copy.deepcopy(actor).to(env.device)
-    path = out / f"rollout.{args.usd_format}"
+    policy = actor_policy(actor) if student is None else StudentPolicy(actor, copy.deepcopy(student).to(env.device))
+    path = out / f"{name}.{args.usd_format}"
     torch.manual_seed(args.seed)
-    summary = record_rollout(env, actor, args.seconds, path, terrain_stride=args.terrain_stride)
-    print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB): {num_envs} robots x {summary['frames']} frames at "
-          f"{summary['fps']:.0f} Hz on '{args.env_preset}', {summary['resets']} resets, bound "
+    summary = record_rollout(env, policy, args.seconds, path, terrain_stride=args.terrain_stride)
+    print(f"[export] {path} ({path.stat().st_size / 1e6:.2f} MB): {who}, {num_envs} robots x {summary['frames']} "
+          f"frames at {summary['fps']:.0f} Hz on '{args.env_preset}', {summary['resets']} resets, bound "
           f"{100 * summary['bound_fraction']:.0f} % of robot-steps, terrain stride {summary['terrain_stride']}")
     return summary
 
@@ -184,10 +197,8 @@ def _export_usd(args, actor, decoders, out: Path) -> dict:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    if args.student and args.what == "usd":
-        raise _fail("--student adds an ONNX graph: use --what onnx or all (the USD rollout is the teacher's)")
     torch.manual_seed(args.seed)
-    student, student_info = _student(args) if args.what != "usd" else (None, None)
+    student, student_info = _student(args)
     actor, info = _actor(args)
     if info.get("checkpoint"):
         from apt_warp.tasks.teacher import match_checkpoint_file_decoders
@@ -197,13 +208,16 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     summary = {"what": args.what, "seed": args.seed, "policy": info}
+    if student is not None:
+        summary["student"] = student_info
     if args.what in ("onnx", "all"):
         summary["onnx"] = _export_onnx(args, actor, decoders, info, out)
         if student is not None:
-            summary["student"] = student_info
             summary["student_onnx"] = _export_student_onnx(student, actor, decoders, {**info, "student": student_info},
                                                            out)
     if args.what in ("usd", "all"):
         summary["usd"] = _export_usd(args, actor, decoders, out)
+        if student is not None:
+            summary["usd_student"] = _export_usd(args, actor, decoders, out, student)
     (out / "export_summary.json").write_text(json.dumps(summary, indent=2))
     return 0
