@@ -91,9 +91,10 @@ class LatentDistillation:
 class StudentPolicy:
     """Inference with the student in the loop: ``policy(obs)`` -> the frozen teacher actor's deterministic
     action on the student's latent (no gradient); ``reset(dones)`` clears the GRU state of the done envs
-    (call it after every ``env.step``; rsl-rl's inference-policy convention)."""
+    (call it after every ``env.step``; rsl-rl's inference-policy convention). ``actor``: the training-time
+    :class:`AptActor` or its export copy (``AptActorExport``); both have ``act_from_extero_latent``."""
 
-    def __init__(self, actor: AptActor, student: StudentEncoder) -> None:
+    def __init__(self, actor: nn.Module, student: StudentEncoder) -> None:
         self.actor, self.student = actor.eval(), student.eval()
         self.student.reset()
 
