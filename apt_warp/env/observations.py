@@ -65,8 +65,10 @@ def preprocess_depth(depth_m: torch.Tensor, far_m: float, hw: tuple[int, int] = 
 def push_depth_(stack: torch.Tensor, frame: torch.Tensor, fresh: torch.Tensor) -> None:
     """The depth stack [N, F, h, w] (newest first) takes ``frame`` [N, h, w]: shifted one back, except
     where ``fresh`` [N] bool (just reset), where every slot becomes the frame."""
-    new = frame.unsqueeze(1)
-    stack.copy_(torch.where(fresh.view(-1, 1, 1, 1), new.expand_as(stack), torch.cat([new, stack[:, :-1]], dim=1)))
+    # in place: at 4096 envs a stack is 0.8 GB; one temporary of F - 1 frames instead of two whole stacks
+    stack[:, 1:] = stack[:, :-1].clone()  # the overlapping shift needs its source copied
+    stack[:, 0] = frame
+    torch.where(fresh.view(-1, 1, 1, 1), frame.unsqueeze(1), stack, out=stack)  # elementwise: out may alias
 
 
 def sanitize_(x: torch.Tensor) -> torch.Tensor:

@@ -38,6 +38,14 @@ class DistillConfig:
             raise ValueError(f"learning_rate and max_grad_norm must be > 0 and gradient_length >= 1, got {self}")
 
 
+def student_inputs(obs: TensorDict, cfg) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
+    """(depth stack, LiDAR bins, policy group) from the env's observation groups, with None for the
+    sensor the student's variant (``StudentEncoderConfig``) does not read."""
+    depth = obs["depth"] if cfg.use_depth and "depth" in obs.keys() else None
+    lidar = obs["extero"][..., EXTERO["lidar"]] if cfg.use_lidar else None
+    return depth, lidar, obs["policy"]
+
+
 class LatentDistillation:
     """``act(obs)`` -> actions for the env (and the step's loss kept for the window);
     ``process_env_step(dones)`` after ``env.step``: resets the done envs' GRU state and, every
@@ -53,18 +61,10 @@ class LatentDistillation:
         self._loss: torch.Tensor | None = None
         self._steps = 0
 
-    @staticmethod
-    def inputs(obs: TensorDict) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
-        """(depth stack or None, LiDAR bins, policy group) from the env's observation groups."""
-        depth = obs["depth"] if "depth" in obs.keys() else None
-        return depth, obs["extero"][..., EXTERO["lidar"]], obs["policy"]
-
     def act(self, obs: TensorDict) -> torch.Tensor:
         # copies: the env rewrites its observation buffers in place at every step, and the window's
         # backward pass still needs these inputs
-        depth, lidar, policy = (None if t is None else t.clone() for t in self.inputs(obs))
-        c = self.student.cfg
-        z = self.student(depth if c.use_depth else None, lidar if c.use_lidar else None, policy)
+        z = self.student(*(None if t is None else t.clone() for t in student_inputs(obs, self.student.cfg)))
         with torch.no_grad():  # the teacher's estimator and normaliser run once for label and action
             p, e = self.actor.normalized_parts(obs)
             target = self.actor.extero_encoder(e)
@@ -99,11 +99,9 @@ class StudentPolicy:
         self.student.reset()
 
     def __call__(self, obs: TensorDict) -> torch.Tensor:
-        depth, lidar, policy = LatentDistillation.inputs(obs)
-        c = self.student.cfg
+        inputs = student_inputs(obs, self.student.cfg)
         with torch.no_grad():
-            z = self.student(depth if c.use_depth else None, lidar if c.use_lidar else None, policy)
-            return self.actor.act_from_extero_latent(policy, z)
+            return self.actor.act_from_extero_latent(inputs[-1], self.student(*inputs))
 
     def reset(self, dones: torch.Tensor) -> None:
         self.student.reset(dones.view(-1).float())

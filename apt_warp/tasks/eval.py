@@ -136,17 +136,17 @@ def run(args: argparse.Namespace) -> int:
     levels = list(getattr(args, "levels", None) or [3])
     if len(set(terrains)) != len(terrains) or len(set(levels)) != len(levels):
         raise UsageError(f"--terrain and --levels take distinct values, got {terrains} and {levels}")
-    args.lanes = [(t, lv) for t in terrains for lv in levels] or [(None, None)]
+    lanes = [(t, lv) for t in terrains for lv in levels] or [(None, None)]
     from apt_warp.eval.rollout import EvalCase
 
-    for t, lv in args.lanes:  # the case checks type and level
+    for t, lv in lanes:  # the case checks type and level
         try:
             EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, terrain=t, level=lv)
         except ValueError as e:
             raise UsageError(f"--terrain / --levels: {e}") from None
 
     given = getattr(args, "checkpoint", None)
-    student = None
+    student, student_info = None, None
     if getattr(args, "student", None):
         from apt_warp.export.policy_io import student_and_teacher
 
@@ -154,7 +154,6 @@ def run(args: argparse.Namespace) -> int:
             student, student_info, given = student_and_teacher(args.student, given)
         except CheckpointError as e:
             raise UsageError(f"--student: {e}") from None
-        args.student_info = student_info
     try:
         ckpt = resolve_checkpoint_path(given if given else default_checkpoint())
     except CheckpointError as e:
@@ -170,13 +169,15 @@ def run(args: argparse.Namespace) -> int:
         # 2-core machine 200 steps of 4 envs took 14 s with 2 threads, 1.2 s with 1)
         torch.set_num_threads(1)
     try:
-        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales, gaits, student)
+        return _evaluate(args, ckpt, device, num_envs, duration, speeds, scales, gaits, lanes, student, student_info)
     finally:
         torch.set_num_threads(threads)
 
 
 def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list,
-              gaits: list, student=None) -> int:
+              gaits: list, lanes: list, student=None, student_info: dict | None = None) -> int:
+    """The runs of every (lane, gait, scale, speed); ``lanes``: (terrain type, level) pairs, or
+    [(None, None)] for the flat plane; ``student``: the student in the loop, with its ``student_info``."""
     import torch
     from tqdm import tqdm
 
@@ -197,7 +198,6 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         from kernels.sensor_layout import DepthCameraConfig
 
         camera = {"depth_camera": DepthCameraConfig(), "depth_frames": student.cfg.depth_frames}
-    lanes = getattr(args, "lanes", None) or [(None, None)]
     cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g, terrain=t, level=lv)
              for t, lv in lanes for g in gaits for s in scales for v in speeds]
     where = "flat ground" if lanes[0][0] is None else f"{len(lanes)} terrain lanes"
@@ -246,7 +246,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
         "num_envs": num_envs, "duration_s": duration, **meta, "g_m_s2": G_M_S2,
         "speeds_m_s": speeds, "tau_dec_scales": scales, "gaits": gaits,
         "extero": "student (depth camera + LiDAR)" if student is not None else "teacher (height samples + LiDAR)",
-        **({"student": args.student_info} if student is not None else {}), "runs": runs,
+        **({"student": student_info} if student is not None else {}), "runs": runs,
     }
     result = _plain(result)
     (out / "eval.json").write_text(json.dumps(result, indent=1))

@@ -62,24 +62,24 @@ def _decoders(args: argparse.Namespace):
     return load_decoders(args, "cpu"), decoders_source(args)
 
 
-def _default_student(args: argparse.Namespace) -> str | None:
-    """``artifacts/student/student.pt`` where it was distilled from the teacher being exported (as in
-    ``--task all``), else None."""
+def _default_student(args: argparse.Namespace):
+    """(student, info) of ``artifacts/student/student.pt`` where it was distilled from the teacher being
+    exported (as in ``--task all``), else None."""
     from apt_warp.export.policy_io import load_student
     from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path
 
     if args.stub_policy or not DEFAULT_STUDENT.is_file():
         return None
     try:
-        teacher = load_student(DEFAULT_STUDENT)[1]["teacher"]
-        same = resolve_checkpoint_path(teacher).resolve() == resolve_checkpoint_path(
+        student, info = load_student(DEFAULT_STUDENT)
+        same = resolve_checkpoint_path(info["teacher"]).resolve() == resolve_checkpoint_path(
             args.checkpoint or DEFAULT_CHECKPOINT).resolve()
     except (CheckpointError, TypeError):
         same = False
     if not same:
         print(f"[export] not exporting {DEFAULT_STUDENT}: it was not distilled from this teacher (pass --student to force)")
         return None
-    return str(DEFAULT_STUDENT)
+    return student, info
 
 
 def _student(args: argparse.Namespace):
@@ -91,13 +91,16 @@ def _student(args: argparse.Namespace):
 
     if args.student and args.stub_policy:
         raise _fail("--student needs the teacher it was distilled from, not --stub-policy")
-    path = args.student or _default_student(args)
-    if path is None:
-        return None, None
-    try:
-        student, info, args.checkpoint = student_and_teacher(path, args.checkpoint)
-    except CheckpointError as e:
-        raise _fail(f"--student: {e}") from None
+    if args.student:
+        try:
+            student, info, args.checkpoint = student_and_teacher(args.student, args.checkpoint)
+        except CheckpointError as e:
+            raise _fail(f"--student: {e}") from None
+    else:
+        found = _default_student(args)
+        if found is None:
+            return None, None
+        student, info = found
     info["checkpoint_sha256"] = file_sha256(info["checkpoint"])
     return student, info
 
