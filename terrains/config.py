@@ -107,6 +107,22 @@ class TerrainConfig:
         """Length of a lane from its start to its end (spawn zone plus all sections) [m]."""
         return self.spawn_length_m + self.num_sections * self.section_length_m
 
+    def obstacle_lengths_m(self) -> dict[str, float]:
+        """Longest extent along +x of each type's obstacle in a section [m] (the types that have one)."""
+        return {
+            "stairs": 2 * self.stair_num_steps * self.stair_tread_m + self.stair_landing_m,
+            "stepping_stones": self.stone_rows * self.stone_pitch_m,
+            "hurdle": max(self.hurdle_thickness_m),
+            "high_step": max(self.high_step_thickness_m),
+            "gap": max(self.gap_width_m),
+        }
+
+    @property
+    def first_obstacle_end_m(self) -> float:
+        """Forward distance from a lane's spawn point to past the far end of the first section's obstacle,
+        for the longest obstacle of any type [m]: a robot this far along +x has crossed its obstacle."""
+        return 0.5 * self.spawn_length_m + self.run_up_m + max(self.obstacle_lengths_m().values())
+
     def replace(self, **changes) -> TerrainConfig:
         return dataclasses.replace(self, **changes)
 
@@ -263,14 +279,7 @@ def build_lane_table(cfg: TerrainConfig) -> LaneTable:
 
 def _check_section_fits(cfg: TerrainConfig) -> None:
     """Every obstacle must fit in one section after its run-up."""
-    need = {
-        "stairs": 2 * cfg.stair_num_steps * cfg.stair_tread_m + cfg.stair_landing_m,
-        "stepping_stones": cfg.stone_rows * cfg.stone_pitch_m,
-        "hurdle": max(cfg.hurdle_thickness_m),
-        "high_step": max(cfg.high_step_thickness_m),
-        "gap": max(cfg.gap_width_m),
-    }
-    for name, length in need.items():
+    for name, length in cfg.obstacle_lengths_m().items():
         if name in cfg.types and cfg.run_up_m + length > cfg.section_length_m + 1e-9:
             raise ValueError(
                 f"{name} needs {cfg.run_up_m + length:.2f} m per section but section_length_m = "

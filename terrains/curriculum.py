@@ -1,12 +1,15 @@
 """Terrain curriculum on lanes: each env holds a (type, level) and moves one level per reset.
 
-Rule (legged_gym's distance rule adapted to lanes that are longer than one episode's run):
-at an env's reset, with ``d`` the planar distance it travelled from its spawn point and ``c``
-the commanded distance of the episode (``sum |v_cmd_xy| dt``, capped at the lane length),
+Rule (legged_gym's, the paper's reference, adapted to lanes that are longer than one episode's run):
+at an env's reset, with ``p`` its progress along the lane (+x) and ``d`` the planar distance from its
+spawn point, and ``c`` the commanded distance of the episode (``sum |v_cmd_xy| dt``, capped at the
+lane length):
 
-* promote (level + 1) if ``d >= promote_ratio * c`` and ``c >= min_command_m`` (it was asked to
-  cross at least one obstacle section and did);
-* demote (level - 1, not below 0) if ``d < demote_ratio * c`` and not promoted;
+* promote (level + 1) if ``p >= promote_distance_m``: it crossed its lane's first obstacle
+  (legged_gym: walked out of its 8 m tile, i.e. 4 m from the centre). Distance in any other
+  direction crosses nothing on a lane, hence ``p``, not ``d``;
+* demote (level - 1, not below 0) if ``d < demote_ratio * c`` and not promoted (it did not follow its
+  commands; legged_gym's 0.5);
 * an env promoted beyond the top level wraps to a uniformly random level (legged_gym), so the
   hardest lanes do not fill up with envs that have mastered them.
 
@@ -27,12 +30,13 @@ from terrains.terrain import Terrain
 
 @dataclass(frozen=True)
 class CurriculumConfig:
-    promote_ratio: float = 0.8
+    promote_distance_m: float | None = None
+    """Progress along the lane (+x) from the spawn point that earns a promotion [m]; ``None``: past the
+    far end of the first section's longest obstacle (``TerrainConfig.first_obstacle_end_m``)."""
     demote_ratio: float = 0.5
-    min_command_m: float | None = None
-    """Commanded distance needed for a promotion [m]; ``None``: one obstacle section."""
     init_max_level: int = 1
-    """New envs start uniformly in levels 0..init_max_level (the two flat levels)."""
+    """New envs start uniformly in levels 0..init_max_level (default: the two flat levels; legged_gym's
+    ``max_init_terrain_level`` is 5 of 10)."""
     type_weights: tuple[float, ...] | None = None
     """Share of envs per terrain type (``None``: equal); envs are dealt out in this proportion."""
     fixed_level: int | None = None
@@ -59,7 +63,13 @@ class LaneCurriculum:
         self.num_levels = tc.num_levels
         self.replicas = tc.replicas
         self.lane_length_m = float(tc.lane_course_length_m - 0.5 * tc.spawn_length_m)
-        self.min_command_m = tc.section_length_m if self.cfg.min_command_m is None else self.cfg.min_command_m
+        promote = self.cfg.promote_distance_m
+        self.promote_distance_m = float(tc.first_obstacle_end_m if promote is None else promote)
+        if not self.promote_distance_m > 0:
+            raise ValueError(f"promote_distance_m must be > 0, got {promote}")
+        if not 0 <= self.cfg.init_max_level < tc.num_levels:
+            raise ValueError(f"init_max_level {self.cfg.init_max_level} outside the course's levels "
+                             f"0..{tc.num_levels - 1}")
         self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
         self.lane_origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=self.device)
         self.column_type_id = torch.as_tensor([TYPE_ID[t] for t in tc.types], dtype=torch.long, device=self.device)
@@ -110,21 +120,22 @@ class LaneCurriculum:
         return self.env_level.float().mean()
 
     # ------------------------------------------------------------------ the rule
-    def update(self, env_ids: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+    def update(self, env_ids: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
                wrap_u: torch.Tensor | None = None) -> torch.Tensor:
         """Apply the rule to the envs being reset; returns their new spawn origins (n, 3).
 
-        ``distance_m`` and ``commanded_distance_m`` are per entry of ``env_ids`` [m]. ``wrap_u``: uniform
-        [0, 1) draws for the wrap's random level, per entry (default: from the curriculum's generator).
+        ``displacement_m`` (n, 2): each env's planar displacement from its spawn point [m];
+        ``commanded_distance_m`` (n,) [m]. ``wrap_u``: uniform [0, 1) draws for the wrap's random level,
+        per entry (default: from the curriculum's generator).
         """
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
         if self.cfg.fixed_level is not None:
             return self.origins(env_ids)
-        d = torch.as_tensor(distance_m, device=self.device, dtype=torch.float32)
+        disp = torch.as_tensor(displacement_m, device=self.device, dtype=torch.float32).reshape(-1, 2)
         c = torch.clamp(torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32),
                         max=self.lane_length_m)
-        up = (d >= self.cfg.promote_ratio * c) & (c >= self.min_command_m)
-        down = (d < self.cfg.demote_ratio * c) & ~up
+        up = disp[:, 0] >= self.promote_distance_m
+        down = (disp.norm(dim=1) < self.cfg.demote_ratio * c) & ~up
         level = self.env_level[env_ids] + up.long() - down.long()
         if wrap_u is None:
             wrap = torch.randint(0, self.num_levels, level.shape, device=self.device, generator=self.generator)
@@ -134,7 +145,7 @@ class LaneCurriculum:
         self.env_level[env_ids] = level
         return self.origins(env_ids)
 
-    def update_masked(self, reset: torch.Tensor, distance_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+    def update_masked(self, reset: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
                       wrap_u: torch.Tensor | None = None) -> None:
         """The same rule for the envs where the bool ``reset[num_envs]`` is set; inputs are per env.
 
@@ -142,7 +153,7 @@ class LaneCurriculum:
         """
         all_envs = torch.arange(self.num_envs, device=self.device)
         old = self.env_level.clone()
-        self.update(all_envs, distance_m, commanded_distance_m, wrap_u)
+        self.update(all_envs, displacement_m, commanded_distance_m, wrap_u)
         self.env_level.copy_(torch.where(torch.as_tensor(reset, device=self.device), self.env_level, old))
 
     # ------------------------------------------------------------------ checkpoints

@@ -73,6 +73,27 @@ def test_bad_reward_flags_are_usage_errors(capsys):
     assert "vx_curriculum_init_max_m_s" in capsys.readouterr().err
 
 
+def test_init_terrain_level_spreads_new_envs_over_the_course(capsys):
+    from apt_warp.tasks.teacher import make_config, make_env
+
+    args = argparse.Namespace(preset="default", num_envs=32, max_iterations=1, curriculum="full", seed=0,
+                              env_preset="obstacles", fake_env=False, init_terrain_level=4)
+    env = make_env(args, make_config(args), None, "cpu")
+    assert set(env.curriculum.env_level.tolist()) == set(range(5))
+    # the staged schedule would hold them on the flat levels first: say so
+    args.curriculum, args.num_envs = "staged", 2
+    make_env(args, make_config(args), None, "cpu")
+    assert "no effect until then" in capsys.readouterr().out
+
+
+def test_bad_init_terrain_level_is_a_usage_error(capsys):
+    base = ["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--curriculum", "full"]
+    assert main([*base, "--init-terrain-level", "3"]) == 2  # the default env preset is a flat plane
+    assert "no terrain" in capsys.readouterr().err
+    assert main([*base, "--env-preset", "obstacles", "--init-terrain-level", "12"]) == 2
+    assert "0..11" in capsys.readouterr().err
+
+
 def test_missing_decoders_name_the_task_that_makes_them(tmp_path, capsys):
     rc = main(["--task", "teacher", "--fake-env", "--decoders", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err

@@ -1,5 +1,6 @@
 """Lane curriculum: promotion, demotion, clamping, top-level wrap, spawn origins, checkpoint round trip."""
 
+import numpy as np
 import pytest
 import torch
 import warp as wp
@@ -30,18 +31,65 @@ def test_type_weights_deal_envs_in_proportion(terrain):
     assert torch.bincount(cur.env_type).tolist() == [10, 20, 30]
 
 
+def fwd(x) -> torch.Tensor:
+    """(n, 2) displacements straight along the lane (+x) [m]."""
+    x = torch.as_tensor(x, dtype=torch.float32).reshape(-1)
+    return torch.stack([x, torch.zeros_like(x)], dim=1)
+
+
 def test_promote_demote_stay_and_clamp(terrain):
     cur = LaneCurriculum(terrain, N, seed=0)
+    p = cur.promote_distance_m
     cur.env_level[:] = 5
-    ids = torch.arange(6)
-    c = torch.tensor([20.0, 20.0, 20.0, 20.0, 0.0, 4.0])
-    d = torch.tensor([17.0, 5.0, 12.0, 16.0, 0.0, 4.0])  # 0.85c up, 0.25c down, 0.6c stay, 0.8c up, idle, short
-    cur.update(ids, d, c)
-    # the last env walked all it was asked to, but 4 m is less than one 8 m obstacle section: no promotion
-    assert cur.env_level[:6].tolist() == [6, 4, 5, 6, 5, 5]
+    ids = torch.arange(7)
+    c = torch.tensor([20.0, 20.0, 20.0, 3.0, 0.0, 20.0, 20.0])
+    disp = torch.tensor([
+        [p + 0.1, 0.0],   # crossed its first obstacle: up, though it did not follow its 20 m command
+        [5.0, 0.0],       # short of the obstacle, under half its command: down
+        [p - 0.1, 8.0],   # far (norm > 0.5c) but sideways, never past the obstacle: stays
+        [p - 0.1, 0.0],   # followed a short command, not past the obstacle: stays
+        [0.0, 0.0],       # standing command, stood: stays
+        [-p - 1.0, 0.0],  # walked backwards as far: no promotion, and under half its command
+        [p, 0.0],         # exactly at the promotion distance: up
+    ])
+    cur.update(ids, disp, c)
+    assert cur.env_level[:7].tolist() == [6, 4, 5, 5, 5, 4, 6]
     cur.env_level[:] = 0
-    cur.update(torch.arange(2), torch.tensor([0.0, 0.0]), torch.tensor([20.0, 20.0]))
+    cur.update(torch.arange(2), fwd([0.0, 0.0]), torch.tensor([20.0, 20.0]))
     assert cur.env_level[:2].tolist() == [0, 0]  # no level below 0
+
+
+def test_default_promotion_distance_clears_every_first_obstacle_on_the_heightfield():
+    """Measured from the heights: along each lane's centre line from its spawn point, the surface of
+    the first section (flat ground elsewhere: no roughness) is back at ground level past the default
+    promotion distance, for every obstacle type at its longest (top level), and still off it just
+    before the longest one's end (the distance is not needlessly long)."""
+    cfg = TerrainConfig(types=("stairs", "stepping_stones", "hurdle", "high_step", "gap"), lane_width_m=1.0,
+                        num_sections=2, roughness=False, seed=3)
+    course = generate_terrain(cfg, device="cpu")
+    cur = LaneCurriculum(course, 8)
+    assert cur.promote_distance_m == pytest.approx(cfg.first_obstacle_end_m)
+    top = cfg.num_levels - 1
+    xs = np.arange(0.0, cfg.section_length_m, 0.5 * cfg.resolution_m)
+    last_off = {}
+    for name in cfg.types:
+        lane = course.lane_index(name, top)
+        ox, oy, oz = course.lane_origins[lane]
+        h = course.height_at(ox + xs, np.full_like(xs, oy))
+        off = np.nonzero(np.abs(h - oz) > 1e-3)[0]
+        assert off.size, name
+        last_off[name] = xs[off[-1]]
+    assert max(last_off.values()) <= cur.promote_distance_m + 1e-6, last_off
+    assert max(last_off.values()) >= cur.promote_distance_m - 0.5, last_off
+
+
+def test_bad_promotion_distance_and_initial_level_are_refused(terrain):
+    with pytest.raises(ValueError, match="promote_distance_m"):
+        LaneCurriculum(terrain, 4, cfg=CurriculumConfig(promote_distance_m=0.0))
+    with pytest.raises(ValueError, match="init_max_level"):
+        LaneCurriculum(terrain, 4, cfg=CurriculumConfig(init_max_level=terrain.config.num_levels))
+    cur = LaneCurriculum(terrain, 200, cfg=CurriculumConfig(init_max_level=5), seed=1)
+    assert set(cur.env_level.tolist()) == set(range(6))  # legged_gym's spread start
 
 
 def test_masked_update_touches_only_reset_envs(terrain):
@@ -51,11 +99,11 @@ def test_masked_update_touches_only_reset_envs(terrain):
     b.env_level[:] = 4
     reset = torch.zeros(N, dtype=torch.bool)
     reset[::3] = True
-    d = torch.linspace(0.0, 20.0, N)
-    c = torch.full((N,), 20.0)
-    a.update_masked(reset, d, c)
+    d = torch.linspace(0.0, 2.0 * a.promote_distance_m, N)  # down, stay and up
+    c = torch.full((N,), 1.5 * a.promote_distance_m)
+    a.update_masked(reset, fwd(d), c)
     ids = torch.nonzero(reset).squeeze(1)
-    b.update(ids, d[ids], c[ids])
+    b.update(ids, fwd(d[ids]), c[ids])
     assert torch.equal(a.env_level, b.env_level)
     assert torch.all(a.env_level[~reset] == 4) and len(set(a.env_level[reset].tolist())) == 3  # 3, 4 and 5
 
@@ -65,7 +113,7 @@ def test_top_level_wrap_takes_its_level_from_the_given_draws(terrain):
     top = cur.num_levels - 1
     cur.env_level[:] = top
     u = torch.tensor([0.0, 0.2, 0.55, 0.9999])  # uniform [0, 1) draws -> floor(u * levels)
-    cur.update(torch.arange(4), torch.full((4,), 20.0), torch.full((4,), 20.0), wrap_u=u)
+    cur.update(torch.arange(4), fwd([20.0] * 4), torch.full((4,), 20.0), wrap_u=u)
     expected = [int(x * cur.num_levels) for x in u.tolist()]
     assert cur.env_level.tolist() == expected and max(expected) == top
 
@@ -83,16 +131,19 @@ def test_commanded_distance_is_capped_at_the_lane_length(terrain):
     cur = LaneCurriculum(terrain, N, seed=0)
     cur.env_level[:] = 3
     lane_ahead = terrain.config.lane_course_length_m - 0.5 * terrain.config.spawn_length_m
-    # commanded 7 m/s for 20 s = 140 m, but the lane ends: reaching 85 % of the lane counts as success
-    cur.update(torch.tensor([0]), torch.tensor([0.85 * lane_ahead]), torch.tensor([140.0]))
-    assert cur.env_level[0].item() == 4
+    # commanded 7 m/s for 20 s = 140 m, but the lane ends: 60 % of the lane (sideways, so no promotion)
+    # is more than half the capped command, so no demotion either
+    cur.update(torch.tensor([0]), torch.tensor([[0.0, 0.6 * lane_ahead]]), torch.tensor([140.0]))
+    assert cur.env_level[0].item() == 3
+    cur.update(torch.tensor([0]), torch.tensor([[0.0, 0.4 * lane_ahead]]), torch.tensor([140.0]))
+    assert cur.env_level[0].item() == 2
 
 
 def test_top_level_wraps_to_random_levels(terrain):
     cur = LaneCurriculum(terrain, N, seed=0)
     top = terrain.config.num_levels - 1
     cur.env_level[:] = top
-    origins = cur.update(torch.arange(N), torch.full((N,), 30.0), torch.full((N,), 30.0))
+    origins = cur.update(torch.arange(N), fwd([30.0] * N), torch.full((N,), 30.0))
     new = cur.env_level
     assert new.min() >= 0 and new.max() <= top
     assert len(set(new.tolist())) >= 6  # spread over the levels, not stuck at the top
@@ -113,7 +164,7 @@ def test_state_round_trip_reproduces_future_updates(terrain):
             ids = torch.randperm(N, generator=g)[:20]
             cur.env_level[ids[:5]] = top  # force some wraps so the generator state matters
             d = torch.rand(20, generator=g) * 30.0
-            cur.update(ids, d, torch.full((20,), 25.0))
+            cur.update(ids, fwd(d), torch.full((20,), 25.0))
             out.append(cur.env_level.clone())
         return out
 
@@ -141,8 +192,8 @@ def test_a_fixed_level_holds_every_env_on_it_even_on_a_one_level_course():
     cur = LaneCurriculum(course, 8, cfg=CurriculumConfig(fixed_level=7))
     assert cur.env_level.tolist() == [7] * 8
     before = cur.origins().clone()
-    cur.update_masked(torch.ones(8, dtype=torch.bool), torch.full((8,), 100.0), torch.full((8,), 20.0))
-    cur.update(torch.arange(8), torch.zeros(8), torch.full((8,), 20.0))
+    cur.update_masked(torch.ones(8, dtype=torch.bool), fwd([100.0] * 8), torch.full((8,), 20.0))
+    cur.update(torch.arange(8), fwd([0.0] * 8), torch.full((8,), 20.0))
     assert cur.env_level.tolist() == [7] * 8 and torch.equal(cur.origins(), before)
     lanes = cur.env_lane
     assert (lanes >= 0).all() and set(torch.as_tensor(course.lanes.level)[lanes].tolist()) == {7}

@@ -410,8 +410,8 @@ class AptEnv(VecEnv):
         high_stairs = None
         if self.curriculum is not None:
             if score:
-                travelled = (self.sim.base_pos_w[:, :2] - b.spawn_xy).norm(dim=1)
-                self.curriculum.update_masked(mask, travelled, b.commanded_distance, u[:, U_WRAP])
+                displacement = self.sim.base_pos_w[:, :2] - b.spawn_xy
+                self.curriculum.update_masked(mask, displacement, b.commanded_distance, u[:, U_WRAP])
                 self.curriculum.env_level.clamp_(max=self._level_cap)
             origins = self.curriculum.origins()
             high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (

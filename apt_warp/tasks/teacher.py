@@ -90,6 +90,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "full: the env's curriculum from the start; flat: flat levels only")
     parser.add_argument("--flat-iterations", type=int, default=None,
                         help="iterations on flat terrain for --curriculum staged")
+    parser.add_argument("--init-terrain-level", type=int, default=None, metavar="L",
+                        help="new envs start uniformly on level indices 0..L (default 1: the two flat levels; "
+                             "legged_gym starts on 0..5 of 10); with --curriculum full, since the staged and flat "
+                             "schedules hold every env on the flat levels first")
     parser.add_argument("--save-interval", type=int, default=None, help="checkpoint every N iterations")
     parser.add_argument("--env-preset", default=None,
                         help="EnvConfig preset (default: the --preset name; 'obstacles' is the small obstacle course)")
@@ -195,6 +199,19 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
         env_cfg = EnvConfig.preset(env_preset, num_envs=cfg.num_envs, device=device, seed=args.seed)
     except ValueError as e:
         raise UsageError(f"--env-preset: {e}") from None
+    init_level = getattr(args, "init_terrain_level", None)
+    if init_level is not None:
+        from terrains.curriculum import CurriculumConfig
+
+        if env_cfg.terrain is None:
+            raise UsageError(f"--init-terrain-level: env preset {env_preset!r} has no terrain (a flat plane)")
+        if not 0 <= init_level < env_cfg.terrain.num_levels:
+            raise UsageError(f"--init-terrain-level {init_level}: the course has level indices "
+                             f"0..{env_cfg.terrain.num_levels - 1}")
+        if cfg.curriculum != "full":
+            print(f"[teacher] note: --curriculum {cfg.curriculum} holds every env on the flat levels first, "
+                  f"so --init-terrain-level {init_level} has no effect until then")
+        env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_max_level=init_level)
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
     env_cfg.commands = cfg.commands(env_cfg.commands)
     env_cfg.cuda_graphs = cfg.cuda_graphs
