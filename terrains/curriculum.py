@@ -76,6 +76,9 @@ class LaneCurriculum:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(seed))
 
+        # in place by update_masked (CUDA-graphed resets hold these tensors)
+        self.promoted_share = torch.zeros((), device=self.device)
+        self.demoted_share = torch.zeros((), device=self.device)
         self.env_type = self._deal_types().to(self.device)
         self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
         if fixed is None:
@@ -120,17 +123,9 @@ class LaneCurriculum:
         return self.env_level.float().mean()
 
     # ------------------------------------------------------------------ the rule
-    def update(self, env_ids: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
-               wrap_u: torch.Tensor | None = None) -> torch.Tensor:
-        """Apply the rule to the envs being reset; returns their new spawn origins (n, 3).
-
-        ``displacement_m`` (n, 2): each env's planar displacement from its spawn point [m];
-        ``commanded_distance_m`` (n,) [m]. ``wrap_u``: uniform [0, 1) draws for the wrap's random level,
-        per entry (default: from the curriculum's generator).
-        """
-        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
-        if self.cfg.fixed_level is not None:
-            return self.origins(env_ids)
+    def _apply(self, env_ids: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+               wrap_u: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Move ``env_ids``' levels by the rule; returns their (promoted, demoted) bool masks."""
         disp = torch.as_tensor(displacement_m, device=self.device, dtype=torch.float32).reshape(-1, 2)
         c = torch.clamp(torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32),
                         max=self.lane_length_m)
@@ -143,18 +138,39 @@ class LaneCurriculum:
             wrap = (wrap_u * self.num_levels).long().clamp(max=self.num_levels - 1)
         level = torch.where(level >= self.num_levels, wrap, torch.clamp(level, min=0))
         self.env_level[env_ids] = level
+        return up, down
+
+    def update(self, env_ids: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
+               wrap_u: torch.Tensor | None = None) -> torch.Tensor:
+        """Apply the rule to the envs being reset; returns their new spawn origins (n, 3).
+
+        ``displacement_m`` (n, 2): each env's planar displacement from its spawn point [m];
+        ``commanded_distance_m`` (n,) [m]. ``wrap_u``: uniform [0, 1) draws for the wrap's random level,
+        per entry (default: from the curriculum's generator).
+        """
+        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
+        if self.cfg.fixed_level is None:
+            self._apply(env_ids, displacement_m, commanded_distance_m, wrap_u)
         return self.origins(env_ids)
 
     def update_masked(self, reset: torch.Tensor, displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor,
                       wrap_u: torch.Tensor | None = None) -> None:
         """The same rule for the envs where the bool ``reset[num_envs]`` is set; inputs are per env.
+        Also sets :attr:`promoted_share` and :attr:`demoted_share` to the shares of these resets that
+        moved up / down a level (kept as they were when no env resets), for logging.
 
         No indexing by a variable number of envs: no host synchronisation, CUDA-graph friendly.
         """
-        all_envs = torch.arange(self.num_envs, device=self.device)
+        if self.cfg.fixed_level is not None:
+            return
+        reset = torch.as_tensor(reset, device=self.device, dtype=torch.bool)
         old = self.env_level.clone()
-        self.update(all_envs, displacement_m, commanded_distance_m, wrap_u)
-        self.env_level.copy_(torch.where(torch.as_tensor(reset, device=self.device), self.env_level, old))
+        up, down = self._apply(torch.arange(self.num_envs, device=self.device), displacement_m, commanded_distance_m,
+                               wrap_u)
+        self.env_level.copy_(torch.where(reset, self.env_level, old))
+        n = reset.sum()
+        for share, moved in ((self.promoted_share, up), (self.demoted_share, down)):
+            share.copy_(torch.where(n > 0, (moved & reset).sum() / n.clamp(min=1), share))
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:

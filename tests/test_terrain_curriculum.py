@@ -106,6 +106,11 @@ def test_masked_update_touches_only_reset_envs(terrain):
     b.update(ids, fwd(d[ids]), c[ids])
     assert torch.equal(a.env_level, b.env_level)
     assert torch.all(a.env_level[~reset] == 4) and len(set(a.env_level[reset].tolist())) == 3  # 3, 4 and 5
+    moved = a.env_level[reset] - 4
+    assert a.promoted_share.item() == pytest.approx((moved > 0).float().mean().item())
+    assert a.demoted_share.item() == pytest.approx((moved < 0).float().mean().item())
+    a.update_masked(torch.zeros(N, dtype=torch.bool), fwd(d), c)  # no reset: the shares are kept
+    assert a.promoted_share.item() == pytest.approx((moved > 0).float().mean().item())
 
 
 def test_top_level_wrap_takes_its_level_from_the_given_draws(terrain):

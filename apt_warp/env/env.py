@@ -486,6 +486,9 @@ class AptEnv(VecEnv):
         }
         if self.curriculum is not None:
             scalars["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
+            # of the envs that reset most recently, the shares that moved up / down a level
+            scalars["Curriculum/promoted_share"] = self.curriculum.promoted_share
+            scalars["Curriculum/demoted_share"] = self.curriculum.demoted_share
         self._log_keys = [*EPISODE_REWARD_KEYS, *scalars]
         torch.cat([b.episode_term_means, torch.stack(list(scalars.values()))], out=self._log_vec)
 

@@ -21,6 +21,8 @@ QUOTED_KEYS = {
     "Episode_Reward/lin_vel_tracking": "rew_lin_vel_tracking_per_s",
     "Episode_Reward/ang_vel_tracking": "rew_ang_vel_tracking_per_s",
     "Curriculum/terrain_mean_level": "terrain_mean_level",
+    "Curriculum/promoted_share": "terrain_promoted_share",
+    "Curriculum/demoted_share": "terrain_demoted_share",
     "Curriculum/command_vx_max_m_s": "command_vx_max_m_s",
     "Gait/bound_fraction": "bound_fraction",
     "Torque/decoder_share": "decoder_torque_share",
