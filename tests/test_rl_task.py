@@ -105,6 +105,7 @@ def test_fake_env_run_writes_checkpoints_and_resumes(tmp_path, capsys):
     common = ["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out)]
     assert main([*common, "--max-iterations", "1"]) == 0
     assert (out / "model_0.pt").is_file() and (out / "teacher_config.json").is_file()
+    assert (out / "training_curves.png").is_file()
     assert read_checkpoint(out / "model_0.pt")["iteration"] == 1
     capsys.readouterr()
     assert main([*common, "--max-iterations", "2", "--resume", str(out)]) == 0

@@ -134,6 +134,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init-var-aux", type=float, default=None, help="initial variance of the aux action (paper 1)")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop (with a checkpoint) after the first iteration that ends past this many minutes")
+    parser.add_argument("--no-plots", action="store_true",
+                        help="skip training_curves.png (the learning curves from the run's tensorboard events)")
     parser.add_argument("--fake-env", action="store_true",
                         help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
 
@@ -346,4 +348,11 @@ def run(args: argparse.Namespace) -> int:
                  time_budget_s=None if budget_min is None else 60.0 * budget_min)
     print(f"[teacher] done: {runner.completed_iterations} iterations; last checkpoint "
           f"{out / f'model_{runner.completed_iterations - 1}.pt'}")
+    if rank == 0 and not getattr(args, "no_plots", False):
+        from apt_warp.rl.curves import plot_training_curves
+
+        try:
+            print(f"[teacher] learning curves: {plot_training_curves(out)}")
+        except (FileNotFoundError, ValueError) as e:  # e.g. a logger that writes no tensorboard events
+            print(f"[teacher] no learning curves: {e}")
     return 0
