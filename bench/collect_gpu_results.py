@@ -7,7 +7,7 @@ FILES_AT is the folder the device tool copied ``$OUT`` to. Steps:
   into ``bench/results/``;
 * write ``bench/results/teacher_<card>.json`` from the newest ``teacher_training_summary_*.json``:
   the card, iterations, samples, wall time, samples/s, the last-10-iteration means and every 25th
-  iteration row;
+  iteration row; and ``teacher_<card>.png`` from the newest ``teacher_curves_*.png``;
 * copy ``teacher_policy.pt`` (the slim policy file) to ``--policy-to`` when given.
 Prints what it wrote. Nothing is invented: a missing file is reported and skipped.
 """
@@ -69,6 +69,11 @@ def main() -> int:
             dst.write_text(json.dumps(rec, indent=2))
             print(f"{dst.relative_to(RESULTS_DIR.parents[1])}: {rec.get('completed_iterations')} iterations, "
                   f"{rec.get('samples_per_s_end_to_end', 0):,.0f} samples/s end to end on {rec.get('device')}")
+            curves = sorted(tmp.glob("teacher_curves_*.png"))
+            if curves:  # the learning curves of the same run, next to its record
+                png = dst.with_suffix(".png")
+                shutil.copy(curves[-1], png)
+                print(f"{png.relative_to(RESULTS_DIR.parents[1])}")
         else:
             print("no teacher_training_summary_*.json in res.tgz")
     policy = args.files_at / "teacher_policy.pt"
