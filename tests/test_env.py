@@ -290,6 +290,26 @@ def test_curriculum_cap_holds_envs_on_the_flat_levels():
     assert int(env.curriculum.env_level.max()) <= 1
 
 
+def test_reset_promotes_by_progress_along_the_lane_and_logs_the_shares():
+    """The env hands the curriculum the displacement from the spawn point: +x past the first obstacle
+    promotes; as far sideways or backwards does not; standing under a long command demotes."""
+    from terrains.config import TerrainConfig
+
+    env = AptEnv(EnvConfig.preset("obstacles", num_envs=4, seed=6,
+                                  terrain=TerrainConfig(num_sections=1, section_length_m=6.0)))
+    env.set_curriculum_max_level(None)
+    env.curriculum.env_level.fill_(3)
+    far = env.curriculum.promote_distance_m + 0.5
+    disp = torch.tensor([[far, 0.0], [0.0, far], [-far, 0.0], [0.0, 0.0]])
+    env.b.spawn_xy.copy_(env.sim.base_pos_w[:, :2] - disp)
+    env.b.commanded_distance.copy_(torch.tensor([0.0, 0.0, 0.0, 100.0]))
+    env._reset(torch.ones(4, dtype=torch.bool))
+    assert env.curriculum.env_level.tolist() == [4, 3, 3, 2]
+    _, _, _, extras = env.step(_actions(n=4, seed=0))
+    assert float(extras["log"]["Curriculum/promoted_share"]) == pytest.approx(0.25)
+    assert float(extras["log"]["Curriculum/demoted_share"]) == pytest.approx(0.25)
+
+
 @pytest.mark.parametrize("composition, k0, iteration",
                          [("clip", 1.0, 0), ("sum", 1.0, 0), ("exp", 1.0, 0), ("sum", 0.03, 300)])
 def test_step_reward_composes_the_weighted_terms_before_the_termination_penalty(composition, k0, iteration):
