@@ -19,15 +19,20 @@ def write_events(run_dir, steps, value_of, mtime):
     os.utime(newest, (mtime, mtime))
 
 
-def test_a_resumed_run_merges_its_files_and_the_newer_file_wins(tmp_path):
-    # the first process ran iterations 0..9; the second resumed from the checkpoint of iteration 4
+def test_a_resumed_run_merges_its_files_and_the_newer_file_replaces_what_followed_its_start(tmp_path):
+    # the first process ran iterations 0..9; the second resumed from the checkpoint of iteration 4 and
+    # has run 5..7 so far: the first run's 8 and 9 belong to the abandoned branch
     write_events(tmp_path, range(10), lambda s: float(s), mtime=1_000_000)
-    write_events(tmp_path, range(5, 15), lambda s: 100.0 + s, mtime=2_000_000)
+    write_events(tmp_path, range(5, 8), lambda s: 100.0 + s, mtime=2_000_000)
     data = read_scalars(tmp_path, ["Curriculum/terrain_mean_level"])
     assert list(data) == ["Curriculum/terrain_mean_level"]
     steps, values = data["Curriculum/terrain_mean_level"]
-    assert steps.tolist() == list(range(15))
-    assert values.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0] + [100.0 + s for s in range(5, 15)]
+    assert steps.tolist() == list(range(8))
+    assert values.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 105.0, 106.0, 107.0]
+    # a third resumes at 8 and continues the second
+    write_events(tmp_path, range(8, 10), lambda s: 200.0 + s, mtime=3_000_000)
+    steps, values = read_scalars(tmp_path)["Curriculum/terrain_mean_level"]
+    assert values.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 105.0, 106.0, 107.0, 208.0, 209.0]
 
 
 def test_the_png_is_written_and_bad_directories_are_refused(tmp_path, capsys):

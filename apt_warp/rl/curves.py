@@ -3,8 +3,9 @@
 The paper's Fig. 3C plots the velocity-tracking reward and the terrain level against iterations; the
 other panels are what explains them (resets that moved a level, terminations, gait and torque
 shares, return, episode length). Every process of a run (the first and each ``--resume``) writes its
-own events file into the run directory, so the curves merge all files; where two files hold the same
-iteration (a run resumed from an earlier checkpoint) the newer file wins.
+own events file into the run directory, so the curves merge all files; a newer file replaces the older
+ones' points from its first iteration on (a run resumed from an earlier checkpoint abandons what
+followed that checkpoint).
 
 ``python -m apt_warp.rl.curves RUN_DIR [--out PNG]`` plots any run directory.
 """
@@ -54,7 +55,12 @@ def read_scalars(run_dir: str | Path, tags: list[str] | None = None) -> dict[str
         acc.Reload()
         for tag in acc.Tags().get("scalars", []):
             if tags is None or tag in tags:
-                merged.setdefault(tag, {}).update({int(e.step): float(e.value) for e in acc.Scalars(tag)})
+                new = {int(e.step): float(e.value) for e in acc.Scalars(tag)}
+                if not new:
+                    continue
+                start = min(new)  # a later process replaces the history from where it started
+                old = {s: v for s, v in merged.get(tag, {}).items() if s < start}
+                merged[tag] = {**old, **new}
     out = {}
     for tag, points in merged.items():
         steps = np.array(sorted(points), dtype=np.int64)
