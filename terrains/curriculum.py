@@ -43,6 +43,20 @@ class CurriculumConfig:
     """Evaluation: every env stays on this level index and the rule never moves it; the terrain may
     then be built with only this level (``TerrainConfig.levels``)."""
 
+    def check(self, tc) -> None:
+        """Raise ``ValueError`` where this config does not fit the course ``tc`` (a ``TerrainConfig``)."""
+        fixed = self.fixed_level
+        if fixed is not None:
+            if fixed not in tc.level_indices:
+                raise ValueError(f"fixed_level {fixed} is not among the terrain's levels {tc.level_indices}")
+        elif tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
+            raise ValueError("the curriculum needs every level; build the terrain with levels=None")
+        if self.promote_distance_m is not None and not self.promote_distance_m > 0:
+            raise ValueError(f"promote_distance_m must be > 0, got {self.promote_distance_m}")
+        if not 0 <= self.init_max_level < tc.num_levels:
+            raise ValueError(f"init_max_level {self.init_max_level} outside the course's levels "
+                             f"0..{tc.num_levels - 1}")
+
 
 class LaneCurriculum:
     """Per-env (type, level, replica) -> lane, spawn origins, and the promotion rule."""
@@ -51,12 +65,8 @@ class LaneCurriculum:
                  cfg: CurriculumConfig | None = None, seed: int = 0):
         tc = terrain.config
         self.cfg = cfg or CurriculumConfig()
+        self.cfg.check(tc)
         fixed = self.cfg.fixed_level
-        if fixed is not None:
-            if fixed not in tc.level_indices:
-                raise ValueError(f"fixed_level {fixed} is not among the terrain's levels {tc.level_indices}")
-        elif tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
-            raise ValueError("the curriculum needs every level; build the terrain with levels=None")
         self.device = torch.device(device)
         self.num_envs = int(num_envs)
         self.num_types = len(tc.types)
@@ -65,11 +75,6 @@ class LaneCurriculum:
         self.lane_length_m = float(tc.lane_course_length_m - 0.5 * tc.spawn_length_m)
         promote = self.cfg.promote_distance_m
         self.promote_distance_m = float(tc.first_obstacle_end_m if promote is None else promote)
-        if not self.promote_distance_m > 0:
-            raise ValueError(f"promote_distance_m must be > 0, got {promote}")
-        if not 0 <= self.cfg.init_max_level < tc.num_levels:
-            raise ValueError(f"init_max_level {self.cfg.init_max_level} outside the course's levels "
-                             f"0..{tc.num_levels - 1}")
         self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
         self.lane_origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=self.device)
         self.column_type_id = torch.as_tensor([TYPE_ID[t] for t in tc.types], dtype=torch.long, device=self.device)

@@ -18,10 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from kernels.rewards import REWARD_TERMS
+
+_WEIGHT = dict(REWARD_TERMS)  # a tracking term's reward per second peaks at its S3 weight
+
 # (panel title, [(tag, label)]): tags as the env and rsl-rl's logger write them
 PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
-    ("velocity tracking [reward/s]", (("Episode_Reward/lin_vel_tracking", "linear (max 1.5)"),
-                                      ("Episode_Reward/ang_vel_tracking", "yaw rate (max 0.5)"))),
+    ("velocity tracking [reward/s]",
+     (("Episode_Reward/lin_vel_tracking", f"linear (max {_WEIGHT['lin_vel_tracking']:g})"),
+      ("Episode_Reward/ang_vel_tracking", f"yaw rate (max {_WEIGHT['ang_vel_tracking']:g})"))),
     ("terrain curriculum", (("Curriculum/terrain_mean_level", "mean level index"),
                             ("Curriculum/command_vx_max_m_s", "top of vx command [m/s]"))),
     ("share of resets", (("Curriculum/promoted_share", "promoted"), ("Curriculum/demoted_share", "demoted"),

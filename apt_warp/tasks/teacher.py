@@ -207,13 +207,14 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str):
 
         if env_cfg.terrain is None:
             raise UsageError(f"--init-terrain-level: env preset {env_preset!r} has no terrain (a flat plane)")
-        if not 0 <= init_level < env_cfg.terrain.num_levels:
-            raise UsageError(f"--init-terrain-level {init_level}: the course has level indices "
-                             f"0..{env_cfg.terrain.num_levels - 1}")
+        env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_max_level=init_level)
+        try:
+            env_cfg.curriculum.check(env_cfg.terrain)
+        except ValueError as e:
+            raise UsageError(f"--init-terrain-level {init_level}: {e}") from None
         if cfg.curriculum != "full":
             print(f"[teacher] note: --curriculum {cfg.curriculum} holds every env on the flat levels first, "
                   f"so --init-terrain-level {init_level} has no effect until then")
-        env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_max_level=init_level)
     env_cfg.rewards = cfg.rewards(env_cfg.rewards)
     env_cfg.commands = cfg.commands(env_cfg.commands)
     env_cfg.cuda_graphs = cfg.cuda_graphs
