@@ -107,6 +107,11 @@ class TerrainConfig:
         """Length of a lane from its start to its end (spawn zone plus all sections) [m]."""
         return self.spawn_length_m + self.num_sections * self.section_length_m
 
+    @property
+    def spawn_to_lane_end_m(self) -> float:
+        """Distance along +x from a lane's spawn point (the spawn zone's centre) to the lane's end [m]."""
+        return self.lane_course_length_m - 0.5 * self.spawn_length_m
+
     def obstacle_lengths_m(self) -> dict[str, float]:
         """Longest extent along +x of each type's obstacle in a section [m] (the types that have one)."""
         return {

@@ -58,6 +58,17 @@ class CurriculumConfig:
                              f"0..{tc.num_levels - 1}")
 
 
+def level_moves(displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor, promote_distance_m: float,
+                demote_ratio: float, lane_length_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The rule's verdict per episode: (promote, demote) bool masks from the planar displacement (n, 2) [m]
+    and the commanded distance (n,) [m], which is capped at the lane length (a lane is all there is
+    to walk along)."""
+    c = torch.clamp(commanded_distance_m, max=lane_length_m)
+    up = displacement_m[:, 0] >= promote_distance_m
+    down = (displacement_m.norm(dim=1) < demote_ratio * c) & ~up
+    return up, down
+
+
 class LaneCurriculum:
     """Per-env (type, level, replica) -> lane, spawn origins, and the promotion rule."""
 
@@ -72,7 +83,7 @@ class LaneCurriculum:
         self.num_types = len(tc.types)
         self.num_levels = tc.num_levels
         self.replicas = tc.replicas
-        self.lane_length_m = float(tc.lane_course_length_m - 0.5 * tc.spawn_length_m)
+        self.lane_length_m = float(tc.spawn_to_lane_end_m)
         promote = self.cfg.promote_distance_m
         self.promote_distance_m = float(tc.first_obstacle_end_m if promote is None else promote)
         self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
@@ -132,10 +143,8 @@ class LaneCurriculum:
                wrap_u: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Move ``env_ids``' levels by the rule; returns their (promoted, demoted) bool masks."""
         disp = torch.as_tensor(displacement_m, device=self.device, dtype=torch.float32).reshape(-1, 2)
-        c = torch.clamp(torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32),
-                        max=self.lane_length_m)
-        up = disp[:, 0] >= self.promote_distance_m
-        down = (disp.norm(dim=1) < self.cfg.demote_ratio * c) & ~up
+        c = torch.as_tensor(commanded_distance_m, device=self.device, dtype=torch.float32)
+        up, down = level_moves(disp, c, self.promote_distance_m, self.cfg.demote_ratio, self.lane_length_m)
         level = self.env_level[env_ids] + up.long() - down.long()
         if wrap_u is None:
             wrap = torch.randint(0, self.num_levels, level.shape, device=self.device, generator=self.generator)
@@ -162,7 +171,9 @@ class LaneCurriculum:
                       wrap_u: torch.Tensor | None = None) -> None:
         """The same rule for the envs where the bool ``reset[num_envs]`` is set; inputs are per env.
         Also sets :attr:`promoted_share` and :attr:`demoted_share` to the shares of these resets that
-        moved up / down a level (kept as they were when no env resets), for logging.
+        the rule promoted / demoted (kept as they were when no env resets), for logging. A demotion on
+        level 0 counts though the level stays: the share says how many episodes fell short of their
+        commands, which matters most while every env is on the lowest level.
 
         No indexing by a variable number of envs: no host synchronisation, CUDA-graph friendly.
         """

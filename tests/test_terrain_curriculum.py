@@ -113,6 +113,18 @@ def test_masked_update_touches_only_reset_envs(terrain):
     assert a.promoted_share.item() == pytest.approx((moved > 0).float().mean().item())
 
 
+def test_demoted_share_counts_level_zero_failures(terrain):
+    """On level 0 a demotion cannot lower the level, but the episode still fell short of its command:
+    the logged share counts it (while every env sits on level 0 it is the only sign of progress)."""
+    cur = LaneCurriculum(terrain, 4, seed=1)
+    cur.env_level[:] = torch.tensor([0, 0, 2, 2])
+    c = torch.full((4,), 2.0 * cur.promote_distance_m)
+    short = torch.zeros(4)  # none of them moved
+    cur.update_masked(torch.ones(4, dtype=torch.bool), fwd(short), c)
+    assert cur.env_level.tolist() == [0, 0, 1, 1]
+    assert cur.demoted_share.item() == pytest.approx(1.0) and cur.promoted_share.item() == 0.0
+
+
 def test_top_level_wrap_takes_its_level_from_the_given_draws(terrain):
     cur = LaneCurriculum(terrain, 4, seed=0)
     top = cur.num_levels - 1
