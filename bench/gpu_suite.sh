@@ -84,7 +84,7 @@ for stage in "$@"; do
         resume=(--resume "$art/teacher"); targs=$(echo "$targs" | sed -E 's/--(warm-start|init-policy) +[^ ]+//g'); fi
       timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
         --time-budget-min "$tmin" --save-interval 50 "${resume[@]}" $targs 2>&1 | tee -a "$res/teacher_full.log" \
-        | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
+        | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|Termination/|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       cp "$art/teacher/training_curves.png" "$res/teacher_curves_$(date +%H%M).png" 2>/dev/null
       python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"

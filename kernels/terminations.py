@@ -6,11 +6,23 @@ range by more than ``joint_limit_margin_rad``, or a base lower than ``min_base_h
 *non-finite* (blown up) when a coordinate or velocity is NaN/inf or, still finite, a joint turns
 faster than ``max_joint_speed_rad_s`` or the base moves faster than ``max_base_speed_m_s``; such a
 world terminates too. Comparisons with NaN are false, as in torch.
+
+``reason`` gets every rule that fired as a bit mask (bit k: ``TERMINATION_REASONS[k]``), so the env
+can log why episodes end; several rules often fire together (a robot that falls over tilts and
+touches the ground with its trunk).
 """
 
 from __future__ import annotations
 
 import warp as wp
+
+TERMINATION_REASONS = ("nonfinite", "trunk_contact", "thigh_contact", "body_clearance", "roll_pitch", "joint_limit",
+                       "low_base")
+"""The rules of ``termination_kernel`` in the order of their bits in its ``reason`` output."""
+EPISODE_END_KEYS = ("Termination/time_out", *(f"Termination/{name}" for name in TERMINATION_REASONS))
+"""The env's log names for why episodes end: the share of the episodes ended at the latest step that
+ended by time-out, or by each rule (several rules often fire together: the shares can sum past 1)."""
+_NONFINITE, _TRUNK, _THIGH, _CLEARANCE, _TILT, _JOINT, _LOW = (wp.constant(1 << k) for k in range(7))
 
 
 @wp.struct
@@ -50,6 +62,7 @@ def termination_kernel(
     q_upper: wp.array(dtype=wp.float32),  # [J] [rad]
     terminated: wp.array(dtype=wp.bool),  # [N] (output) any termination, non-finite included
     nonfinite: wp.array(dtype=wp.bool),  # [N] (output)
+    reason: wp.array(dtype=wp.int32),  # [N] (output) bit mask of the rules that fired (TERMINATION_REASONS)
 ):
     w = wp.tid()
     nj = q_lower.shape[0]
@@ -66,22 +79,26 @@ def termination_kernel(
     if wp.length(wp.vec3(joint_qd[w, 0], joint_qd[w, 1], joint_qd[w, 2])) > lim.max_base_speed_m_s:
         bad = True
 
-    done = bad
+    why = int(0)
+    if bad:
+        why = why | _NONFINITE
     if wp.length(contact_force[w, base_shape]) > lim.contact_force_N:
-        done = True
+        why = why | _TRUNK
     for k in range(thigh_count):
         if wp.length(contact_force[w, thigh_start + k]) > lim.contact_force_N:
-            done = True
+            why = why | _THIGH
     for k in range(body_clearance.shape[1]):
         if body_clearance[w, k] < lim.body_clearance_m:
-            done = True
+            why = why | _CLEARANCE
     if wp.abs(roll[w]) > lim.max_roll_rad or wp.abs(pitch[w]) > lim.max_pitch_rad:
-        done = True
+        why = why | _TILT
     for j in range(nj):
         q = joint_q[w, 7 + j]
         if q < q_lower[j] - lim.joint_limit_margin_rad or q > q_upper[j] + lim.joint_limit_margin_rad:
-            done = True
+            why = why | _JOINT
     if base_height[w] < lim.min_base_height_m:
-        done = True
+        why = why | _LOW
+    done = why != 0
     terminated[w] = done
     nonfinite[w] = bad
+    reason[w] = why

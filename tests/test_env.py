@@ -10,6 +10,7 @@ from apt_warp.layouts import ACTION, CRITIC, ESTIMATED_FIELDS, ESTIMATOR_TARGET,
 from kernels.body_clearance import BodyClearance
 from kernels.height_samples import HeightSampler
 from kernels.lidar import Lidar2D
+from kernels.terminations import TERMINATION_REASONS
 
 N = 4
 
@@ -99,8 +100,17 @@ def test_time_out_bootstraps_and_termination_does_not(env):
     assert done[0] and extras["time_outs"][0], "time-out: done and bootstrapped"
     assert done[1] and not extras["time_outs"][1], "termination: done, not bootstrapped"
     assert not done[2] and not done[3]
+    # why they ended: world 0 by time-out (no rule), world 1 at least by its roll; each 1 of the 2 ended
+    tilt = 1 << TERMINATION_REASONS.index("roll_pitch")
+    assert int(env.termination_reason[0]) == 0 and int(env.termination_reason[1]) & tilt
+    log = extras["log"]
+    assert float(log["Termination/time_out"]) == pytest.approx(0.5)
+    assert float(log["Termination/roll_pitch"]) == pytest.approx(0.5)
+    assert float(log["Termination/nonfinite"]) == 0.0
     assert env.episode_length_buf[0] == 0 and env.episode_length_buf[1] == 0
     assert env.episode_length_buf[2] > 0
+    _, _, done, extras = env.step(_actions())  # nothing ends: the shares are kept
+    assert not done.any() and float(extras["log"]["Termination/time_out"]) == pytest.approx(0.5)
 
 
 def test_nan_guard_resets_and_keeps_nans_from_the_learner(env):
@@ -108,8 +118,9 @@ def test_nan_guard_resets_and_keeps_nans_from_the_learner(env):
     env.step(_actions())
     before = int(env.b.nonfinite_count)
     env.sim.joint_qd[2, 0] = float("nan")
-    obs, rew, done, _ = env.step(_actions())
+    obs, rew, done, extras = env.step(_actions())
     assert done[2] and int(env.b.nonfinite_count) == before + 1
+    assert float(extras["log"]["Termination/nonfinite"]) == pytest.approx(1.0 / float(done.sum()))
     assert torch.isfinite(rew).all()
     assert all(torch.isfinite(v).all() for v in obs.values())
     assert torch.isfinite(env.sim.joint_q).all(), "the guard must have reset world 2"

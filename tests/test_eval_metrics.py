@@ -107,3 +107,15 @@ def test_summarize_run_skips_agents_with_no_survived_time_in_tracking():
                         bound_steps=[0.0], alive_steps=[0.0], speed_cmd_m_s=1.0, mass_kg=1.0)
     assert all(math.isnan(s[k]) for k in ("tracking_score", "cot_mech", "inv_cot_mech", "bound_fraction",
                                           "mean_speed_m_s"))
+
+
+def test_fall_reasons_count_each_rule_over_the_fallen_agents_only():
+    from kernels.terminations import TERMINATION_REASONS
+
+    bit = {name: 1 << k for k, name in enumerate(TERMINATION_REASONS)}
+    survived = [False, False, True, False]
+    reason = [bit["roll_pitch"] | bit["body_clearance"], bit["roll_pitch"], 0, bit["low_base"]]
+    got = m.fall_reasons(survived, reason)
+    assert list(got) == list(TERMINATION_REASONS)
+    assert got == {**dict.fromkeys(TERMINATION_REASONS, 0), "roll_pitch": 2, "body_clearance": 1, "low_base": 1}
+    assert m.fall_reasons([True, True], [bit["nonfinite"], 0])["nonfinite"] == 0  # survivors never count

@@ -150,7 +150,8 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     got = rollout(env, policy, case, steps)
 
     env = make_eval_env(case, decoders, num_envs=2, duration_s=steps * 0.01, device="cpu", seed=SEED)
-    obs, rec = env.get_observations(), {"tau": [], "qd": [], "done": [], "xy": [], "psi": [], "p_bound": []}
+    obs = env.get_observations()
+    rec = {"tau": [], "qd": [], "done": [], "xy": [], "psi": [], "p_bound": [], "reason": []}
     start = env.sim.base_pos_w[:, :2].clone()
     for _ in range(steps):
         with torch.no_grad():
@@ -159,7 +160,7 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
         hold_commands(env, case)
         rec["p_bound"].append(1.0 / (1.0 + np.exp(-a[:, ACTION["gait_logit"]].reshape(-1).double().numpy())))
         for k, v in (("tau", env.sim.torque), ("qd", env.sim.qd), ("done", done), ("xy", env.sim.base_pos_w[:, :2]),
-                     ("psi", env.b.psi)):
+                     ("psi", env.b.psi), ("reason", env.termination_reason)):
             rec[k].append(v.clone().numpy())
     done = np.array(rec["done"])  # [T, N]
     ever = np.cumsum(done, axis=0) > 0
@@ -175,6 +176,11 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     xy = np.array(rec["xy"])
     last = np.array([xy[n_alive[i] - 1, i] if n_alive[i] > 0 else start[i].numpy() for i in range(2)])
     np.testing.assert_allclose(got["distance_m"], last[:, 0] - start[:, 0].numpy(), rtol=1e-5, atol=1e-6)
+    # the rules that ended each fallen agent are those of its first done step (1.5 s: no time-out)
+    first = done.argmax(axis=0)
+    want = np.where(ever[-1], np.array(rec["reason"])[first, np.arange(2)], 0)
+    np.testing.assert_array_equal(got["end_reason"], want)
+    assert (want[ever[-1]] != 0).all()
 
 
 def test_gait_modes_force_the_decoder_at_the_switch_instants_only(checkpoint, decoders):

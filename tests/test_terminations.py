@@ -4,22 +4,25 @@ import numpy as np
 import warp as wp
 
 from apt_warp.env.config import TerminationConfig
-from kernels.terminations import termination_kernel, termination_limits
+from kernels.terminations import TERMINATION_REASONS, termination_kernel, termination_limits
 
 
 def _reference(cfg, jq, jqd, force, base, t0, tn, clearance, roll, pitch, height, lo, hi):
+    """Per rule, the [N] bool mask of the worlds it ends (keys: TERMINATION_REASONS)."""
     norm = np.linalg.norm
     with np.errstate(invalid="ignore"):
         bad = ~(np.isfinite(jq).all(1) & np.isfinite(jqd).all(1))
         bad |= (np.abs(jqd[:, 6:]) > cfg.max_joint_speed_rad_s).any(1) | (norm(jqd[:, :3], axis=1) > cfg.max_base_speed_m_s)
-        contact = (norm(force[:, base], axis=1) > cfg.contact_force_N) | (
-            norm(force[:, t0:t0 + tn], axis=2) > cfg.contact_force_N).any(1)
-        contact |= (clearance < cfg.body_clearance_m).any(1)
-        tilt = (np.abs(roll) > cfg.max_roll_rad) | (np.abs(pitch) > cfg.max_pitch_rad)
         q, m = jq[:, 7:], cfg.joint_limit_margin_rad
-        limits = ((q < lo - m) | (q > hi + m)).any(1)
-        low = height < cfg.min_base_height_m
-    return bad | contact | tilt | limits | low, bad
+        return {
+            "nonfinite": bad,
+            "trunk_contact": norm(force[:, base], axis=1) > cfg.contact_force_N,
+            "thigh_contact": (norm(force[:, t0:t0 + tn], axis=2) > cfg.contact_force_N).any(1),
+            "body_clearance": (clearance < cfg.body_clearance_m).any(1),
+            "roll_pitch": (np.abs(roll) > cfg.max_roll_rad) | (np.abs(pitch) > cfg.max_pitch_rad),
+            "joint_limit": ((q < lo - m) | (q > hi + m)).any(1),
+            "low_base": height < cfg.min_base_height_m,
+        }
 
 
 def test_termination_kernel_matches_the_rules():
@@ -45,11 +48,20 @@ def test_termination_kernel_matches_the_rules():
     dev = "cpu"
     a = lambda x, dt=wp.float32: wp.array(x, dtype=dt, device=dev)  # noqa: E731
     term, nonfin = wp.zeros(n, dtype=wp.bool, device=dev), wp.zeros(n, dtype=wp.bool, device=dev)
+    reason = wp.zeros(n, dtype=wp.int32, device=dev)
     wp.launch(termination_kernel, dim=n,
               inputs=[termination_limits(cfg), a(jq), a(jqd), a(force, wp.vec3), 4, 5, 4, a(clearance), a(roll), a(pitch),
-                      a(height), a(lo), a(hi)], outputs=[term, nonfin], device=dev)
-    want_term, want_bad = _reference(cfg, jq, jqd, force, 4, 5, 4, clearance, roll, pitch, height, lo, hi)
+                      a(height), a(lo), a(hi)], outputs=[term, nonfin, reason], device=dev)
+    rules = _reference(cfg, jq, jqd, force, 4, 5, 4, clearance, roll, pitch, height, lo, hi)
+    assert set(rules) == set(TERMINATION_REASONS)
+    want_bad = rules["nonfinite"]
+    want_term = np.logical_or.reduce(list(rules.values()))
     assert 0.1 < want_term.mean() < 0.95 and want_bad.sum() >= 10  # both outcomes are exercised
     assert want_term[[50, 51, 53]].all() and want_bad[53] and not want_bad[[50, 51]].any()
     np.testing.assert_array_equal(nonfin.numpy(), want_bad)
     np.testing.assert_array_equal(term.numpy(), want_term)
+    bits = reason.numpy()
+    for k, name in enumerate(TERMINATION_REASONS):  # every rule fires somewhere and its bit says so
+        assert rules[name].any(), name
+        np.testing.assert_array_equal((bits >> k) & 1 == 1, rules[name], err_msg=name)
+    assert np.array_equal(bits != 0, want_term)

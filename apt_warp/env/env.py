@@ -39,7 +39,7 @@ from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
 from kernels.sensor_layout import advance_scan_clocks, scan_phases
-from kernels.terminations import termination_kernel, termination_limits
+from kernels.terminations import EPISODE_END_KEYS, TERMINATION_REASONS, termination_kernel, termination_limits
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import NUM_JOINTS, load_robot_spec
 from terrains.config import TYPE_ID
@@ -120,6 +120,9 @@ class AptEnv(VecEnv):
             self.obs["depth"] = torch.zeros(n, cfg.depth_frames, *DEPTH_OBS_HW, device=self.device)
         self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._term_reason = torch.zeros(n, dtype=torch.int32, device=self.device)
+        self._reason_bits = torch.arange(len(TERMINATION_REASONS), dtype=torch.int32, device=self.device)
+        self._end_shares = torch.zeros(len(EPISODE_END_KEYS), device=self.device)  # kept while no episode ends
         self._rewards_out = torch.zeros(n, device=self.device)
         self._done_out = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._time_out = torch.zeros(n, dtype=torch.bool, device=self.device)
@@ -214,6 +217,7 @@ class AptEnv(VecEnv):
             "joint_q": f(self.sim.joint_q), "joint_qd": f(self.sim.joint_qd),
             "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
             "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
+            "term_reason": f(self._term_reason, dtype=wp.int32),
         }
         if self._depth_m is not None:
             self._wp["depth_m"] = f(self._depth_m)
@@ -361,9 +365,16 @@ class AptEnv(VecEnv):
                   inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"],
                           feet, feet + 1, thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"],
                           w["q_lower"], w["q_upper"]],
-                  outputs=[w["terminated_now"], w["nonfinite_now"]], device=sim.device)
+                  outputs=[w["terminated_now"], w["nonfinite_now"], w["term_reason"]], device=sim.device)
         self.b.nonfinite_count += self._nonfinite_now.sum()
         return self._terminated_now, self._nonfinite_now
+
+    @property
+    def termination_reason(self) -> torch.Tensor:
+        """[N] int32: the termination rules that fired at the latest step, bit k for
+        ``kernels.terminations.TERMINATION_REASONS[k]`` (0: none; a time-out sets no bit). Valid until
+        the next step; a world reset by that step keeps the bits of the state that ended it."""
+        return self._term_reason
 
     def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
         b, w = self.b, self._wp
@@ -472,6 +483,10 @@ class AptEnv(VecEnv):
         seconds = torch.clamp(self.episode_length_buf.float() * self.cfg.policy_dt_s, min=self.cfg.policy_dt_s)
         per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
         b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
+        rules = (self._term_reason.unsqueeze(1) >> self._reason_bits) & 1
+        ends = torch.cat([self._time_out.unsqueeze(1), rules.bool()], dim=1) & done.unsqueeze(1)
+        self._end_shares.copy_(torch.where(count > 0, ends.float().sum(dim=0) / torch.clamp(count, min=1),
+                                           self._end_shares))
         # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
         tau_dec = self.sim.tau_dec.abs().sum(dim=1)
         tau_rest = (self.sim.torque - self.sim.tau_dec).abs().sum(dim=1)
@@ -489,6 +504,7 @@ class AptEnv(VecEnv):
             # of the envs that reset most recently, the shares that moved up / down a level
             scalars["Curriculum/promoted_share"] = self.curriculum.promoted_share
             scalars["Curriculum/demoted_share"] = self.curriculum.demoted_share
+        scalars.update(zip(EPISODE_END_KEYS, self._end_shares.unbind()))
         self._log_keys = [*EPISODE_REWARD_KEYS, *scalars]
         torch.cat([b.episode_term_means, torch.stack(list(scalars.values()))], out=self._log_vec)
 

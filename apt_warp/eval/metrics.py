@@ -103,6 +103,17 @@ def nanmean(x) -> float:
     return float(x.mean()) if x.size else math.nan
 
 
+def fall_reasons(survived, end_reason) -> dict[str, int]:
+    """Of the agents that did not survive, how many each termination rule ended (an agent that falls
+    over usually trips several at once); ``end_reason`` holds the rules' bit masks
+    (``kernels.terminations.TERMINATION_REASONS``)."""
+    from kernels.terminations import TERMINATION_REASONS
+
+    fell = ~np.asarray(survived, dtype=bool)
+    bits = np.asarray(end_reason, dtype=np.int64)[fell]
+    return {name: int(((bits >> k) & 1).sum()) for k, name in enumerate(TERMINATION_REASONS)}
+
+
 def summarize_run(*, survived, time_survived_s, distance_m, energy_J, bound_steps, alive_steps,
                   speed_cmd_m_s: float, mass_kg: float, g_m_s2: float = G_M_S2) -> dict:
     """The numbers of one run from its per-agent arrays [N] (see the module doc)."""

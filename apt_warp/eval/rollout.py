@@ -180,7 +180,8 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
     gait override: how close a trot-only policy is to choosing the bound),
     ``alive_steps``, ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
-    scaling).
+    scaling), ``end_reason`` (the bit mask of the termination rules that ended the agent,
+    ``AptEnv.termination_reason``; 0 while it lives).
 
     Step ``t`` counts for an agent while it has not terminated at ``t`` or before; the env resets a
     terminated agent inside ``step()``, so the terminating step itself is not counted (its state is
@@ -196,6 +197,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     bound = torch.zeros(n, device=dev)
     bound_prob = torch.zeros(n, device=dev)
     tau_dec_abs = torch.zeros(n, device=dev)
+    end_reason = torch.zeros(n, dtype=torch.int32, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
     override = GaitOverride(case.gait, n, dev, torch.Generator(device=dev).manual_seed(seed))
@@ -209,6 +211,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
         if hasattr(policy, "reset"):  # rsl-rl's hook: a no-op for the teacher's MLP, clears the student's GRU
             policy.reset(done)
         hold_commands(env, case)
+        end_reason = torch.where(alive & done, env.termination_reason, end_reason)
         alive &= ~done
         ok = alive.float()
         energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
@@ -221,5 +224,6 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     out = {"survived": alive, "distance_m": distance, "energy_J": energy, "bound_steps": bound,
            "bound_prob_steps": bound_prob, "alive_steps": steps, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
+    out["end_reason"] = end_reason.cpu().numpy().astype(np.int64)
     out["time_survived_s"] = out["alive_steps"] * dt
     return out

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from kernels.rewards import REWARD_TERMS
+from kernels.terminations import EPISODE_END_KEYS
 
 _WEIGHT = dict(REWARD_TERMS)  # a tracking term's reward per second peaks at its S3 weight
 
@@ -34,6 +35,8 @@ PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("gait and torque", (("Gait/bound_fraction", "bound selected"), ("Torque/decoder_share", "decoder torque share"))),
     ("return", (("Train/mean_reward", "mean episode return"),)),
     ("episode length [steps]", (("Train/mean_episode_length", "mean"),)),
+    ("why episodes end [share of the ended]",
+     tuple((key, key.split("/", 1)[1].replace("_", " ")) for key in EPISODE_END_KEYS)),
 )
 PNG_NAME = "training_curves.png"
 
@@ -104,7 +107,10 @@ def plot_training_curves(run_dir: str | Path, path: str | Path | None = None, ti
     data = read_scalars(run_dir, wanted)
     if not data:
         raise ValueError(f"{run_dir}: the events files hold none of the plotted scalars {wanted}")
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5), sharex=True)
+    cols = -(-len(PANELS) // 2)
+    fig, axes = plt.subplots(2, cols, figsize=(5 * cols, 7.5), sharex=True)
+    for ax in axes.flat[len(PANELS):]:
+        ax.set_visible(False)
     for ax, (name, series) in zip(axes.flat, PANELS):
         for tag, label in series:
             if tag in data:

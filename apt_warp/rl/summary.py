@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 
 from apt_warp.device_info import device_name
+from kernels.terminations import EPISODE_END_KEYS
 
 # env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
 QUOTED_KEYS = {
@@ -29,6 +30,7 @@ QUOTED_KEYS = {
     "Env/terminated_fraction": "terminated_fraction",
     "Env/solver_overflow_fraction": "solver_overflow_fraction",
     "Env/nonfinite_resets_total": "nonfinite_resets_total",
+    **{key: "end_" + key.split("/", 1)[1] for key in EPISODE_END_KEYS},  # why episodes end (shares)
 }
 
 

@@ -84,14 +84,24 @@ def _plain(x):
 
 
 def _write_csv(runs: list[dict], path: Path) -> None:
-    """One row per run: every scalar of the run (command, case, numbers), in the JSON's key order."""
+    """One row per run: every scalar of the run (command, case, numbers), in the JSON's key order; a
+    dict of scalars (``fall_reasons``) as one column per entry, ``name.entry``."""
     import csv
 
-    cols = [k for k, v in runs[0].items() if not isinstance(v, (dict, list))]
+    def flat(run: dict) -> dict:
+        row = {}
+        for k, v in run.items():
+            if isinstance(v, dict) and not any(isinstance(x, (dict, list)) for x in v.values()):
+                row.update({f"{k}.{sub}": x for sub, x in v.items()})
+            elif not isinstance(v, (dict, list)):
+                row[k] = v
+        return row
+
+    rows = [flat(r) for r in runs]
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=list(rows[0]), extrasaction="ignore")
         w.writeheader()
-        w.writerows({k: ("" if r.get(k) is None else r.get(k)) for k in cols} for r in runs)
+        w.writerows({k: ("" if r.get(k) is None else r.get(k)) for k in rows[0]} for r in rows)
 
 
 def _fmt(x, spec: str = ".3f") -> str:
@@ -182,7 +192,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     from tqdm import tqdm
 
     from apt_warp.cli import UsageError
-    from apt_warp.eval.metrics import G_M_S2, bound_fraction, summarize_run
+    from apt_warp.eval.metrics import G_M_S2, bound_fraction, fall_reasons, summarize_run
     from apt_warp.eval.plots import plot_eval
     from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env, rollout
     from apt_warp.rl.checkpoint import CheckpointError
@@ -227,6 +237,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
                                                           "bound_steps", "alive_steps")},
                                 speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
         numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
+        numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
         # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
