@@ -63,6 +63,7 @@ def termination_kernel(
     terminated: wp.array(dtype=wp.bool),  # [N] (output) any termination, non-finite included
     nonfinite: wp.array(dtype=wp.bool),  # [N] (output)
     reason: wp.array(dtype=wp.int32),  # [N] (output) bit mask of the rules that fired (TERMINATION_REASONS)
+    limit_joint: wp.array(dtype=wp.int32),  # [N] (output) the joint furthest beyond its range, -1 if none is
 ):
     w = wp.tid()
     nj = q_lower.shape[0]
@@ -92,13 +93,20 @@ def termination_kernel(
             why = why | _CLEARANCE
     if wp.abs(roll[w]) > lim.max_roll_rad or wp.abs(pitch[w]) > lim.max_pitch_rad:
         why = why | _TILT
+    worst = int(-1)
+    worst_over = float(0.0)
     for j in range(nj):
         q = joint_q[w, 7 + j]
-        if q < q_lower[j] - lim.joint_limit_margin_rad or q > q_upper[j] + lim.joint_limit_margin_rad:
+        over = wp.max(q_lower[j] - q, q - q_upper[j]) - lim.joint_limit_margin_rad
+        if over > 0.0:
             why = why | _JOINT
+            if over > worst_over:
+                worst = j
+                worst_over = over
     if base_height[w] < lim.min_base_height_m:
         why = why | _LOW
     done = why != 0
     terminated[w] = done
     nonfinite[w] = bad
     reason[w] = why
+    limit_joint[w] = worst

@@ -119,3 +119,8 @@ def test_fall_reasons_count_each_rule_over_the_fallen_agents_only():
     assert list(got) == list(TERMINATION_REASONS)
     assert got == {**dict.fromkeys(TERMINATION_REASONS, 0), "roll_pitch": 2, "body_clearance": 1, "low_base": 1}
     assert m.fall_reasons([True, True], [bit["nonfinite"], 0])["nonfinite"] == 0  # survivors never count
+
+
+def test_limit_joints_name_the_joints_of_the_fallen_agents():
+    got = m.limit_joints([False, False, True, False, False], [4, 5, 5, -1, 5])
+    assert got == {"FR_HFE": 1, "FR_KFE": 2}  # joint 4, 5 in FL, FR, HL, HR x HAA, HFE, KFE order

@@ -11,6 +11,7 @@ import torch
 from apt_warp.cli import main
 from apt_warp.layouts import ACTION
 from apt_warp.tasks.registry import get_task
+from kernels.terminations import TERMINATION_REASONS
 
 torch.set_num_threads(1)
 
@@ -151,7 +152,7 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
 
     env = make_eval_env(case, decoders, num_envs=2, duration_s=steps * 0.01, device="cpu", seed=SEED)
     obs = env.get_observations()
-    rec = {"tau": [], "qd": [], "done": [], "xy": [], "psi": [], "p_bound": [], "reason": []}
+    rec = {"tau": [], "qd": [], "done": [], "xy": [], "psi": [], "p_bound": [], "reason": [], "joint": []}
     start = env.sim.base_pos_w[:, :2].clone()
     for _ in range(steps):
         with torch.no_grad():
@@ -160,7 +161,7 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
         hold_commands(env, case)
         rec["p_bound"].append(1.0 / (1.0 + np.exp(-a[:, ACTION["gait_logit"]].reshape(-1).double().numpy())))
         for k, v in (("tau", env.sim.torque), ("qd", env.sim.qd), ("done", done), ("xy", env.sim.base_pos_w[:, :2]),
-                     ("psi", env.b.psi), ("reason", env.termination_reason)):
+                     ("psi", env.b.psi), ("reason", env.termination_reason), ("joint", env.termination_joint)):
             rec[k].append(v.clone().numpy())
     done = np.array(rec["done"])  # [T, N]
     ever = np.cumsum(done, axis=0) > 0
@@ -180,6 +181,9 @@ def test_rollout_matches_a_recorded_trajectory(checkpoint, decoders):
     first = done.argmax(axis=0)
     want = np.where(ever[-1], np.array(rec["reason"])[first, np.arange(2)], 0)
     np.testing.assert_array_equal(got["end_reason"], want)
+    jl = 1 << TERMINATION_REASONS.index("joint_limit")
+    joint = np.where(ever[-1] & (want & jl != 0), np.array(rec["joint"])[first, np.arange(2)], -1)
+    np.testing.assert_array_equal(got["end_joint"], joint)
     assert (want[ever[-1]] != 0).all()
 
 

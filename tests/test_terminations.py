@@ -48,10 +48,10 @@ def test_termination_kernel_matches_the_rules():
     dev = "cpu"
     a = lambda x, dt=wp.float32: wp.array(x, dtype=dt, device=dev)  # noqa: E731
     term, nonfin = wp.zeros(n, dtype=wp.bool, device=dev), wp.zeros(n, dtype=wp.bool, device=dev)
-    reason = wp.zeros(n, dtype=wp.int32, device=dev)
+    reason, limit_joint = wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(n, dtype=wp.int32, device=dev)
     wp.launch(termination_kernel, dim=n,
               inputs=[termination_limits(cfg), a(jq), a(jqd), a(force, wp.vec3), 4, 5, 4, a(clearance), a(roll), a(pitch),
-                      a(height), a(lo), a(hi)], outputs=[term, nonfin, reason], device=dev)
+                      a(height), a(lo), a(hi)], outputs=[term, nonfin, reason, limit_joint], device=dev)
     rules = _reference(cfg, jq, jqd, force, 4, 5, 4, clearance, roll, pitch, height, lo, hi)
     assert set(rules) == set(TERMINATION_REASONS)
     want_bad = rules["nonfinite"]
@@ -65,3 +65,8 @@ def test_termination_kernel_matches_the_rules():
         assert rules[name].any(), name
         np.testing.assert_array_equal((bits >> k) & 1 == 1, rules[name], err_msg=name)
     assert np.array_equal(bits != 0, want_term)
+    with np.errstate(invalid="ignore"):
+        over = np.maximum(lo - jq[:, 7:], jq[:, 7:] - hi) - cfg.joint_limit_margin_rad
+    want_joint = np.where((over > 0).any(1), np.nanargmax(np.where(over > 0, over, -np.inf), axis=1), -1)
+    np.testing.assert_array_equal(limit_joint.numpy(), want_joint)
+    assert limit_joint.numpy()[50] == 3 and limit_joint.numpy()[51] == 5 and limit_joint.numpy()[52] in (-1, 0)

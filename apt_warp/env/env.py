@@ -121,6 +121,7 @@ class AptEnv(VecEnv):
         self._terminated_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._term_reason = torch.zeros(n, dtype=torch.int32, device=self.device)
+        self._term_joint = torch.full((n,), -1, dtype=torch.int32, device=self.device)
         self._reason_bits = torch.arange(len(TERMINATION_REASONS), dtype=torch.int32, device=self.device)
         self._end_shares = torch.zeros(len(EPISODE_END_KEYS), device=self.device)  # kept while no episode ends
         self._rewards_out = torch.zeros(n, device=self.device)
@@ -217,7 +218,7 @@ class AptEnv(VecEnv):
             "joint_q": f(self.sim.joint_q), "joint_qd": f(self.sim.joint_qd),
             "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
             "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
-            "term_reason": f(self._term_reason, dtype=wp.int32),
+            "term_reason": f(self._term_reason, dtype=wp.int32), "term_joint": f(self._term_joint, dtype=wp.int32),
         }
         if self._depth_m is not None:
             self._wp["depth_m"] = f(self._depth_m)
@@ -365,7 +366,8 @@ class AptEnv(VecEnv):
                   inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"],
                           feet, feet + 1, thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"],
                           w["q_lower"], w["q_upper"]],
-                  outputs=[w["terminated_now"], w["nonfinite_now"], w["term_reason"]], device=sim.device)
+                  outputs=[w["terminated_now"], w["nonfinite_now"], w["term_reason"], w["term_joint"]],
+                  device=sim.device)
         self.b.nonfinite_count += self._nonfinite_now.sum()
         return self._terminated_now, self._nonfinite_now
 
@@ -375,6 +377,12 @@ class AptEnv(VecEnv):
         ``kernels.terminations.TERMINATION_REASONS[k]`` (0: none; a time-out sets no bit). Valid until
         the next step; a world reset by that step keeps the bits of the state that ended it."""
         return self._term_reason
+
+    @property
+    def termination_joint(self) -> torch.Tensor:
+        """[N] int32: at the latest step, the joint (``robots.JOINT_NAMES`` order) furthest beyond its range
+        where the joint-limit rule fired, else -1."""
+        return self._term_joint
 
     def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
         b, w = self.b, self._wp

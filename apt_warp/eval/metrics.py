@@ -114,6 +114,17 @@ def fall_reasons(survived, end_reason) -> dict[str, int]:
     return {name: int(((bits >> k) & 1).sum()) for k, name in enumerate(TERMINATION_REASONS)}
 
 
+def limit_joints(survived, end_joint) -> dict[str, int]:
+    """Of the agents that did not survive, how many each joint ended by passing its range (the joint
+    furthest beyond its range at the end; ``end_joint`` is its index in ``robots.JOINT_NAMES``, -1
+    for none); only joints that did so appear."""
+    from robots import JOINT_NAMES
+
+    fell = ~np.asarray(survived, dtype=bool)
+    joints = np.asarray(end_joint, dtype=np.int64)[fell]
+    return {JOINT_NAMES[j]: int((joints == j).sum()) for j in sorted(set(joints.tolist())) if j >= 0}
+
+
 def summarize_run(*, survived, time_survived_s, distance_m, energy_J, bound_steps, alive_steps,
                   speed_cmd_m_s: float, mass_kg: float, g_m_s2: float = G_M_S2) -> dict:
     """The numbers of one run from its per-agent arrays [N] (see the module doc)."""

@@ -192,7 +192,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     from tqdm import tqdm
 
     from apt_warp.cli import UsageError
-    from apt_warp.eval.metrics import G_M_S2, bound_fraction, fall_reasons, summarize_run
+    from apt_warp.eval.metrics import G_M_S2, bound_fraction, fall_reasons, limit_joints, summarize_run
     from apt_warp.eval.plots import plot_eval
     from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env, rollout
     from apt_warp.rl.checkpoint import CheckpointError
@@ -238,6 +238,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
                                 speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
         numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
         numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
+        numbers["limit_joints"] = limit_joints(agents["survived"], agents["end_joint"])
         # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
