@@ -281,3 +281,18 @@ def test_end_to_end_on_terrain_lanes_records_each_run_s_lane(checkpoint, tmp_pat
         assert "agents" not in row
         for key in ("success_rate", "tracking_score", "mean_speed_m_s", "tau_dec_scale"):
             assert float(row[key]) == pytest.approx(run[key])
+
+
+def test_csv_has_a_column_for_every_run_s_fall_entries(tmp_path):
+    """limit_joints names only the joints of its own run: the CSV's columns are the union, blank where a
+    run has none; per-agent arrays stay out."""
+    import csv
+
+    from apt_warp.tasks.eval import _write_csv
+
+    runs = [{"speed_m_s": 1.0, "limit_joints": {}, "agents": {"survived": [1.0]}},
+            {"speed_m_s": 2.0, "limit_joints": {"FR_KFE": 2}, "agents": {"survived": [0.0]}}]
+    _write_csv(runs, tmp_path / "e.csv")
+    rows = list(csv.DictReader((tmp_path / "e.csv").open()))
+    assert list(rows[0]) == ["speed_m_s", "limit_joints.FR_KFE"]
+    assert [r["limit_joints.FR_KFE"] for r in rows] == ["", "2"]

@@ -98,10 +98,11 @@ def _write_csv(runs: list[dict], path: Path) -> None:
         return row
 
     rows = [flat(r) for r in runs]
+    cols = list(dict.fromkeys(k for r in rows for k in r))  # a run's limit_joints names only its own joints
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]), extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
-        w.writerows({k: ("" if r.get(k) is None else r.get(k)) for k in rows[0]} for r in rows)
+        w.writerows({k: ("" if r.get(k) is None else r.get(k)) for k in cols} for r in rows)
 
 
 def _fmt(x, spec: str = ".3f") -> str:
