@@ -28,7 +28,7 @@ PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("velocity tracking [reward/s]",
      (("Episode_Reward/lin_vel_tracking", f"linear (max {_WEIGHT['lin_vel_tracking']:g})"),
       ("Episode_Reward/ang_vel_tracking", f"yaw rate (max {_WEIGHT['ang_vel_tracking']:g})"))),
-    ("terrain curriculum", (("Curriculum/terrain_mean_level", "mean level index"),
+    ("terrain curriculum", (("Curriculum/terrain_mean_level", "mean level index (0-1 flat, index k = paper level k - 1)"),
                             ("Curriculum/command_vx_max_m_s", "top of vx command [m/s]"))),
     ("share of resets", (("Curriculum/promoted_share", "promoted"), ("Curriculum/demoted_share", "demoted"),
                          ("Env/terminated_fraction", "terminated (per step)"))),
