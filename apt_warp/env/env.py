@@ -509,7 +509,7 @@ class AptEnv(VecEnv):
         }
         if self.curriculum is not None:
             scalars["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
-            # of the envs that reset most recently, the shares that moved up / down a level
+            # of the envs that reset most recently, the shares the rule promoted / demoted (level-0 demotions count)
             scalars["Curriculum/promoted_share"] = self.curriculum.promoted_share
             scalars["Curriculum/demoted_share"] = self.curriculum.demoted_share
         scalars.update(zip(EPISODE_END_KEYS, self._end_shares.unbind()))
