@@ -64,8 +64,9 @@ def run_row(course: str, vx_top: float, speed_cap: float | None, args) -> dict:
         c, s = torch.cos(yaw), torch.sin(yaw)
         pos += torch.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], 1) * dt
         yaw = yaw + sampler.vel[:, 2] * dt
-    promote_m = tc.first_obstacle_end_m
-    up, down = level_moves(pos, commanded, promote_m, CurriculumConfig().demote_ratio, tc.spawn_to_lane_end_m)
+    cur = env_cfg.curriculum or CurriculumConfig()  # the env's own rule, as LaneCurriculum builds it
+    promote_m = cur.promote_distance_for(tc)
+    up, down = level_moves(pos, commanded, promote_m, cur.demote_ratio, tc.spawn_to_lane_end_m)
     return {
         "course": course, "vx_top_m_s": vx_top, "speed_cap_m_s": speed_cap, "follower": "ideal",
         "promote_distance_m": promote_m,

@@ -19,10 +19,19 @@ import warp as wp
 TERMINATION_REASONS = ("nonfinite", "trunk_contact", "thigh_contact", "body_clearance", "roll_pitch", "joint_limit",
                        "low_base")
 """The rules of ``termination_kernel`` in the order of their bits in its ``reason`` output."""
-EPISODE_END_KEYS = ("Termination/time_out", *(f"Termination/{name}" for name in TERMINATION_REASONS))
+EPISODE_ENDS = ("time_out", *TERMINATION_REASONS)
+"""Why an episode can end: by time-out or by each rule."""
+EPISODE_END_KEYS = tuple(f"Termination/{name}" for name in EPISODE_ENDS)
 """The env's log names for why episodes end: the share of the episodes ended at the latest step that
-ended by time-out, or by each rule (several rules often fire together: the shares can sum past 1)."""
-_NONFINITE, _TRUNK, _THIGH, _CLEARANCE, _TILT, _JOINT, _LOW = (wp.constant(1 << k) for k in range(7))
+ended that way (several rules often fire together: the shares can sum past 1)."""
+
+
+def _bit(name: str) -> int:
+    return wp.constant(1 << TERMINATION_REASONS.index(name))
+
+
+_NONFINITE, _TRUNK, _THIGH = _bit("nonfinite"), _bit("trunk_contact"), _bit("thigh_contact")
+_CLEARANCE, _TILT, _JOINT, _LOW = _bit("body_clearance"), _bit("roll_pitch"), _bit("joint_limit"), _bit("low_base")
 
 
 @wp.struct

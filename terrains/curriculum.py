@@ -43,6 +43,10 @@ class CurriculumConfig:
     """Evaluation: every env stays on this level index and the rule never moves it; the terrain may
     then be built with only this level (``TerrainConfig.levels``)."""
 
+    def promote_distance_for(self, tc) -> float:
+        """The promotion distance [m] on the course ``tc`` (a ``TerrainConfig``)."""
+        return float(tc.first_obstacle_end_m if self.promote_distance_m is None else self.promote_distance_m)
+
     def check(self, tc) -> None:
         """Raise ``ValueError`` where this config does not fit the course ``tc`` (a ``TerrainConfig``)."""
         fixed = self.fixed_level
@@ -84,8 +88,7 @@ class LaneCurriculum:
         self.num_levels = tc.num_levels
         self.replicas = tc.replicas
         self.lane_length_m = float(tc.spawn_to_lane_end_m)
-        promote = self.cfg.promote_distance_m
-        self.promote_distance_m = float(tc.first_obstacle_end_m if promote is None else promote)
+        self.promote_distance_m = self.cfg.promote_distance_for(tc)
         self.lane_of = torch.as_tensor(terrain.lane_of(), dtype=torch.long, device=self.device)
         self.lane_origins = torch.as_tensor(terrain.lane_origins, dtype=torch.float32, device=self.device)
         self.column_type_id = torch.as_tensor([TYPE_ID[t] for t in tc.types], dtype=torch.long, device=self.device)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from kernels.rewards import REWARD_TERMS
-from kernels.terminations import EPISODE_END_KEYS
+from kernels.terminations import EPISODE_END_KEYS, EPISODE_ENDS
 
 _WEIGHT = dict(REWARD_TERMS)  # a tracking term's reward per second peaks at its S3 weight
 
@@ -36,7 +36,7 @@ PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("return", (("Train/mean_reward", "mean episode return"),)),
     ("episode length [steps]", (("Train/mean_episode_length", "mean"),)),
     ("why episodes end [share of the ended]",
-     tuple((key, key.split("/", 1)[1].replace("_", " ")) for key in EPISODE_END_KEYS)),
+     tuple((key, name.replace("_", " ")) for key, name in zip(EPISODE_END_KEYS, EPISODE_ENDS))),
 )
 PNG_NAME = "training_curves.png"
 

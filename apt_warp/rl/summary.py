@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 
 from apt_warp.device_info import device_name
-from kernels.terminations import EPISODE_END_KEYS
+from kernels.terminations import EPISODE_END_KEYS, EPISODE_ENDS
 
 # env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
 QUOTED_KEYS = {
@@ -30,7 +30,7 @@ QUOTED_KEYS = {
     "Env/terminated_fraction": "terminated_fraction",
     "Env/solver_overflow_fraction": "solver_overflow_fraction",
     "Env/nonfinite_resets_total": "nonfinite_resets_total",
-    **{key: "end_" + key.split("/", 1)[1] for key in EPISODE_END_KEYS},  # why episodes end (shares)
+    **{key: f"end_{name}" for key, name in zip(EPISODE_END_KEYS, EPISODE_ENDS)},  # why episodes end (shares)
 }
 
 
