@@ -4,7 +4,7 @@
 # after every stage into $OUT/res.tgz (the device tool returns at most 8 files). Trained artefacts
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
-#   sim env perception tvae-bench     the benches
+#   sim env perception tvae-bench     the benches (PERCEPTION_ARGS: extra flags, e.g. "--no-mesh --blocks" to skip variants)
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
@@ -51,7 +51,7 @@ for stage in "$@"; do
     profile) timeout 300 python bench/env_gpu_profile.py --device cuda --worlds ${PROFILE_WORLDS:-8192} 2>&1 \
            | grep -v '^Module' | tee "$res/profile.log" ;;
     graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
-    perception) timeout 300 python bench/perception_throughput.py --device cuda 2>&1 | tee "$res/perception.log" ;;
+    perception) timeout 300 python bench/perception_throughput.py --device cuda ${PERCEPTION_ARGS:-} 2>&1 | tee "$res/perception.log" ;;
     student) timeout 590 python train.py --task student --preset paper --device "${DEVICE:-cuda}" --out "$art/student" \
            --checkpoint "${STUDENT_TEACHER:-pretrained/teacher_gpu_bc/teacher_policy.pt}" --decoders pretrained/tvae/apt_module.pt \
            --time-budget-min "${STUDENT_MIN:-5}" --no-progress $(ls "$art/student/student.pt" >/dev/null 2>&1 && echo --resume "$art/student/student.pt") \
