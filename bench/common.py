@@ -58,6 +58,21 @@ def time_loop(step, sync, steps: int, warmup: int) -> float:
     return time.perf_counter() - t0
 
 
+def solver_iterations(step, solver, steps: int = 8) -> dict:
+    """MuJoCo-Warp Newton iterations of the last substep over ``steps`` further (untimed) calls of
+    ``step``: the mean over worlds and steps, and the mean over steps of the largest in any world.
+    Inside a CUDA graph the solver loop runs until every world has converged (``wp.capture_while``),
+    so each substep costs the largest count, not the mean."""
+    import numpy as np
+
+    counts = []
+    for _ in range(steps):
+        step()
+        counts.append(solver.mjw_data.solver_niter.numpy().copy())
+    c = np.stack(counts)
+    return {"solver_iters_mean": float(c.mean()), "solver_iters_max": float(c.max(axis=1).mean())}
+
+
 def time_stance_sim(sim, steps: int, warmup: int) -> float:
     """Wall time [s] of ``steps`` policy steps of a ``QuadrupedSim`` holding the static-stance torque
     (the bare-simulation reference of the env and perception benches)."""

@@ -11,6 +11,10 @@ torch parts of the step replayed as graphs); 'bare sim, plane' = QuadrupedSim.st
 bare-sim row also runs with MuJoCo-Warp's own ground contacts (SimConfig.ground_contacts "mujoco")
 beside ours ("warp", kernels/foot_contacts.py, the default); 'of bare plane' divides by the faster plane.
 --depth-camera adds an env row with the student's depth images (EnvConfig.depth_camera).
+'solver its' is MuJoCo-Warp's Newton iterations on the last substep, mean over worlds, and 'max over
+worlds' the largest in any world, averaged over 8 untimed steps after the timed ones: in a CUDA graph
+every substep runs the largest count (bench.common.solver_iterations), so flailing robots with random
+actions cost more physics than standing ones even at the same contact count.
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,  # noqa: E402
-                          time_stance_sim, write_json)
+from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table,  # noqa: E402
+                          solver_iterations, time_loop, time_stance_sim, write_json)
 
 
 def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False):
@@ -53,7 +57,8 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
         wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
         return env, actions, {"worlds": n, "policy_steps_per_s": n * steps / wall,
                               "nonfinite_resets": int(env.b.nonfinite_count), "build_s": build_s,
-                              "ground_contacts": contacts}
+                              "ground_contacts": contacts,
+                              **solver_iterations(lambda: env.step(actions), env.sim.solver)}
 
     rows = []
     for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
@@ -97,7 +102,7 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
         wall = time_stance_sim(sim, steps, warmup)
         nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
         rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
-                     "nonfinite_resets": nonfinite})
+                     "nonfinite_resets": nonfinite, **solver_iterations(sim.step, sim.solver)})
         sim = None
     # The reference is the faster of the two bare-plane rows (either contact path).
     plane = max(r["policy_steps_per_s"] for r in rows if r["variant"].startswith("bare sim, plane"))
@@ -109,7 +114,8 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
 
 COLUMNS = [("variant", "variant", "s"), ("worlds", "worlds", "d"), ("policy_steps_per_s", "policy steps/s", ",.0f"),
            ("physics_steps_per_s", "physics steps/s", ",.0f"), ("fraction_of_bare_plane", "of bare plane", ".2f"),
-           ("nonfinite_resets", "NaN worlds", "d")]
+           ("nonfinite_resets", "NaN worlds", "d"), ("solver_iters_mean", "solver its", ".2f"),
+           ("solver_iters_max", "max over worlds", ".1f")]
 
 
 def main() -> int:
