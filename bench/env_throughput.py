@@ -31,7 +31,22 @@ from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_
                           solver_iterations, time_loop, time_stance_sim, write_json)
 
 
-def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False):
+class Rows(list):
+    """The rows so far; ``add`` appends one, prints it and calls ``save`` (a run cut short by a time
+    limit keeps what it measured)."""
+
+    def __init__(self, save=lambda rows: None):
+        super().__init__()
+        self.save = save
+
+    def add(self, row: dict) -> None:
+        self.append(row)
+        print(f"  {row['variant']}, {row['worlds']} worlds: {row['policy_steps_per_s']:,.0f} policy steps/s", flush=True)
+        self.save(self)
+
+
+def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False, rows: Rows | None = None):
+    """The rows of one world count, added to ``rows`` (returned); 'of bare plane' is filled in at the end."""
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -60,13 +75,14 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
                               "ground_contacts": contacts,
                               **solver_iterations(lambda: env.step(actions), env.sim.solver)}
 
-    rows = []
+    rows = Rows() if rows is None else rows
+    first = len(rows)
     for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
-        rows.append({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
+        rows.add({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
     if depth_camera:  # the student's env: depth images rendered and stacked at every step
-        rows.append({"variant": f"env ({preset} course), depth camera", **timed_env(env_contacts[0], True)[2]})
+        rows.add({"variant": f"env ({preset} course), depth camera", **timed_env(env_contacts[0], True)[2]})
     env, actions, row = timed_env(env_contacts[0])
-    rows.append({"variant": f"env ({preset} course)", **row})
+    rows.add({"variant": f"env ({preset} course)", **row})
     if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
         from apt_warp.graphs import StepGraphs
 
@@ -74,13 +90,13 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
         before = int(env.b.nonfinite_count)
         try:
             wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
-            rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
+            rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
                          "policy_steps_per_s": n * steps / wall,
                          "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured,
                          "capture_failure": env.graphs.failure})
         except Exception as exc:  # report and go on with the bare-sim rows
             print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
-            rows.append({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
+            rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
                          "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
     terrain, grid = env.terrain, env.grid
     sim_cfg = env.cfg.sim
@@ -101,12 +117,13 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
             sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=q.device), q, torch.zeros_like(sim.joint_qd))
         wall = time_stance_sim(sim, steps, warmup)
         nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
-        rows.append({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
+        rows.add({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
                      "nonfinite_resets": nonfinite, **solver_iterations(sim.step, sim.solver)})
         sim = None
     # The reference is the faster of the two bare-plane rows (either contact path).
-    plane = max(r["policy_steps_per_s"] for r in rows if r["variant"].startswith("bare sim, plane"))
-    for r in rows:
+    mine = rows[first:]
+    plane = max(r["policy_steps_per_s"] for r in mine if r["variant"].startswith("bare sim, plane"))
+    for r in mine:
         r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
         r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane
     return rows
@@ -136,14 +153,15 @@ def main() -> int:
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
     preset = args.preset or ("paper" if gpu else "obstacles")
     steps = args.steps or (200 if gpu else 100)
-    rows = []
     name = device_name(args.device)
     out = Path(args.out) if args.out else RESULTS_DIR / f"env_throughput_{card_tag(args.device)}.json"
+    save = lambda rows: write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps,  # noqa: E731
+                                         "rows": list(rows)})
+    rows = Rows(save)
     for n in worlds:
-        rows += run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera)
+        run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera, rows)
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
-        # written after every world count: a run cut short by a time limit keeps its rows
-        write_json(out, {"device": name, "preset": preset, "timed_policy_steps": steps, "rows": rows})
+        save(rows)
     print(f"device: {name}; {steps} timed policy steps per row, random actions")
     print_table(rows, COLUMNS)
     return 0
