@@ -91,13 +91,13 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
         try:
             wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
             rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
-                         "policy_steps_per_s": n * steps / wall,
-                         "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured,
-                         "capture_failure": env.graphs.failure})
+                      "policy_steps_per_s": n * steps / wall,
+                      "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured,
+                      "capture_failure": env.graphs.failure})
         except Exception as exc:  # report and go on with the bare-sim rows
             print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
             rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
-                         "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
+                      "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
     terrain, grid = env.terrain, env.grid
     sim_cfg = env.cfg.sim
     env = None  # free the worlds before the bare-sim rows
@@ -118,7 +118,7 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
         wall = time_stance_sim(sim, steps, warmup)
         nonfinite = int((~torch.isfinite(sim.joint_q).all(dim=1)).sum())
         rows.add({"variant": label, "worlds": n, "policy_steps_per_s": n * steps / wall,
-                     "nonfinite_resets": nonfinite, **solver_iterations(sim.step, sim.solver)})
+                  "nonfinite_resets": nonfinite, **solver_iterations(sim.step, sim.solver)})
         sim = None
     # The reference is the faster of the two bare-plane rows (either contact path).
     mine = rows[first:]
