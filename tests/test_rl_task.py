@@ -258,6 +258,12 @@ def test_warm_start_brings_models_lr_and_iteration_into_a_fresh_run(tmp_path, ca
     assert "warm start" in text and "at iteration 2" in text and "1 of 3 iterations to go" in text
     ck = read_checkpoint(b / "model_2.pt")
     assert ck["iteration"] == 3 and ck["env_state"]["training_iteration"] == 3
+    # --max-iterations is the run's total: a warm start already past it trains nothing and says so
+    c = tmp_path / "c"
+    assert main([*common, "--out", str(c), "--max-iterations", "1", "--warm-start", str(policy)]) == 0
+    text = capsys.readouterr().out
+    assert "0 of 1 iterations to go" in text and "is at iteration 2" in text and "more than 2" in text
+    assert not list(c.glob("model_*.pt"))
 
     assert main([*common, "--out", str(b), "--warm-start", str(policy), "--resume", str(b)]) == 2
     assert "--resume continues a run exactly" in capsys.readouterr().err

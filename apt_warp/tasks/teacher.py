@@ -335,12 +335,15 @@ def run(args: argparse.Namespace) -> int:
         load_init_policy(runner.alg._raw_actor, cfg.init_policy)
         print(f"[teacher] actor initialised from {cfg.init_policy}")
     (out / "teacher_config.json").write_text(json.dumps(run_info, indent=2))
-    todo = cfg.max_iterations - runner.completed_iterations
+    done = runner.completed_iterations
+    todo = max(0, cfg.max_iterations - done)
     print(f"[teacher] preset {args.preset}: {cfg.num_envs} envs x {cfg.num_steps_per_env} steps, curriculum "
           f"{cfg.curriculum} (flat for {cfg.flat_iterations} it), {todo} of {cfg.max_iterations} iterations to go, "
           f"device {device}, out {out}")
-    if todo <= 0:
-        print("[teacher] nothing to do: the run already reached --max-iterations")
+    if todo == 0:
+        print(f"[teacher] nothing to do: the run is at iteration {done} and --max-iterations {cfg.max_iterations} "
+              "is the run's total, counted from iteration 0 (a resumed or warm-started run's included); "
+              f"pass more than {done} to go on")
         return 0
     budget_min = getattr(args, "time_budget_min", None)
     if budget_min is not None and budget_min <= 0:
