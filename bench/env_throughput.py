@@ -35,7 +35,7 @@ class Rows(list):
     """The rows so far; ``add`` appends one, prints it and calls ``save`` (a run cut short by a time
     limit keeps what it measured)."""
 
-    def __init__(self, save=lambda rows: None):
+    def __init__(self, save):
         super().__init__()
         self.save = save
 
@@ -45,8 +45,8 @@ class Rows(list):
         self.save(self)
 
 
-def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False, rows: Rows | None = None):
-    """The rows of one world count, added to ``rows`` (returned); 'of bare plane' is filled in at the end."""
+def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False):
+    """Add the rows of one world count to ``rows``; their 'of bare plane' is filled in at the end."""
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -75,7 +75,6 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
                               "ground_contacts": contacts,
                               **solver_iterations(lambda: env.step(actions), env.sim.solver)}
 
-    rows = Rows() if rows is None else rows
     first = len(rows)
     for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
         rows.add({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
@@ -126,7 +125,6 @@ def run_row(n, device, preset, steps, warmup, env_contacts=("warp",), depth_came
     for r in mine:
         r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
         r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane
-    return rows
 
 
 COLUMNS = [("variant", "variant", "s"), ("worlds", "worlds", "d"), ("policy_steps_per_s", "policy steps/s", ",.0f"),
@@ -159,7 +157,7 @@ def main() -> int:
                                          "rows": list(rows)})
     rows = Rows(save)
     for n in worlds:
-        run_row(n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera, rows)
+        run_row(rows, n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera)
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         save(rows)
     print(f"device: {name}; {steps} timed policy steps per row, random actions")

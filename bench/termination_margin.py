@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.common import RESULTS_DIR, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, init_bench, print_table, write_json  # noqa: E402
 
 
 def run_row(level: int, margin: float, args, decoders) -> dict:
@@ -57,11 +57,9 @@ def main(argv=None) -> None:
     for path in (args.checkpoint, args.decoders):
         if not Path(path).is_file():
             p.error(f"not found: {path}")
-    import torch
-
     from apt_warp.tvae.frozen import FrozenDecoders
 
-    torch.set_num_threads(2)
+    init_bench("cpu", cpu_threads=2)
     decoders = FrozenDecoders.from_artifact(args.decoders, device="cpu")
     rows = [run_row(level, m, args, decoders) for level in args.levels for m in args.margins]
     print_table(rows, [("terrain", "terrain", ""), ("margin_rad", "margin [rad]", ".2f"), ("survived", "survived", "d"),
