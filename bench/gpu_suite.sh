@@ -25,9 +25,9 @@
 #                                     pretrained/<run>/teacher_policy.pt" (dropped, like --init-policy, once
 #                                     $ART/teacher has a checkpoint to resume)
 # Where device time is short, skip the dataset stage for the teacher's --reference-init: make a small set
-# here (python train.py --task dataset --preset paper --samples-per-bin 100 --compress --out .refds: 5.2 MB,
-# 1.4 s on 2 cores), add /.refds/ to .git/info/exclude, carry it with the last wheel part and pass
-# --reference-dataset .refds/motion.npz (later calls on the same machine still find it).
+# here (python train.py --task dataset --preset paper --samples-per-bin 100 --compress --out .refds, about
+# 5 MB), add /.refds/ to .git/info/exclude, carry it with the last wheel part and pass --reference-dataset
+# .refds/motion.npz (ignored paths stay on the warm machine, so the later teacher calls find it too).
 # SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
 # dataset, tvae and tvae-bench need no Warp: only torch (on the device) and mujoco (the dataset reads
 # the MJCF). One call with just the mujoco wheel (26.6 MB) carried does them all:
