@@ -7,7 +7,8 @@
 #   sim env perception tvae-bench     the benches (PERCEPTION_ARGS: extra flags, e.g. "--no-mesh --blocks" to skip variants)
 #   quick                             the short bench to ride along in a training call (about 2 min with the
 #                                     first call's compilation): the env against the bare plane at 8192 worlds
-#                                     and perception at 4096 (40 Hz, 0.5 deg fan), the PPO update at 4096 envs in
+#                                     and perception at 4096 (40 Hz, 0.5 deg fan), the student's depth env at 1024
+#                                     beside the teacher env at 1024, the PPO update at 4096 envs in
 #                                     fp32 and TF32 (bench/teacher_update.py), -> bench/results/*_quick_<card>.json
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
@@ -57,6 +58,8 @@ for stage in "$@"; do
              --out "bench/results/env_throughput_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_env.log"
            timeout 90 python bench/perception_throughput.py --device cuda --no-mesh --blocks --chunks \
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
+           timeout 100 python bench/env_throughput.py --device cuda --worlds 1024 --steps 50 --depth-camera \
+             --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
            timeout 60 python bench/teacher_update.py --device cuda --num-envs 4096 --matmul-precision highest high \
              --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;

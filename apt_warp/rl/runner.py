@@ -30,6 +30,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
+from apt_warp.device_info import gpu_memory_mib
 from apt_warp.files import save_atomic
 from apt_warp.layouts import ACTION, CRITIC, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.rl.checkpoint import (
@@ -245,6 +246,9 @@ class AptRunner(OnPolicyRunner):
         if graphs is not None:
             extra["env_cuda_graphs"] = {"enabled": graphs.enabled, "captured": graphs.captured,
                                         "failure": graphs.failure}
+        memory = gpu_memory_mib(str(self.device))
+        if memory is not None:
+            extra["gpu_memory"] = memory
         path = Path(self.logger.log_dir) / self.SUMMARY_FILE
         path.write_text(json.dumps(self.logger.summary.to_dict(str(self.device), extra), indent=2))
         return path
