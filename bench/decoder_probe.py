@@ -125,6 +125,18 @@ def cycle_aux(cyc: dict, env) -> np.ndarray:
     return (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
 
 
+def physics_rate_config(decimation: int):
+    """Today's env config with the physics at ``decimation`` substeps per 100 Hz policy step (4: 400 Hz, the
+    default; 2: 200 Hz, issue 34's lever)."""
+    from dataclasses import replace
+
+    from apt_warp.env import EnvConfig
+
+    cfg = EnvConfig()
+    policy_dt_s = cfg.sim.physics_dt_s * cfg.sim.decimation
+    return replace(cfg, sim=replace(cfg.sim, physics_dt_s=policy_dt_s / decimation, decimation=decimation))
+
+
 def rollout_row(env, tally, out: dict) -> dict:
     """Share alive, time alive, forward speed, reward and linear-velocity tracking per second of a rollout."""
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
@@ -142,7 +154,7 @@ def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cy
 
     case = EvalCase(vx_m_s=cyc["speed"], tau_dec_scale=0.0 if mode == "aux" else 1.0)
     env = make_eval_env(case, decoders, num_envs=args.num_envs, duration_s=args.duration_s, device="cpu",
-                        seed=args.seed)
+                        seed=args.seed, trained=physics_rate_config(args.decimation))
     aux = cycle_aux(cyc, env)
     n = cyc["length"]
     logit = 8.0 if gait == "bound" else -8.0
@@ -186,6 +198,8 @@ def main() -> int:
     p.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
     p.add_argument("--cycle-start", action="store_true",
                    help="also run the aux modes from the cycle's first frame instead of the default stance")
+    p.add_argument("--decimation", type=int, default=4,
+                   help="physics substeps per 100 Hz policy step (4: 400 Hz physics, the default; 2: 200 Hz)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
 
@@ -218,12 +232,13 @@ def main() -> int:
         for mode, cycle_start in runs:
             rows.append(run_mode(mode, gait, cyc, mu, decoders, args, cycle_start))
             print(rows[-1], flush=True)
-    print(f"device: {device_name('cpu')}; {args.num_envs} flat worlds, {args.duration_s} s per mode; cycles: {cycles}")
+    print(f"device: {device_name('cpu')}; physics {args.decimation} substeps per policy step; {args.num_envs} flat worlds, {args.duration_s} s per mode; cycles: {cycles}")
     print_table(rows, COLUMNS)
     out = Path(args.out) if args.out else RESULTS_DIR / f"decoder_probe_{card_tag('cpu')}.json"
     root = Path(__file__).resolve().parents[1]
     shown = artefact.resolve().relative_to(root) if artefact.resolve().is_relative_to(root) else artefact
     write_json(out, {"device": device_name("cpu"), "decoders": str(shown), "dataset": args.dataset,
+                     "physics_rate_hz": 1.0 / physics_rate_config(args.decimation).sim.physics_dt_s,
                      "num_envs": args.num_envs, "duration_s": args.duration_s, "seed": args.seed,
                      "cycles": cycles, "rows": rows})
     return 0

@@ -27,11 +27,14 @@ import numpy as np
 import warp as wp
 
 from kernels.height_samples import HeightGrid, all_worlds, grid_height
-from robots import NUM_LEGS
+from robots import LEGS, NUM_LEGS
 
 NUM_PARTS = 1 + 2 * NUM_LEGS  # trunk, one thigh per leg, one shank per leg (robots.LEGS order)
 THIGH_PARTS = slice(1, 1 + NUM_LEGS)  # columns of out[W, NUM_PARTS]
 SHANK_PARTS = slice(1 + NUM_LEGS, NUM_PARTS)
+PART_NAMES = ("trunk", *(f"{leg}_thigh" for leg in LEGS), *(f"{leg}_shank" for leg in LEGS))  # the columns' names
+PART_KINDS = ("trunk", "thigh", "shank")
+PART_KIND_OF_COLUMN = (0, *([1] * NUM_LEGS), *([2] * NUM_LEGS))  # index into PART_KINDS of each column
 FAR = wp.constant(1.0e30)
 
 

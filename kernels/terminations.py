@@ -9,12 +9,16 @@ world terminates too. Comparisons with NaN are false, as in torch.
 
 ``reason`` gets every rule that fired as a bit mask (bit k: ``TERMINATION_REASONS[k]``), so the env
 can log why episodes end; several rules often fire together (a robot that falls over tilts and
-touches the ground with its trunk).
+touches the ground with its trunk). ``limit_joint`` and ``clearance_part`` name the joint and the body
+part (trunk, a thigh, a shank: ``kernels.body_clearance`` column order) that went furthest past their
+rule, so an evaluation can say which leg part hits the obstacles.
 """
 
 from __future__ import annotations
 
 import warp as wp
+
+from kernels.body_clearance import PART_KINDS
 
 TERMINATION_REASONS = ("nonfinite", "trunk_contact", "thigh_contact", "body_clearance", "roll_pitch", "joint_limit",
                        "low_base")
@@ -24,6 +28,9 @@ EPISODE_ENDS = ("time_out", *TERMINATION_REASONS)
 EPISODE_END_KEYS = tuple(f"Termination/{name}" for name in EPISODE_ENDS)
 """The env's log names for why episodes end: the share of the episodes ended at the latest step that
 ended that way (several rules often fire together: the shares can sum past 1)."""
+CLEARANCE_ENDS = tuple(f"clearance_{kind}" for kind in PART_KINDS)
+"""Leg-collision endings (``body_clearance``) by the kind of part deepest below the limit."""
+CLEARANCE_END_KEYS = tuple(f"Termination/{name}" for name in CLEARANCE_ENDS)
 
 
 def _bit(name: str) -> int:
@@ -73,6 +80,7 @@ def termination_kernel(
     nonfinite: wp.array(dtype=wp.bool),  # [N] (output)
     reason: wp.array(dtype=wp.int32),  # [N] (output) bit mask of the rules that fired (TERMINATION_REASONS)
     limit_joint: wp.array(dtype=wp.int32),  # [N] (output) the joint furthest beyond its range, -1 if none is
+    clearance_part: wp.array(dtype=wp.int32),  # [N] (output) the body_clearance column deepest below its limit, -1 if none
 ):
     w = wp.tid()
     nj = q_lower.shape[0]
@@ -97,9 +105,15 @@ def termination_kernel(
     for k in range(thigh_count):
         if wp.length(contact_force[w, thigh_start + k]) > lim.contact_force_N:
             why = why | _THIGH
+    deepest = int(-1)
+    deepest_under = float(0.0)
     for k in range(body_clearance.shape[1]):
-        if body_clearance[w, k] < lim.body_clearance_m:
+        under = lim.body_clearance_m - body_clearance[w, k]
+        if under > 0.0:
             why = why | _CLEARANCE
+            if under > deepest_under:
+                deepest = k
+                deepest_under = under
     if wp.abs(roll[w]) > lim.max_roll_rad or wp.abs(pitch[w]) > lim.max_pitch_rad:
         why = why | _TILT
     worst = int(-1)
@@ -119,3 +133,4 @@ def termination_kernel(
     nonfinite[w] = bad
     reason[w] = why
     limit_joint[w] = worst
+    clearance_part[w] = deepest

@@ -10,7 +10,7 @@ import pytest
 import torch
 import warp as wp
 
-from kernels.body_clearance import NUM_PARTS, SHANK_PARTS, THIGH_PARTS, BodyClearance
+from kernels.body_clearance import NUM_PARTS, PART_NAMES, SHANK_PARTS, THIGH_PARTS, BodyClearance
 from kernels.height_samples import height_grid
 from robots.hound import LEGS, NUM_LEGS, SHANK_BODY_NAMES, THIGH_BODY_NAMES, load_robot_spec
 
@@ -160,6 +160,7 @@ def test_a_shank_through_a_hurdle_edge_fires_the_leg_collision_rule():
                        device=dev)
     term, bad = wp.zeros(n, dtype=wp.bool, device=dev), wp.zeros(n, dtype=wp.bool, device=dev)
     reason, joint = wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(n, dtype=wp.int32, device=dev)
+    part = wp.zeros(n, dtype=wp.int32, device=dev)
     zeros = wp.zeros(n, dtype=wp.float32, device=dev)
     wp.launch(termination_kernel, dim=n,
               inputs=[termination_limits(TerminationConfig()), joint_q, wp.zeros((n, 18), dtype=wp.float32, device=dev),
@@ -167,9 +168,13 @@ def test_a_shank_through_a_hurdle_edge_fires_the_leg_collision_rule():
                       zeros, zeros, wp.full(n, 0.5, dtype=wp.float32, device=dev),
                       wp.array(SPEC.q_lower_rad.astype(np.float32), device=dev),
                       wp.array(SPEC.q_upper_rad.astype(np.float32), device=dev)],
-              outputs=[term, bad, reason, joint], device=dev)
+              outputs=[term, bad, reason, joint, part], device=dev)
     bit = 1 << TERMINATION_REASONS.index("body_clearance")
     assert reason.numpy().tolist() == [bit, 0] and term.numpy().tolist() == [True, False]
+    # it names the front shank deepest in the hurdle, and no part for the pose that clears it
+    deepest = PART_NAMES[part.numpy()[0]]
+    assert deepest in ("FL_shank", "FR_shank") and part.numpy()[1] == -1
+    assert c[0, part.numpy()[0]] == c[0].min()
 
 
 def test_feet_on_flat_ground_never_fire_the_shank_check():

@@ -124,3 +124,9 @@ def test_fall_reasons_count_each_rule_over_the_fallen_agents_only():
 def test_limit_joints_name_the_joints_of_the_fallen_agents():
     got = m.limit_joints([False, False, True, False, False], [4, 5, 5, -1, 5])
     assert got == {"FR_HFE": 1, "FR_KFE": 2}  # joint 4, 5 in FL, FR, HL, HR x HAA, HFE, KFE order
+
+
+def test_clearance_parts_name_the_parts_of_the_fallen_agents():
+    # columns: 0 trunk, 1-4 thighs, 5-8 shanks in FL, FR, HL, HR order; survivors and -1 never count
+    got = m.clearance_parts([False, False, True, False, False, False], [6, 6, 0, -1, 0, 1])
+    assert got == {"trunk": 1, "FL_thigh": 1, "FR_shank": 2}

@@ -116,3 +116,25 @@ def test_cli_appends_with_a_scorecard_refuses_a_duplicate_and_plots(tmp_path, ca
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     assert main(["plot", "--ledger", str(tmp_path / "empty.jsonl"), "--out", str(png)]) == 2
+
+
+def test_a_branch_continues_its_parents_count_from_the_fork_and_is_refused_without_a_fork_point(tmp_path, capsys):
+    ledger = tmp_path / "l.jsonl"
+    files = {}
+    for name, (first, last) in {"a": (0, 99), "b": (100, 199), "c": (100, 149), "d": (150, 159), "e": (120, 129)}.items():
+        files[name] = tmp_path / f"{name}.json"
+        files[name].write_text(json.dumps(summary(first, last)))
+    run = lambda *a: main(["append", "--ledger", str(ledger), *a])  # noqa: E731
+    assert run("--summary", str(files["a"]), "--lineage", "L") == 0
+    assert run("--summary", str(files["b"]), "--lineage", "L") == 0  # the parent goes on past the fork
+    # a trial of other flags from the policy of iteration 99: 100..149, then its own resume 150..159
+    assert run("--summary", str(files["c"]), "--lineage", "T", "--branch-of", "L") == 0
+    assert run("--summary", str(files["d"]), "--lineage", "T", "--branch-of", "L") == 0
+    t1, t2 = read_ledger(ledger)[2:]
+    assert (t1.branch_of, t1.cumulative_iterations, t1.cumulative_samples) == ("L", 150, 150 * SPI)
+    assert (t2.branch_of, t2.cumulative_iterations, t2.cumulative_samples) == (None, 160, 160 * SPI)
+    capsys.readouterr()
+    assert run("--summary", str(files["e"]), "--lineage", "U", "--branch-of", "L") == 2  # no chunk of L ends at 119
+    assert "ending at 119; its chunks end at 99, 199" in capsys.readouterr().err
+    assert run("--summary", str(files["e"]), "--branch-of", "L") == 2  # a branch needs its own name
+    assert len(read_ledger(ledger)) == 4

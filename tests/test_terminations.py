@@ -49,9 +49,10 @@ def test_termination_kernel_matches_the_rules():
     a = lambda x, dt=wp.float32: wp.array(x, dtype=dt, device=dev)  # noqa: E731
     term, nonfin = wp.zeros(n, dtype=wp.bool, device=dev), wp.zeros(n, dtype=wp.bool, device=dev)
     reason, limit_joint = wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(n, dtype=wp.int32, device=dev)
+    part = wp.zeros(n, dtype=wp.int32, device=dev)
     wp.launch(termination_kernel, dim=n,
               inputs=[termination_limits(cfg), a(jq), a(jqd), a(force, wp.vec3), 4, 5, 4, a(clearance), a(roll), a(pitch),
-                      a(height), a(lo), a(hi)], outputs=[term, nonfin, reason, limit_joint], device=dev)
+                      a(height), a(lo), a(hi)], outputs=[term, nonfin, reason, limit_joint, part], device=dev)
     rules = _reference(cfg, jq, jqd, force, 4, 5, 4, clearance, roll, pitch, height, lo, hi)
     assert set(rules) == set(TERMINATION_REASONS)
     want_bad = rules["nonfinite"]
@@ -70,3 +71,7 @@ def test_termination_kernel_matches_the_rules():
     want_joint = np.where((over > 0).any(1), np.nanargmax(np.where(over > 0, over, -np.inf), axis=1), -1)
     np.testing.assert_array_equal(limit_joint.numpy(), want_joint)
     assert limit_joint.numpy()[50] == 3 and limit_joint.numpy()[51] == 5 and limit_joint.numpy()[52] in (-1, 0)
+    under = cfg.body_clearance_m - clearance  # the part deepest below the limit, where any is
+    want_part = np.where((under > 0).any(1), np.argmax(np.where(under > 0, under, -np.inf), axis=1), -1)
+    assert (want_part >= 0).sum() >= 5
+    np.testing.assert_array_equal(part.numpy(), want_part)

@@ -32,14 +32,15 @@ from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION, CRITIC, DEPTH_OBS_HW, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
-from kernels.body_clearance import BodyClearance
+from kernels.body_clearance import PART_KIND_OF_COLUMN, BodyClearance
 from kernels.depth_camera import DepthCamera
 from kernels.height_samples import HeightSampler, all_worlds, flat_grid, grid_from_terrain
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
 from kernels.sensor_layout import advance_scan_clocks, scan_phases
-from kernels.terminations import EPISODE_END_KEYS, TERMINATION_REASONS, termination_kernel, termination_limits
+from kernels.terminations import (CLEARANCE_END_KEYS, EPISODE_END_KEYS, TERMINATION_REASONS, termination_kernel,
+                                  termination_limits)
 from kernels.terrain_heights import terrain_heights_kernel
 from robots import NUM_JOINTS, load_robot_spec
 from terrains.config import TYPE_ID
@@ -127,8 +128,12 @@ class AptEnv(VecEnv):
         self._nonfinite_now = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._term_reason = torch.zeros(n, dtype=torch.int32, device=self.device)
         self._term_joint = torch.full((n,), -1, dtype=torch.int32, device=self.device)
+        self._term_part = torch.full((n,), -1, dtype=torch.int32, device=self.device)
         self._reason_bits = torch.arange(len(TERMINATION_REASONS), dtype=torch.int32, device=self.device)
-        self._end_shares = torch.zeros(len(EPISODE_END_KEYS), device=self.device)  # kept while no episode ends
+        self._part_kind = torch.tensor(PART_KIND_OF_COLUMN, dtype=torch.int32, device=self.device)
+        self._kind_ids = torch.arange(len(CLEARANCE_END_KEYS), dtype=torch.int32, device=self.device)
+        # why episodes end, then the leg-collision endings by part kind; kept while no episode ends
+        self._end_shares = torch.zeros(len(EPISODE_END_KEYS) + len(CLEARANCE_END_KEYS), device=self.device)
         self._rewards_out = torch.zeros(n, device=self.device)
         self._done_out = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._time_out = torch.zeros(n, dtype=torch.bool, device=self.device)
@@ -224,6 +229,7 @@ class AptEnv(VecEnv):
             "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
             "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
             "term_reason": f(self._term_reason, dtype=wp.int32), "term_joint": f(self._term_joint, dtype=wp.int32),
+            "term_part": f(self._term_part, dtype=wp.int32),
         }
         if self._depth_m is not None:
             self._wp["depth_m"] = f(self._depth_m)
@@ -371,7 +377,7 @@ class AptEnv(VecEnv):
                   inputs=[termination_limits(self.cfg.terminations), w["joint_q"], w["joint_qd"], w["contact_force"],
                           feet, feet + 1, thighs, w["body_clearance"], w["roll"], w["pitch"], w["base_height"],
                           w["q_lower"], w["q_upper"]],
-                  outputs=[w["terminated_now"], w["nonfinite_now"], w["term_reason"], w["term_joint"]],
+                  outputs=[w["terminated_now"], w["nonfinite_now"], w["term_reason"], w["term_joint"], w["term_part"]],
                   device=sim.device)
         self.b.nonfinite_count += self._nonfinite_now.sum()
         return self._terminated_now, self._nonfinite_now
@@ -388,6 +394,12 @@ class AptEnv(VecEnv):
         """[N] int32: at the latest step, the joint (``robots.JOINT_NAMES`` order) furthest beyond its range
         where the joint-limit rule fired, else -1."""
         return self._term_joint
+
+    @property
+    def termination_part(self) -> torch.Tensor:
+        """[N] int32: at the latest step, the body part (``kernels.body_clearance.PART_NAMES`` order: trunk,
+        thighs, shanks) deepest below ``body_clearance_m`` where the leg-collision rule fired, else -1."""
+        return self._term_part
 
     def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
         b, w = self.b, self._wp
@@ -497,7 +509,9 @@ class AptEnv(VecEnv):
         per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
         b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
         rules = (self._term_reason.unsqueeze(1) >> self._reason_bits) & 1
-        ends = torch.cat([self._time_out.unsqueeze(1), rules.bool()], dim=1) & done.unsqueeze(1)
+        hit = self._term_part >= 0
+        kind = (self._part_kind[self._term_part.clamp(min=0)].unsqueeze(1) == self._kind_ids) & hit.unsqueeze(1)
+        ends = torch.cat([self._time_out.unsqueeze(1), rules.bool(), kind], dim=1) & done.unsqueeze(1)
         self._end_shares.copy_(torch.where(count > 0, ends.float().sum(dim=0) / torch.clamp(count, min=1),
                                            self._end_shares))
         # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
@@ -521,7 +535,7 @@ class AptEnv(VecEnv):
             c = self.curriculum
             scalars.update(zip((f"{LEVEL_BY_TYPE_PREFIX}{t}" for t in c.type_names), c.type_mean_levels().unbind()))
             scalars.update(zip((f"{LEVEL_SHARE_PREFIX}{k}" for k in range(c.num_levels)), c.level_shares().unbind()))
-        scalars.update(zip(EPISODE_END_KEYS, self._end_shares.unbind()))
+        scalars.update(zip((*EPISODE_END_KEYS, *CLEARANCE_END_KEYS), self._end_shares.unbind()))
         self._log_keys = [*EPISODE_REWARD_KEYS, *scalars]
         torch.cat([b.episode_term_means, torch.stack(list(scalars.values()))], out=self._log_vec)
 

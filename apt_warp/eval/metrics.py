@@ -114,15 +114,30 @@ def fall_reasons(survived, end_reason) -> dict[str, int]:
     return {name: int(((bits >> k) & 1).sum()) for k, name in enumerate(TERMINATION_REASONS)}
 
 
+def fallen_counts(survived, index, names) -> dict[str, int]:
+    """Of the agents that did not survive, how many ended with each ``index`` (into ``names``; -1 for
+    none); only names that occur appear."""
+    fell = ~np.asarray(survived, dtype=bool)
+    picked = np.asarray(index, dtype=np.int64)[fell]
+    return {names[k]: int((picked == k).sum()) for k in sorted(set(picked.tolist())) if k >= 0}
+
+
 def limit_joints(survived, end_joint) -> dict[str, int]:
     """Of the agents that did not survive, how many each joint ended by passing its range (the joint
     furthest beyond its range at the end; ``end_joint`` is its index in ``robots.JOINT_NAMES``, -1
     for none); only joints that did so appear."""
     from robots import JOINT_NAMES
 
-    fell = ~np.asarray(survived, dtype=bool)
-    joints = np.asarray(end_joint, dtype=np.int64)[fell]
-    return {JOINT_NAMES[j]: int((joints == j).sum()) for j in sorted(set(joints.tolist())) if j >= 0}
+    return fallen_counts(survived, end_joint, JOINT_NAMES)
+
+
+def clearance_parts(survived, end_part) -> dict[str, int]:
+    """Of the agents that did not survive, how many the leg-collision rule ended with each body part
+    deepest in the terrain (``end_part``: its column in ``kernels.body_clearance.PART_NAMES``, -1 for
+    none); only parts that did so appear."""
+    from kernels.body_clearance import PART_NAMES
+
+    return fallen_counts(survived, end_part, PART_NAMES)
 
 
 def summarize_run(*, survived, time_survived_s, distance_m, energy_J, bound_steps, alive_steps,

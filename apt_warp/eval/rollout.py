@@ -200,7 +200,8 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     ``alive_steps``, ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
     scaling), ``end_reason`` (the bit mask of the termination rules that ended the agent,
     ``AptEnv.termination_reason``; 0 while it lives), ``end_joint`` (the joint furthest beyond its range
-    where that ended it, ``AptEnv.termination_joint``; -1 otherwise).
+    where that ended it, ``AptEnv.termination_joint``; -1 otherwise), ``end_part`` (the body part deepest below the clearance limit
+where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise).
 
     Step ``t`` counts for an agent while it has not terminated at ``t`` or before; the env resets a
     terminated agent inside ``step()``, so the terminating step itself is not counted (its state is
@@ -220,6 +221,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     tau_dec_abs = torch.zeros(n, device=dev)
     end_reason = torch.zeros(n, dtype=torch.int32, device=dev)
     end_joint = torch.full((n,), -1, dtype=torch.int32, device=dev)
+    end_part = torch.full((n,), -1, dtype=torch.int32, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
     override = GaitOverride(case.gait, n, dev, torch.Generator(device=dev).manual_seed(seed))
@@ -235,6 +237,7 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
         hold_commands(env, case)
         end_reason = torch.where(alive & done, env.termination_reason, end_reason)
         end_joint = torch.where(alive & done, env.termination_joint, end_joint)
+        end_part = torch.where(alive & done, env.termination_part, end_part)
         alive &= ~done
         ok = alive.float()
         energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
@@ -250,5 +253,6 @@ def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["end_reason"] = end_reason.cpu().numpy().astype(np.int64)
     out["end_joint"] = end_joint.cpu().numpy().astype(np.int64)
+    out["end_part"] = end_part.cpu().numpy().astype(np.int64)
     out["time_survived_s"] = out["alive_steps"] * dt
     return out

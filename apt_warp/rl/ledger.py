@@ -80,6 +80,7 @@ class LedgerLine:
     summary_sha256: str | None = None
     scorecard: dict | None = None  # the chunk's scorecard: file, policy sha256, summary (headline + line), M1 passes
     note: str | None = None
+    branch_of: str | None = None  # the lineage this one forks from (its first line continues that lineage's count)
 
     @classmethod
     def from_dict(cls, d: dict) -> LedgerLine:
@@ -110,6 +111,20 @@ def read_ledger(path: str | Path = DEFAULT_LEDGER) -> list[LedgerLine]:
 def last_of_lineage(lines: list[LedgerLine], lineage: str) -> LedgerLine | None:
     same = [ln for ln in lines if ln.lineage == lineage]
     return max(same, key=lambda ln: ln.last_iteration) if same else None
+
+
+def branch_point(lines: list[LedgerLine], parent: str, first_iteration: int) -> LedgerLine:
+    """The line of lineage ``parent`` that a branch starting at ``first_iteration`` forks from: the one
+    ending at ``first_iteration - 1`` (a branch warm-starts from that chunk's last policy)."""
+    same = [ln for ln in lines if ln.lineage == parent]
+    if not same:
+        raise LedgerError(f"no lineage {parent!r} to branch from")
+    for ln in same:
+        if ln.last_iteration == first_iteration - 1:
+            return ln
+    ends = ", ".join(str(ln.last_iteration) for ln in same)
+    raise LedgerError(f"a branch starting at iteration {first_iteration} forks from a chunk of {parent!r} ending at "
+                      f"{first_iteration - 1}; its chunks end at {ends}")
 
 
 def window_means(summary: dict) -> tuple[int | None, dict]:
@@ -225,6 +240,9 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--flags", default="", help="the --task teacher flags of the chunk")
     a.add_argument("--scorecard", default=None, help="the chunk's scorecard.json (train.py --task scorecard)")
     a.add_argument("--lineage", default=None, help="lineage name (default: that of the ledger's last line)")
+    a.add_argument("--branch-of", default=None,
+                   help="the first chunk of a new lineage forks from this lineage (e.g. a trial of other flags "
+                        "from the same policy): its counts continue the parent's chunk that ends just before it")
     a.add_argument("--date", default=None, help="when the chunk ended, ISO 8601 UTC (default: now)")
     a.add_argument("--note", default=None)
     a.add_argument("--first-iteration", type=int, default=None, help="without --summary: the chunk's iterations")
@@ -246,8 +264,16 @@ def main(argv: list[str] | None = None) -> int:
         lineage = args.lineage or (lines[-1].lineage if lines else "teacher")
         previous = last_of_lineage(lines, lineage)
         card = scorecard_entry(args.scorecard) if args.scorecard else None
-        if args.summary:
-            summary = json.loads(Path(args.summary).read_text())
+        summary = json.loads(Path(args.summary).read_text()) if args.summary else None
+        if args.branch_of:
+            if args.lineage is None or args.lineage == args.branch_of:
+                raise LedgerError("--branch-of needs --lineage NAME, a new lineage apart from the parent")
+            if previous is None:  # the branch's first chunk
+                first = summary["first_iteration"] if summary else args.first_iteration
+                if first is None:
+                    raise LedgerError("without --summary, give --first-iteration")
+                previous = branch_point(lines, args.branch_of, int(first))
+        if summary is not None:
             refuse_overlap(lines, lineage, summary["first_iteration"], summary["last_iteration"], args.ledger)
             line = line_from_summary(summary, previous, lineage=lineage, card=args.card,
                                      start_policy=args.start_policy, flags=args.flags, date_utc=args.date,
@@ -263,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
                                         start_policy=args.start_policy, flags=args.flags, date_utc=args.date,
                                         wall_time_s=args.wall_time_s, note=args.note)
             line.scorecard = card
+        if args.branch_of and previous.lineage != lineage:
+            line.branch_of = args.branch_of
         append_line(args.ledger, line)
     except (ValueError, FileNotFoundError, KeyError) as e:  # LedgerError, bad JSON, an empty ledger to plot
         print(f"error: {e}", file=sys.stderr)

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 
 from apt_warp.device_info import device_name
-from kernels.terminations import EPISODE_END_KEYS, EPISODE_ENDS
+from kernels.terminations import CLEARANCE_END_KEYS, CLEARANCE_ENDS, EPISODE_END_KEYS, EPISODE_ENDS
 from terrains.curriculum import LEVEL_BY_TYPE_PREFIX, LEVEL_SHARE_PREFIX
 
 # env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
@@ -32,6 +32,7 @@ QUOTED_KEYS = {
     "Env/solver_overflow_fraction": "solver_overflow_fraction",
     "Env/nonfinite_resets_total": "nonfinite_resets_total",
     **{key: f"end_{name}" for key, name in zip(EPISODE_END_KEYS, EPISODE_ENDS)},  # why episodes end (shares)
+    **{key: f"end_{name}" for key, name in zip(CLEARANCE_END_KEYS, CLEARANCE_ENDS)},  # leg collisions by part
 }
 
 

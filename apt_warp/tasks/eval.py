@@ -224,7 +224,7 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
     warning where they differ. Returns (the run's dict with its per-agent ``agents`` arrays,
     ``loaded``); an unloadable checkpoint is a UsageError."""
     from apt_warp.cli import UsageError
-    from apt_warp.eval.metrics import bound_fraction, fall_reasons, limit_joints, summarize_run
+    from apt_warp.eval.metrics import bound_fraction, clearance_parts, fall_reasons, limit_joints, summarize_run
     from apt_warp.eval.rollout import load_policy, make_eval_env, rollout
     from apt_warp.rl.checkpoint import CheckpointError
     from apt_warp.tasks.env_record import checkpoint_env_config
@@ -259,6 +259,7 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
     numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
     numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
     numbers["limit_joints"] = limit_joints(agents["survived"], agents["end_joint"])
+    numbers["clearance_parts"] = clearance_parts(agents["survived"], agents["end_part"])
     # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
     numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
     run = {"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
