@@ -1,8 +1,8 @@
 """Can the teacher actor learn the decoder trot by imitation, and does the learnt trot run closed loop?
 
-    python bench/bc_probe.py            # CPU: 5 trot speeds x 32 worlds, a few minutes
+    python -m bench.bc_probe            # CPU: 5 trot speeds x 32 worlds, a few minutes
 
-Not in the paper. ``bench/decoder_probe.py`` showed that the open-loop replay of a dataset trot
+Not in the paper. ``experiments/decoder_probe.py`` showed that the open-loop replay of a dataset trot
 cycle through the frozen decoders (the cycle's latents, and aux moving the PD target onto the cycle's
 joint angles) walks in Newton when it starts in the cycle's state, and that PPO from scratch at CPU
 scale does not find it. This probe asks whether the teacher actor (the real network: estimator,
@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET  # noqa: E402
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-from bench.decoder_probe import (RewardTally, cycle_aux, cycle_of, encode_cycle, rollout_row,  # noqa: E402
+from experiments.decoder_probe import (RewardTally, cycle_aux, cycle_of, encode_cycle, rollout_row,  # noqa: E402
                                  start_from_cycle)
 
 WARM_STEPS = 3  # open-loop steps after a start: the 2-steps-ago observation entries are real by then

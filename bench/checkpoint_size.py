@@ -1,6 +1,6 @@
 """Teacher checkpoint and policy-file sizes against the env count (what a GPU call must carry back).
 
-    python bench/checkpoint_size.py                 # 2 and 8 envs, default preset, CPU
+    python -m bench.checkpoint_size                 # 2 and 8 envs, default preset, CPU
 
 Runs one teacher iteration per env count (random decoders), measures ``model_0.pt`` and the policy
 file of :func:`apt_warp.rl.checkpoint.write_policy_file`, and fits the per-env part of the
@@ -14,9 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, device_name, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, device_name, print_table, write_json
 
 
 def main() -> int:

@@ -1,8 +1,8 @@
 """Wall time of the trajectory-optimisation dataset (``train.py --task dataset``) end to end.
 
-    python bench/dataset_throughput.py                      # paper preset, 180,000 trajectories, 2 workers
-    python bench/dataset_throughput.py --workers 1,2        # also single-process
-    python bench/dataset_throughput.py --samples-per-bin 500 --out /tmp/d.json   # quick look
+    python -m bench.dataset_throughput                      # paper preset, 180,000 trajectories, 2 workers
+    python -m bench.dataset_throughput --workers 1,2        # also single-process
+    python -m bench.dataset_throughput --samples-per-bin 500 --out /tmp/d.json   # quick look
 
 The solver is batched numpy on the CPU (no torch / warp path), so there is no --device flag.
 Columns: solve = body model + Newton per trajectory and thread (the paper's "optimization
@@ -21,9 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, device_name, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, device_name, print_table, write_json
 
 PAPER = {"trajectories": 180_000, "steps": 5_560_286, "hours": 15.5, "mean_duration_s": 0.31, "solve_us": 21.582,
          "total_s": 8 * 60}

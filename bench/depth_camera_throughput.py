@@ -1,8 +1,8 @@
 """Throughput of the student's depth images: our heightfield ray cast (kernels/depth_camera.py) against
 Newton's SensorCamera rendering the same terrain, at the same camera poses.
 
-    python bench/depth_camera_throughput.py --device cuda     # 4096 worlds on the paper-sized course
-    python bench/depth_camera_throughput.py --device cpu      # 64 worlds on the default course
+    python -m bench.depth_camera_throughput --device cuda     # 4096 worlds on the paper-sized course
+    python -m bench.depth_camera_throughput --device cpu      # 64 worlds on the default course
 
 Poses as in bench/perception_throughput.py (random points of random lanes, base 0.48 m up, yaw
 +-0.3, pitch and roll +-0.1 rad); camera of ``DepthCameraConfig`` (106 x 60 px). The SensorCamera
@@ -26,10 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-from bench.perception_throughput import add_course_args, random_poses, time_it  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json
+from bench.perception_throughput import add_course_args, random_poses, time_it
 
 TO_SENSOR_CAMERA = ((0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 """Our camera frame (x optical axis, y left, z up) to SensorCamera's (looks along -z, y up, x right)."""

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Where one ``AptEnv.step`` spends its time: wall time per phase, with random actions.
 
-    python bench/env_breakdown.py --device cuda --worlds 4096     # paper course
-    python bench/env_breakdown.py --device cpu --worlds 16        # obstacles course
+    python -m bench.env_breakdown --device cuda --worlds 4096     # paper course
+    python -m bench.env_breakdown --device cpu --worlds 16        # obstacles course
 
 Each phase of the step (decoders, the captured physics+sensor graph, terminations, rewards,
 logging, resets, observations, ...) is wrapped so that the device is synchronised before and
@@ -22,9 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,  # noqa: E402
+from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table, time_loop,
                           write_json)
 
 # (label, owner attribute path, method name): the phases of AptEnv.step, in call order

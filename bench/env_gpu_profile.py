@@ -2,8 +2,8 @@
 """Device time of the graphed env step, per segment and per kernel (where ``bench/env_breakdown.py``
 gives host wall time per phase of the plain step).
 
-    python bench/env_gpu_profile.py --device cuda --worlds 8192     # paper course, CUDA graphs on
-    python bench/env_gpu_profile.py --device cpu --worlds 4         # a dry run of the code path
+    python -m bench.env_gpu_profile --device cuda --worlds 8192     # paper course, CUDA graphs on
+    python -m bench.env_gpu_profile --device cpu --worlds 4         # a dry run of the code path
 
 With ``EnvConfig.cuda_graphs`` the step is five replays (pre_physics, the sim's physics+sensor graph,
 post_physics, reset, observations) plus a little host glue. CUDA events recorded on the stream
@@ -22,9 +22,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json
 
 
 class SegmentClock:

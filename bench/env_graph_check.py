@@ -1,12 +1,14 @@
 """Does a CUDA-graphed env step (``EnvConfig.cuda_graphs``) compute what the plain step computes?
 
-    python bench/env_graph_check.py --device cuda      # on a CPU (a dry run) graphs stay off
+    python -m bench.env_graph_check --device cuda      # on a CPU (a dry run) graphs stay off
 
 One env with graphs on runs some steps (the segments get captured), then, from each of several saved
 states, takes the same step three times: graphed, plain, and plain again. The table gives the
 largest difference of every output between graphed and plain, beside plain against plain (the
 floor set by run-to-run differences of the physics on this device, e.g. atomics' order).
 Short episodes make resets, and so the captured buffers' life across resets, part of the check.
+A GPU-side check, kept beside the benchmarks because CUDA graphs need a CUDA device: on the CPU the
+same comparison runs against emulated graphs in ``tests/test_graph_replay.py``.
 """
 
 from __future__ import annotations
@@ -15,9 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json
 
 
 def step_outputs(env, actions) -> dict:

@@ -1,7 +1,7 @@
 """Policy steps/s of the full APT env (random actions, obstacle course) beside the bare simulation.
 
-    python bench/env_throughput.py --device cuda     # N = 1024, 4096, 8192 on the paper course
-    python bench/env_throughput.py --device cpu      # N = 16 on the small course
+    python -m bench.env_throughput --device cuda     # N = 1024, 4096, 8192 on the paper course
+    python -m bench.env_throughput --device cpu      # N = 16 on the small course
 
 Rows: 'env' = AptEnv.step (decoders, PD law, physics on the heightfield, sensors, rewards, resets,
 observations); on a GPU also 'env, CUDA graphs' = the same env with ``EnvConfig.cuda_graphs`` on (the
@@ -25,9 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table,  # noqa: E402
+from bench.common import (RESULTS_DIR, card_tag, device_name, device_sync, init_bench, print_table,
                           solver_iterations, time_loop, time_stance_sim, write_json)
 
 

@@ -1,6 +1,6 @@
 """What the shank check costs: geometric clearance (kernels/body_clearance.py) or physics contacts?
 
-    python bench/leg_clearance_cost.py --device cpu --worlds 64 256
+    python -m bench.leg_clearance_cost --device cpu --worlds 64 256
 
 Robots hold the static stance on the lanes of the obstacle course; per world count it times one
 policy step (4 substeps) of the bare simulation in four settings:
@@ -21,13 +21,10 @@ shared). Writes bench/results/leg_clearance_cost_<card>.json.
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, time_loop, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, time_loop, write_json
 
 
 def _clearance_launcher(spec, sim, grid, with_shanks: bool):

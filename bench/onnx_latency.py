@@ -10,8 +10,8 @@ then times ``session.run`` one call at a time (batch 1 unless ``--batch``) with 
 and 2 intra-op threads, and the same module in eager PyTorch; of ``--repeats`` blocks of calls the
 one with the lowest median is kept (the cores are shared). Prints a table, writes JSON.
 
-    python bench/onnx_latency.py --label "CPU, 2 cores"
-    python bench/onnx_latency.py --checkpoint artifacts/teacher --decoders artifacts/tvae/apt_module.pt \
+    python -m bench.onnx_latency --label "CPU, 2 cores"
+    python -m bench.onnx_latency --checkpoint artifacts/teacher --decoders artifacts/tvae/apt_module.pt \
         --student artifacts/student/student.pt
 """
 
@@ -27,9 +27,7 @@ import time
 import warnings
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, print_table, write_json
 
 
 def _stats(times_s: list[float]) -> dict:

@@ -1,7 +1,7 @@
 """Throughput of the perception kernels: 210 teacher height samples and the 2D LiDAR per world.
 
-    python bench/perception_throughput.py --device cuda     # 4096 worlds on the paper-sized course
-    python bench/perception_throughput.py --device cpu      # 64 worlds on the default course
+    python -m bench.perception_throughput --device cuda     # 4096 worlds on the paper-sized course
+    python -m bench.perception_throughput --device cpu      # 64 worlds on the default course
 
 Worlds stand at random points of random lanes (base 0.48 m above the surface, yaw +-0.3 rad,
 pitch +-0.1 rad, roll +-0.1 rad). Rows: height samples (one launch), LiDAR raycast (the scan-plane
@@ -28,9 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_stance_sim, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_stance_sim, write_json
 
 
 POLICY_DT_S = 0.01  # the env's policy step (EnvConfig.policy_dt_s), for the LiDAR's scans per step

@@ -1,7 +1,7 @@
 """Physics and policy steps/s of the bare HOUND on flat ground, beside raw MuJoCo-Warp (the ceiling).
 
-    python bench/sim_throughput.py --device cuda            # N = 1024, 4096, 8192
-    python bench/sim_throughput.py --device cpu             # N = 16, 64
+    python -m bench.sim_throughput --device cuda            # N = 1024, 4096, 8192
+    python -m bench.sim_throughput --device cpu             # N = 16, 64
 
 'ours' is QuadrupedSim.step(): PD kernel every substep, SolverMuJoCo, contact sensing and the
 base-state kernel, graph-captured. 'raw' is mujoco_warp.step on the same MJCF plus a plane with the
@@ -18,9 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, time_loop, write_json
 
 
 def bench_ours(n: int, device: str, steps: int, warmup: int, contact_sensing: bool) -> dict:

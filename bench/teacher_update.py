@@ -5,8 +5,8 @@ On the fake env (``apt_warp.rl.fake_env``) with table S4's PPO settings: times t
 the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtracted) and the update
 (5 epochs x 5 mini-batches of PPO, then the same for the estimator). Prints a table, writes JSON.
 
-    python bench/teacher_update.py --device cpu --num-envs 256
-    python bench/teacher_update.py --device cuda --num-envs 4096 --matmul-precision highest high
+    python -m bench.teacher_update --device cpu --num-envs 256
+    python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high
 
 ``--matmul-precision`` times each row under torch's float32 matmul precisions ('high' lets CUDA use
 TF32, as the teacher's ``--matmul-precision high`` does).
@@ -19,9 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json
 
 
 def _sync(device: str) -> None:

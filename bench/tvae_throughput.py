@@ -5,8 +5,8 @@ Times the real training functions (:func:`encoder_epoch`, :func:`decoder_epoch`)
 dataset held on the device, and extrapolates to the paper dataset (5,560,286 windows per encoder
 epoch, the same number split over the two decoders). Prints a table, writes JSON.
 
-    python bench/tvae_throughput.py --device cpu --label "CPU, 2 cores"
-    python bench/tvae_throughput.py --device cuda --label "H100" --steps 300
+    python -m bench.tvae_throughput --device cpu --label "CPU, 2 cores"
+    python -m bench.tvae_throughput --device cuda --label "H100" --steps 300
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 PAPER_WINDOWS = 5_560_286  # paper: 5,560,286 steps at 100 Hz; with wrap, one window per row
 

@@ -18,7 +18,8 @@ import json
 import tempfile
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from experiments import RESULTS_DIR
+
 RATES = ((0.0025, 4), (0.005, 2))  # (physics dt [s], decimation): 400 Hz and 200 Hz, both a 100 Hz policy
 
 
@@ -45,7 +46,7 @@ def main() -> int:
     p.add_argument("--speeds", type=float, nargs="+", default=[1.0, 2.0, 3.0])
     p.add_argument("--num-envs", type=int, default=8)
     p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--out", default=str(RESULTS / "physics_rate_cpu.json"))
+    p.add_argument("--out", default=str(RESULTS_DIR / "physics_rate_cpu.json"))
     args = p.parse_args()
 
     from apt_warp.cli import main as train_main

@@ -147,3 +147,32 @@ def test_the_recorder_refuses_host_syncs_and_rng():
         graphs = EmulatedGraphs(warmup_calls=0)
         with pytest.raises(AssertionError, match=what):
             graphs.run("bad", fn)
+
+
+def test_a_replayed_step_from_a_loaded_state_matches_the_plain_step():
+    """The CPU side of ``bench/env_graph_check.py``: load a saved state into the captured buffers, replay one
+    step, then take the same step plainly from the same state; both must agree across resets."""
+    torch.set_num_threads(1)
+    env = _env(seed=3)
+    env.graphs = EmulatedGraphs()
+    g = torch.Generator().manual_seed(1)
+    draw = lambda: 0.8 * torch.randn(6, ACTION.dim, generator=g)  # noqa: E731
+    for _ in range(6):  # the segments get captured
+        env.step(draw())
+    resets = 0
+    for _ in range(12):
+        actions, saved = draw(), env.state_dict()
+        env.load_state_dict(saved)
+        obs_g, rew_g, done_g, _ = env.step(actions)
+        obs_g = {k: v.clone() for k, v in obs_g.items()}
+        rew_g, done_g = rew_g.clone(), done_g.clone()
+        env.graphs.enabled = False
+        env.load_state_dict(saved)
+        obs_p, rew_p, done_p, _ = env.step(actions)
+        env.graphs.enabled = True
+        for key in obs_p.keys():
+            assert torch.equal(obs_p[key], obs_g[key]), key
+        assert torch.equal(rew_p, rew_g) and torch.equal(done_p, done_g)
+        resets += int(done_p.sum())
+    assert sorted(env.graphs.captured) == ["observations", "post_physics", "pre_physics", "reset"]
+    assert resets >= 1

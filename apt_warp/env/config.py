@@ -81,7 +81,7 @@ class RewardConfig:
     step of the untrained policy scores 0 (docs/observations.md). Logged per-term sums are never composed."""
     exp_temperature_per_s: float = 25.0
     """T [reward/s]. d/dr_neg of r_pos exp(r_neg/T) peaks over T at T = |r_neg|; the untrained policy's
-    penalties are about -30/s (bench/results/reward_composition_cpu.json), hence 25."""
+    penalties are about -30/s (experiments/results/reward_composition_cpu.json), hence 25."""
     penalty_curriculum_init: float = 1.0
     """k_0 of a penalty curriculum (Lee et al. 2020, Hwangbo et al. 2019): the regularisation and style
     penalties (negative S3 weights except termination and the gait terms, which have their own

@@ -1,7 +1,7 @@
 """Reference state initialisation: resets that start from a frame of the motion dataset.
 
 Not in the paper (DeepMimic's "reference state initialisation"). Open loop, the decoders carry a
-trot forward only when the robot starts in the trot's state (``bench/decoder_probe.py``,
+trot forward only when the robot starts in the trot's state (``experiments/decoder_probe.py``,
 docs/teacher.md); from the default stance nothing walks. With
 ``RandomizationConfig.reference_init_share`` > 0 that share of resets puts the robot in a random
 dataset frame (trot or bound): joint angles and rates, body height, pitch, body velocities. The

@@ -5,7 +5,7 @@
 # run the stages that need no Warp (dataset, tvae) at once. The number of parts follows from the tree:
 # three while it was under about 12 MB, four with the 17.6 MB of the ninth session's artefacts, three
 # again once the unused parts of the MuJoCo and Warp wheels were dropped (eleventh session).
-# Usage: bash bench/device_wheels.sh DIR   (DIR: the wheels, e.g. pip download ... -d DIR, as in
+# Usage: bash tools/device_wheels.sh DIR   (DIR: the wheels, e.g. pip download ... -d DIR, as in
 # ../shared/device/prepare-wheels.sh). Calls, back to back on one machine (the script prints them):
 #   carry [".whl6/p0"]  mkdir -p /tmp/wparts && cp .whl6/p0/* /tmp/wparts/ [&& mujoco-only work]
 #   carry [".whl6/pK"]  mkdir -p /tmp/wparts && cp .whl6/pK/* /tmp/wparts/          (each middle part)
@@ -16,7 +16,7 @@
 #     --platform manylinux2014_x86_64 -d DIR warp-lang==1.19.0 newton==1.8.0 mujoco==3.17.0 \
 #     mujoco-warp==3.17.0 rsl-rl-lib==5.5.1 tensordict==0.15.7 pyvers==0.2.3
 #   GitPython: pip download --no-deps -d G GitPython gitdb smmap; unzip each into GITPY; drop *.dist-info
-# install.sh is bench/device_install.sh; it puts GitPython (for rsl-rl's logger) in /tmp/gitpy when
+# install.sh is tools/device_install.sh; it puts GitPython (for rsl-rl's logger) in /tmp/gitpy when
 # GITPY (a directory with the git, gitdb and smmap packages) was given here.
 # PART_BYTES (default: 64 MiB less the tracked tree, GitPython and 2 MB of slack) caps each part; the
 # tree grows with the shipped artefacts, so re-run this after adding files under pretrained/.
@@ -48,7 +48,7 @@ while [ "$off" -lt "$total" ]; do
 done
 last=".whl6/p$k"
 echo "$((k + 1))" > "$last/num_parts"
-cp bench/device_install.sh "$last/install.sh"
+cp tools/device_install.sh "$last/install.sh"
 [ -n "${GITPY:-}" ] && cp -r "$GITPY" "$last/git"
 du -sb .whl6/p*
 echo "part cap $part bytes (tree $tree, GitPython $gitpy): $((k + 1)) parts, install with bash $last/install.sh"

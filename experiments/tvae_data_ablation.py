@@ -4,11 +4,11 @@
 Trains the encoder on 1%, 10%, 50% and 100% of the training trajectories with the same number of
 epochs (an epoch is one pass over that subset, as in the paper), evaluates every epoch on the same
 held-out trajectories, and plots the encoder loss (recon + 0.1 KL) per epoch for each fraction.
-Writes ``bench/results/tvae_data_ablation.{json,png}``.
+Writes ``experiments/results/tvae_data_ablation.{json,png}``.
 
-    python bench/tvae_data_ablation.py                                # CPU size, synthetic if no dataset
-    python bench/tvae_data_ablation.py --dataset artifacts/dataset/motion.npz --max-trajectories 2000
-    python bench/tvae_data_ablation.py --device cuda --epochs 50 --max-trajectories 0   # full dataset
+    python -m experiments.tvae_data_ablation                                # CPU size, synthetic if no dataset
+    python -m experiments.tvae_data_ablation --dataset artifacts/dataset/motion.npz --max-trajectories 2000
+    python -m experiments.tvae_data_ablation --device cuda --epochs 50 --max-trajectories 0   # full dataset
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ import tempfile
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 FRACTIONS = (0.01, 0.1, 0.5, 1.0)
 

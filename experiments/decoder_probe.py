@@ -1,6 +1,6 @@
 """Can the frozen decoders move the robot in the sim? Open-loop replay of one dataset gait cycle.
 
-    python bench/decoder_probe.py --cycle-start          # CPU, 16 flat worlds, 3 s per mode
+    python -m experiments.decoder_probe --cycle-start          # CPU, 16 flat worlds, 3 s per mode
 
 For each gait (trot at --trot-speed, bound at --bound-speed) the dataset trajectory of that gait whose
 speed is nearest is encoded window by window with the TVAE encoder (z = mu of frames t, t+1, t+2,
@@ -30,10 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET  # noqa: E402
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET
+from bench.common import card_tag, device_name, print_table, write_json
+from experiments import RESULTS_DIR
 
 MODES = ("zero", "latent", "latent+aux", "aux")
 

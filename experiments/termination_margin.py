@@ -1,6 +1,6 @@
 """Is the joint-limit termination the cause of a fall or a symptom of it? The eval rollout with a margin.
 
-    python bench/termination_margin.py            # shipped GPU teacher, rough levels 4 and 7, 1 m/s, 16 x 10 s
+    python -m experiments.termination_margin            # shipped GPU teacher, rough levels 4 and 7, 1 m/s, 16 x 10 s
 
 Runs the eval's rollout (``apt_warp.eval.rollout``: fixed command, friction 0.85, one lane per run)
 once per (level, margin), the margin being ``TerminationConfig.joint_limit_margin_rad`` (0 = the
@@ -13,12 +13,10 @@ the survivors, the mean time survived, and which rules and joints ended the rest
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, init_bench, print_table, write_json  # noqa: E402
+from bench.common import init_bench, print_table, write_json
+from experiments import RESULTS_DIR
 
 
 def run_row(level: int, margin: float, args, decoders) -> dict:

@@ -1,6 +1,6 @@
 """Can the terrain curriculum climb at all under the env's commands? A Monte Carlo of its rule.
 
-    python bench/curriculum_rule_mc.py                   # 100k episodes per row, vx tops 1.5 3 7 m/s
+    python -m experiments.curriculum_rule_mc                   # 100k episodes per row, vx tops 1.5 3 7 m/s
 
 Episodes of the env's length draw commands from the env's own sampler (``CommandSampler``: vx, vy,
 heading, the fast-vx rule, standing mode, a resample every ``resample_s``) and are followed by an
@@ -12,7 +12,7 @@ reset for each top of the vx range (the vx curriculum's start, its middle, the p
 the CPU and the paper course: where promotions outnumber demotions a policy that tracks this well
 climbs. No physics, no terrain, no falls: an upper bound on what a real policy can do.
 
-    python bench/curriculum_rule_mc.py --policy pretrained/teacher_gpu_bc/teacher_policy.pt
+    python -m experiments.curriculum_rule_mc --policy pretrained/teacher_gpu_bc/teacher_policy.pt
 
 adds a row for a trained teacher: its deterministic actions in the env on the CPU obstacle course
 (``--policy-envs`` worlds, ``--policy-seconds`` of simulated time, the full curriculum from levels 0-1,
@@ -25,13 +25,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, print_table, write_json  # noqa: E402
-from terrains.config import GLOBAL_NOISE_MODES  # noqa: E402
+from bench.common import print_table, write_json
+from experiments import RESULTS_DIR
+from terrains.config import GLOBAL_NOISE_MODES
 
 
 def run_row(course: str, vx_top: float, speed_cap: float | None, args) -> dict:

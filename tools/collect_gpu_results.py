@@ -1,6 +1,6 @@
-"""Bring a GPU call's results into the repository: the other half of ``bench/gpu_suite.sh``.
+"""Bring a GPU call's results into the repository: the other half of ``tools/gpu_suite.sh``.
 
-    python bench/collect_gpu_results.py FILES_AT [--policy-to pretrained/teacher/teacher_policy.pt]
+    python -m tools.collect_gpu_results FILES_AT [--policy-to pretrained/teacher/teacher_policy.pt]
 
 FILES_AT is the folder the device tool copied ``$OUT`` to. Steps:
 * unpack ``res.tgz`` and copy every card-named bench JSON (``*_h100*.json``, ``*_h200*.json``)
@@ -17,14 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import tarfile
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag_of_name  # noqa: E402
+from bench.common import RESULTS_DIR, card_tag_of_name
 
 SUMMARY_KEYS = ("device", "num_envs", "world_size", "num_steps_per_env", "first_iteration", "last_iteration",
                 "completed_iterations", "iterations_this_run", "samples_this_run", "wall_time_s", "collect_time_s",
@@ -64,7 +61,7 @@ def main() -> int:
         summaries = sorted(tmp.glob("teacher_training_summary_*.json"))
         if summaries:
             summary = json.loads(summaries[-1].read_text())
-            rec = teacher_record(summary, f"{summaries[-1].name} of a bench/gpu_suite.sh teacher stage")
+            rec = teacher_record(summary, f"{summaries[-1].name} of a tools/gpu_suite.sh teacher stage")
             dst = RESULTS_DIR / f"teacher_{card_tag_of_name(rec.get('device', ''))}.json"
             dst.write_text(json.dumps(rec, indent=2))
             print(f"{dst.relative_to(RESULTS_DIR.parents[1])}: {rec.get('completed_iterations')} iterations, "

@@ -1,6 +1,6 @@
 """A trained teacher on the obstacle course with either ground-contact path: does the physics change?
 
-    python bench/contact_paths.py --checkpoint pretrained/teacher_gpu_bc/teacher_policy.pt
+    python -m experiments.contact_paths --checkpoint pretrained/teacher_gpu_bc/teacher_policy.pt
 
 Builds the same env (``obstacles`` preset, same seed, so the same lanes, commands and spawns) once
 with our foot contacts (``SimConfig.ground_contacts="warp"``) and once with MuJoCo-Warp's own
@@ -17,9 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
+from bench.common import card_tag, device_name, init_bench, print_table, write_json
+from experiments import RESULTS_DIR
 
 
 def run(mode: str, args) -> dict:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# On the GPU machine (parts made by bench/device_wheels.sh): joins the bundle that the calls copied
+# On the GPU machine (parts made by tools/device_wheels.sh): joins the bundle that the calls copied
 # to /tmp/wparts (b.0 .. b.N: the Warp wheel without warp.so, and warp.so xz-compressed; num_parts, from
 # the last part, says how many) and installs every wheel into /tmp/site.
 set -euo pipefail

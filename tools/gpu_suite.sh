@@ -3,7 +3,7 @@
 # and, with the logs, in $RES (default /tmp/res, kept while the machine stays warm), which is packed
 # after every stage into $OUT/res.tgz (the device tool returns at most 8 files). Trained artefacts
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
-# Usage: bash bench/gpu_suite.sh STAGE [STAGE ...]
+# Usage: bash tools/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches (PERCEPTION_ARGS: extra flags, e.g. "--no-mesh --blocks" to skip variants)
 #   quick                             the short bench to ride along in a training call (about 2 min with the
 #                                     first call's compilation): the env against the bare plane at 8192 worlds
@@ -37,13 +37,13 @@
 # dataset, tvae and tvae-bench need no Warp: only torch (on the device) and mujoco (the dataset reads
 # the MJCF). One call with just the mujoco wheel (26.6 MB) carried does them all:
 #   python3 -m pip install -q --no-index --no-deps --target /tmp/site <dir>/mujoco-*.whl &&
-#   PYTHONPATH=/tmp/site:$PWD bash bench/gpu_suite.sh dataset tvae tvae-bench
+#   PYTHONPATH=/tmp/site:$PWD bash tools/gpu_suite.sh dataset tvae tvae-bench
 # The device has no GitPython, which rsl-rl's logger imports (teacher stage): carry a copy of the
 # git, gitdb and smmap packages with the last wheel part and put it on PYTHONPATH. Mind the
-# 64 MiB carry limit: wheel part + GitPython + the tracked tree (17.2 MB in the ninth session) must fit together; bench/device_wheels.sh sizes the parts for it.
+# 64 MiB carry limit: wheel part + GitPython + the tracked tree (17.2 MB in the ninth session) must fit together; tools/device_wheels.sh sizes the parts for it.
 # DEVICE (default cuda) and DATASET_ARGS / TVAE_ARGS / TEACHER_ARGS (appended flags) make a small CPU dry run:
 #   DEVICE=cpu DATASET_ARGS="--preset default" TVAE_ARGS="--preset default" \
-#   TEACHER_ARGS="--preset default --num-envs 2 --stub-decoders" bash bench/gpu_suite.sh dataset tvae teacher
+#   TEACHER_ARGS="--preset default --num-envs 2 --stub-decoders" bash tools/gpu_suite.sh dataset tvae teacher
 set -uo pipefail
 export PYTHONPATH="${PYTHONPATH:+$PYTHONPATH:}$(pwd)" PYTHONUNBUFFERED=1
 out="${OUT:-/tmp/out}"; res="${RES:-/tmp/res}"; art="${ART:-/tmp/art}"
@@ -54,24 +54,24 @@ for stage in "$@"; do
   case "$stage" in
     quick) tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
              "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)")
-           timeout 150 python bench/env_throughput.py --device cuda --worlds 8192 --steps 100 \
+           timeout 150 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 \
              --out "bench/results/env_throughput_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_env.log"
-           timeout 90 python bench/perception_throughput.py --device cuda --no-mesh --blocks --chunks \
+           timeout 90 python -m bench.perception_throughput --device cuda --no-mesh --blocks --chunks \
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
-           timeout 100 python bench/env_throughput.py --device cuda --worlds 1024 --steps 50 --depth-camera \
+           timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
-           timeout 60 python bench/teacher_update.py --device cuda --num-envs 4096 --matmul-precision highest high \
+           timeout 60 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high \
              --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
-    sim) timeout 420 python bench/sim_throughput.py --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
-    env) timeout 480 python bench/env_throughput.py --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
+    sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
+    env) timeout 480 python -m bench.env_throughput --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
-    breakdown) timeout 300 python bench/env_breakdown.py --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
+    breakdown) timeout 300 python -m bench.env_breakdown --device cuda --worlds ${BREAKDOWN_WORLDS:-4096} 2>&1 \
            | grep -v '^Module' | tee "$res/breakdown.log" ;;
-    profile) timeout 300 python bench/env_gpu_profile.py --device cuda --worlds ${PROFILE_WORLDS:-8192} 2>&1 \
+    profile) timeout 300 python -m bench.env_gpu_profile --device cuda --worlds ${PROFILE_WORLDS:-8192} 2>&1 \
            | grep -v '^Module' | tee "$res/profile.log" ;;
-    graphs) timeout 300 python bench/env_graph_check.py --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
-    perception) timeout 300 python bench/perception_throughput.py --device cuda ${PERCEPTION_ARGS:-} 2>&1 | tee "$res/perception.log" ;;
+    graphs) timeout 300 python -m bench.env_graph_check --device cuda 2>&1 | grep -v '^Module' | tee "$res/graphs.log" ;;
+    perception) timeout 300 python -m bench.perception_throughput --device cuda ${PERCEPTION_ARGS:-} 2>&1 | tee "$res/perception.log" ;;
     student) timeout 590 python train.py --task student --preset paper --device "${DEVICE:-cuda}" --out "$art/student" \
            --checkpoint "${STUDENT_TEACHER:-pretrained/teacher_gpu_bc/teacher_policy.pt}" --decoders pretrained/tvae/apt_module.pt \
            --time-budget-min "${STUDENT_MIN:-5}" --no-progress $(ls "$art/student/student.pt" >/dev/null 2>&1 && echo --resume "$art/student/student.pt") \
@@ -81,10 +81,10 @@ for stage in "$@"; do
            --num-envs "${STUDENT_EVAL_ENVS:-64}" --duration 10 --speeds 1 1.5 2 --tau-dec-scales 1 --no-progress \
            --out "$art/student_eval" 2>&1 | grep -v '^Module' | tee "$res/student_eval.log"
           cp "$art/student_eval/eval.json" "$res/student_eval_$(date +%H%M).json" 2>/dev/null ;;
-    depth) timeout 300 python bench/depth_camera_throughput.py --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
+    depth) timeout 300 python -m bench.depth_camera_throughput --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
            tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")
-           timeout 300 python bench/tvae_throughput.py --device cuda --label "$card" \
+           timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")
       timeout 400 "${pin[@]}" python train.py --task dataset --preset paper --workers 12 --no-plots ${DATASET_ARGS:-} \

@@ -1,6 +1,6 @@
 """How much learning signal each reward composition gives the initial teacher policy.
 
-    python bench/reward_composition.py                  # 64 flat worlds on the CPU, 300 policy steps
+    python -m experiments.reward_composition                  # 64 flat worlds on the CPU, 300 policy steps
 
 Actions are drawn like the untrained APT head's: N(0, 1) on the latent and aux components, N(0, 2)
 on the gait logit. Per composition ('sum', 'clip', 'exp'; apt_warp.env.config.RewardConfig) the
@@ -13,12 +13,10 @@ favours ending episodes and a clipped sum is zero.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
+from bench.common import card_tag, device_name, print_table, write_json
+from experiments import RESULTS_DIR
 
 
 def run_row(composition: str, args) -> dict:

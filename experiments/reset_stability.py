@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """How violent are the first steps after a reset? Spawn lift on and off, same seeds, same policy.
 
-    python bench/reset_stability.py                    # CPU: 32 worlds x 500 steps, obstacles course
-    python bench/reset_stability.py --device cuda --worlds 4096
+    python -m experiments.reset_stability                    # CPU: 32 worlds x 500 steps, obstacles course
+    python -m experiments.reset_stability --device cuda --worlds 4096
 
 A policy (default: the shipped teacher, actions = its mean + N(0, --action-std) noise, as in
 training) runs on the obstacles course held on its two flat levels (rough noise included), so
@@ -20,9 +20,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
+from bench.common import card_tag, device_name, init_bench, print_table, write_json
+from experiments import RESULTS_DIR
 
 
 def run(variant: str, args) -> dict:

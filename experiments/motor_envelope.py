@@ -1,24 +1,22 @@
 """How close a teacher runs to the motors' torque-speed envelope (kernels/pd_torque.py, docs/robot.md).
 
-    python bench/motor_envelope.py --checkpoint /work/gpu_run/teacher_policy.pt \\
+    python -m experiments.motor_envelope --checkpoint /work/gpu_run/teacher_policy.pt \\
         --decoders pretrained/tvae/apt_module.pt --speeds 3 5
 
 For each commanded speed, the deterministic actor on flat ground (the eval env, envelope on) for
 ``--duration`` seconds; at every policy step (the joint state after its last substep) per joint
 kind: the largest |qd|, its 99th percentile, the share of joint-steps faster than the corner speed,
 and the share whose applied torque drives along the motion at the envelope's bound (within 1 %) --
-the samples where the envelope takes torque away. Writes bench/results/motor_envelope_<card>.json.
+the samples where the envelope takes torque away. Writes experiments/results/motor_envelope_<card>.json.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, init_bench, print_table, write_json  # noqa: E402
+from bench.common import card_tag, device_name, init_bench, print_table, write_json
+from experiments import RESULTS_DIR
 
 
 def run_speed(args, vx: float, decoders) -> list[dict]:
@@ -76,7 +74,7 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--out", default=None, help="JSON path (default bench/results/motor_envelope_<card>.json)")
+    p.add_argument("--out", default=None, help="JSON path (default experiments/results/motor_envelope_<card>.json)")
     args = p.parse_args()
     init_bench(args.device)
     from apt_warp.tasks.teacher import load_decoders

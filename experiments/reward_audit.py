@@ -1,6 +1,6 @@
 """Does the teacher's reward pay a walking policy more than a standing one, per second alive?
 
-    python bench/reward_audit.py            # CPU: 3 drivers x 3 commands x 16 flat worlds x 10 s
+    python -m experiments.reward_audit            # CPU: 3 drivers x 3 commands x 16 flat worlds x 10 s
 
 Not in the paper. The CPU teacher runs from the cloned trot (docs/teacher.md) drift from walking
 back to standing while their return rises. This audit evaluates fixed drivers from the stance under
@@ -14,7 +14,7 @@ largest ones. Drivers:
   (the PD law on its aux action alone), so its penalties are those of this actor standing;
 - ``stand (GPU teacher)``: pretrained/teacher, the H100 run that stays up and does not walk.
 
-Every number is measured in the env's own reward code (the tally of bench/decoder_probe.py).
+Every number is measured in the env's own reward code (the tally of experiments/decoder_probe.py).
 """
 
 from __future__ import annotations
@@ -25,10 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
-from bench.decoder_probe import RewardTally, rollout_row  # noqa: E402
+from bench.common import card_tag, device_name, print_table, write_json
+from experiments import RESULTS_DIR
+from experiments.decoder_probe import RewardTally, rollout_row
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVERS = (("walk", "pretrained/teacher_bc/teacher_policy.pt", 1.0),
