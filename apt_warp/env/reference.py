@@ -2,7 +2,7 @@
 
 Not in the paper (DeepMimic's "reference state initialisation"). Open loop, the decoders carry a
 trot forward only when the robot starts in the trot's state (``experiments/decoder_probe.py``,
-docs/teacher.md); from the default stance nothing walks. With
+docs/findings/teacher.md); from the default stance nothing walks. With
 ``RandomizationConfig.reference_init_share`` > 0 that share of resets puts the robot in a random
 dataset frame (trot or bound): joint angles and rates, body height, pitch, body velocities. The
 world's command becomes the frame's trajectory speed, so the motion it starts in is the one it is

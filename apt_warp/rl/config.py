@@ -68,7 +68,7 @@ class TeacherConfig:
     additive_reward_terms: tuple[str, ...] = _REWARDS.additive_terms  # S3 terms added, not composed
     # the iteration at which S3's gait-diversity and gait-change coefficients reach their end values
     # (c_gd = 1 - it/N -> 0, c_gc -> 1/3); S3 writes N = 50,000 (PAPER_SCHEDULE_ITERATIONS), which no run
-    # here reaches; 5,000 fits the lineages of 3,000-10,000 iterations (docs/teacher.md, "Schedules")
+    # here reaches; 5,000 fits the lineages of 3,000-10,000 iterations (docs/teacher.md, "Gait schedules")
     schedule_iterations: int = 5_000
     # command curriculum: the top of the vx range grows from 1.5 m/s to the paper's 7 m/s as tracking
     # allows (apt_warp.env.config.CommandConfig.vx_curriculum; not in the paper; docs/teacher.md)
@@ -81,7 +81,7 @@ class TeacherConfig:
     matmul_precision: str = "highest"
     # initial mean aux action = the static stance offset (apt_warp.sim.stance.stance_aux_action): the
     # zero action stands instead of sagging. Not in the paper; off, as it trained worse in a CPU A/B
-    # (docs/teacher.md, "Initial aux action")
+    # (docs/teacher.md, "Starting options")
     aux_stance_init: bool = False
     # share of resets that start from a motion-dataset frame, commanded at its speed (reference state
     # initialisation; apt_warp/env/reference.py; not in the paper; docs/teacher.md)

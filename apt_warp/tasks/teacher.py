@@ -151,10 +151,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "update's speed; bench/teacher_update.py --matmul-precision times both)")
     parser.add_argument("--aux-stance-init", action=argparse.BooleanOptionalAction, default=None,
                         help="start the actor's mean aux action at the static stance offset, with which the zero "
-                             "action stands (default off: it trained worse in a CPU A/B, docs/teacher.md)")
+                             "action stands (default off: it trained worse in a CPU A/B, docs/findings/teacher.md)")
     parser.add_argument("--reference-init", type=float, default=None, metavar="SHARE",
                         help="start this share of resets from a frame of the motion dataset, commanded at its "
-                             "speed (default 0; docs/teacher.md, 'Reference state initialisation')")
+                             "speed (default 0; docs/teacher.md, 'Starting options')")
     from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET
 
     parser.add_argument("--reference-dataset", default=str(DEFAULT_DATASET),
