@@ -92,7 +92,9 @@ class RewardConfig:
     """S3 terms added to the composed reward as they are, like the termination penalty, instead of being
     composed. Under 'exp' a penalty only damps the positive part: the gait-diversity term at a bound
     share of 0.13 (-15 x 0.37^2 = -2 /s) costs exp(-2/25) = 8 % of it, where the paper's plain sum makes
-    it as large as the whole tracking reward. ('gait_diversity',) gives it that weight back."""
+    it as large as the whole tracking reward. ('gait_diversity',) gives it that weight back, but a robot
+    that keeps one gait then pays -3.75 /s, more than the rest of its reward, so ending the episode pays:
+    a GPU run collapsed to 7-step episodes with it (docs/findings/teacher.md)."""
 
     def __post_init__(self) -> None:
         if self.composition not in REWARD_COMPOSITIONS:
