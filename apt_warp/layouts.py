@@ -65,6 +65,7 @@ TORQUE_DIM = NUM_JOINTS
 ACTION = Layout("action", (("latent", 16), ("aux", NUM_JOINTS), ("gait_logit", 1)))
 assert ACTION.dim == 29
 LATENT_DIM = ACTION.fields[0][1]
+ACTION_CLIP = 10.0  # the env clamps every action entry to +-this (NaN -> 0) before using it; the ONNX graph does not
 
 # Gait ids used by the dataset, the decoders and the env. The RL action head selects between the
 # first two (a_gait < 0.5 -> trot, >= 0.5 -> bound); the others exist for the paper's gait study.

@@ -29,7 +29,7 @@ from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
 from apt_warp.env.config import EnvConfig, check_reference_init_share
 from apt_warp.env.observations import pack_observations, preprocess_depth, push_depth_, sanitize_
 from apt_warp.graphs import StepGraphs
-from apt_warp.layouts import ACTION, CRITIC, DEPTH_OBS_HW, ESTIMATOR_TARGET, EXTERO, POLICY
+from apt_warp.layouts import ACTION, ACTION_CLIP, CRITIC, DEPTH_OBS_HW, ESTIMATOR_TARGET, EXTERO, POLICY
 from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.body_clearance import BodyClearance
@@ -278,7 +278,7 @@ class AptEnv(VecEnv):
     def _pre_physics(self) -> None:
         """Actions to the decoder torques and the gait schedule; the LiDAR worlds due this step."""
         b = self.b
-        actions = torch.nan_to_num(self._actions, nan=0.0).clamp(-10.0, 10.0)
+        actions = torch.nan_to_num(self._actions, nan=0.0).clamp(-ACTION_CLIP, ACTION_CLIP)
         latent, aux, logit = actions[:, ACTION["latent"]], actions[:, ACTION["aux"]], actions[:, ACTION["gait_logit"]]
         b.gait_out.copy_(torch.sigmoid(logit).view(-1))
         b.is_switch.copy_(self.gait_switch_due())

@@ -165,8 +165,15 @@ def policy_metadata(source: str | None = None, env_cfg=None) -> dict[str, str]:
     defaults)."""
     from robots import JOINT_NAMES, load_robot_spec
 
+    import dataclasses
+
+    from apt_warp.env.config import CommandConfig
+    from apt_warp.layouts import ACTION_CLIP
+    from kernels.sensor_layout import LidarConfig, sample_points_b
+
     spec, sim = load_robot_spec(), _trained_sim(env_cfg)
     switch = 50 if env_cfg is None else int(env_cfg.gait_switch_period_steps)
+    commands = CommandConfig() if env_cfg is None else env_cfg.commands
     meta = {
         "format": FORMAT,
         "policy_fields": POLICY.fields,
@@ -187,6 +194,11 @@ def policy_metadata(source: str | None = None, env_cfg=None) -> dict[str, str]:
         # the envelope's corner (peak torque up to it) and no-load speed (zero driving torque), per joint
         "speed_limit_rad_s": [float(v) for v in spec.speed_limit_rad_s],
         "no_load_speed_rad_s": [float(v) for v in spec.no_load_speed_rad_s],
+        "action_clip": ACTION_CLIP,  # the env clamps action_mean to +-this; q_target and tau_dec here do not
+        "heading_kp": commands.heading_kp,  # yaw-rate command = clip(kp * heading error, +-max_yaw_rate)
+        "max_yaw_rate_rad_s": commands.max_yaw_rate_rad_s,
+        "height_sample_points_b": sample_points_b().tolist(),  # [210, 2] in the yaw frame [m], x-major
+        "lidar": dataclasses.asdict(LidarConfig()),  # the scan geometry and binning (docs/deploy.md)
         "pd_law": ("tau = clip(tau_dec + kp * (q_target - q) - kd * qd, -torque_limit, torque_limit); with "
                    "motor_speed_envelope, a torque driving the joint (tau * qd > 0) is further limited to "
                    "torque_limit * clip((no_load_speed - |qd|) / (no_load_speed - speed_limit), 0, 1); braking keeps torque_limit"),
