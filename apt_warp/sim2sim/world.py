@@ -1,0 +1,138 @@
+"""N HOUND robots in plain MuJoCo (one model, one MjData each): ``robots/hound.xml`` with a floor,
+friction 0.85 on the floor and the feet, torques applied through ``qfrc_applied`` (the MJCF has no
+actuators), and what a robot's sensors would read: joints, IMU, the terrain under the height
+samples, the 2D LiDAR's ranges (``mj_multiRay`` on the floor's geom group)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from apt_warp.deploy.sensors import lidar_beam_dirs_w, quat_rotate
+from kernels.sensor_layout import LidarConfig
+from robots import FOOT_SHAPE_NAMES, MJCF_PATH, NUM_JOINTS, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME
+
+GROUND_GROUP = 0  # the floor's geom group: the only one the LiDAR sees (robot geoms are groups 1 and 3)
+FREE_Q, FREE_V = 7, 6
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    friction: float = 0.85  # floor and feet (the paper's evaluation friction; hound.xml's default is 1.0)
+    solver_iterations: int = 20  # as SimConfig: Newton's SolverMuJoCo settings
+    ls_iterations: int = 10
+    spawn_foot_clearance_m: float = 0.005  # as RandomizationConfig
+    init_joint_noise_rad: float = 0.1
+    init_yaw_range_rad: tuple[float, float] = (-0.3, 0.3)
+
+
+def build_model(cfg: WorldConfig = WorldConfig()) -> mujoco.MjModel:
+    """hound.xml plus a floor plane at z = 0 (MuJoCo takes the larger friction of a pair: both set)."""
+    spec = mujoco.MjSpec.from_file(str(MJCF_PATH))
+    floor = spec.worldbody.add_geom()
+    floor.name, floor.type, floor.size = "floor", mujoco.mjtGeom.mjGEOM_PLANE, [0.0, 0.0, 0.05]
+    floor.group, floor.contype, floor.conaffinity = GROUND_GROUP, 1, 1
+    floor.friction = [cfg.friction, 0.005, 0.0001]
+    for name in FOOT_SHAPE_NAMES:
+        spec.geom(name).friction = [cfg.friction, 0.005, 0.0001]
+    for g in spec.geoms:  # no self-collisions (Newton's import: enable_self_collisions=False): the robot's
+        if g.name != "floor":  # geoms collide with the floor only (hound.xml would let a thigh hit the trunk)
+            g.conaffinity = 0
+    m = spec.compile()
+    m.opt.iterations, m.opt.ls_iterations = cfg.solver_iterations, cfg.ls_iterations
+    m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    m.opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    return m
+
+
+class MujocoRobots:
+    """The robots' MjData, their spawn, stepping under given joint torques, and their sensor readings."""
+
+    def __init__(self, num_robots: int, cfg: WorldConfig = WorldConfig(), seed: int = 0) -> None:
+        self.cfg, self.model = cfg, build_model(cfg)
+        self.datas = [mujoco.MjData(self.model) for _ in range(num_robots)]
+        self.lidar = LidarConfig()
+        self._group = np.zeros(6, dtype=np.uint8)
+        self._group[GROUND_GROUP] = 1
+        m = self.model
+        self.floor_id = m.geom("floor").id
+        self.body_geoms = {m.geom(n).id for n in (TRUNK_SHAPE_NAME, *THIGH_SHAPE_NAMES)}
+        self.q_lower, self.q_upper = m.jnt_range[1:, 0].copy(), m.jnt_range[1:, 1].copy()
+        self.spawn(np.random.default_rng(seed))
+
+    def spawn(self, rng: np.random.Generator) -> None:
+        """The standing keyframe with the env's reset noise (yaw, joint angles), lifted until the lowest
+        foot clears the floor by ``spawn_foot_clearance_m``; robot i at y = 2 i [m] (they never meet)."""
+        m, c = self.model, self.cfg
+        key = m.key("stand").id
+        feet = [m.geom(n).id for n in FOOT_SHAPE_NAMES]
+        for i, d in enumerate(self.datas):
+            mujoco.mj_resetDataKeyframe(m, d, key)
+            yaw = rng.uniform(*c.init_yaw_range_rad)
+            d.qpos[1] = 2.0 * i
+            d.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            q = d.qpos[FREE_Q:] + rng.uniform(-c.init_joint_noise_rad, c.init_joint_noise_rad, NUM_JOINTS)
+            d.qpos[FREE_Q:] = np.clip(q, self.q_lower, self.q_upper)
+            mujoco.mj_kinematics(m, d)
+            lowest = min(d.geom_xpos[g][2] - m.geom_size[g][0] for g in feet)
+            d.qpos[2] += c.spawn_foot_clearance_m - lowest
+            mujoco.mj_forward(m, d)
+
+    def step(self, i: int, torque_Nm: np.ndarray) -> None:
+        """One physics tick of robot ``i`` under the joint torques [12] [N m]."""
+        d = self.datas[i]
+        d.qfrc_applied[FREE_V:] = torque_Nm
+        mujoco.mj_step(self.model, d)
+
+    # ---------------------------------------------------------------- readings
+    def joint_pos(self) -> np.ndarray:
+        return np.stack([d.qpos[FREE_Q:] for d in self.datas])
+
+    def joint_vel(self) -> np.ndarray:
+        return np.stack([d.qvel[FREE_V:] for d in self.datas])
+
+    def base_pos(self) -> np.ndarray:
+        return np.stack([d.qpos[:3] for d in self.datas])
+
+    def base_quat_wxyz(self) -> np.ndarray:
+        return np.stack([d.qpos[3:7] / np.linalg.norm(d.qpos[3:7]) for d in self.datas])
+
+    def gyro_b(self) -> np.ndarray:
+        """The base's angular rate in the base frame [rad/s] (a free joint's qvel[3:6] is body-local)."""
+        return np.stack([d.qvel[3:6] for d in self.datas])
+
+    def terrain_z(self, points_w: np.ndarray) -> np.ndarray:
+        """Terrain height [N, P] [m] at world points [N, P, 2]: the floor, z = 0."""
+        return np.zeros(points_w.shape[:-1])
+
+    def lidar_ranges(self, which: np.ndarray) -> np.ndarray:
+        """Beam ranges [N, R] [m] of the robots in ``which`` [N] bool (-1: no return within range; rows
+        of the others are nan)."""
+        q = self.base_quat_wxyz()
+        dirs = lidar_beam_dirs_w(q, self.lidar)
+        origin = self.base_pos() + quat_rotate(q, np.broadcast_to(np.asarray(self.lidar.sensor_pos_b), q.shape[:-1] + (3,)))
+        out = np.full(dirs.shape[:2], np.nan)
+        nray = dirs.shape[1]
+        geomid = np.zeros(nray, dtype=np.int32)
+        dist = np.zeros(nray)
+        for i in np.flatnonzero(which):
+            mujoco.mj_multiRay(self.model, self.datas[i], origin[i], dirs[i].ravel(), self._group, 1, -1, geomid, dist, None,
+                               nray, self.lidar.max_range_m)
+            out[i] = np.where((geomid >= 0) & (dist <= self.lidar.max_range_m), dist, -1.0)
+        return out
+
+    def fallen(self, max_roll_rad: float, max_pitch_rad: float, min_base_height_m: float) -> np.ndarray:
+        """[N] bool: the env's termination rules a MuJoCo run can see: trunk or thigh touching the
+        floor, |roll| or |pitch| past its limit, the base below its minimum height, a joint beyond its range."""
+        out = np.zeros(len(self.datas), dtype=bool)
+        for i, d in enumerate(self.datas):
+            w, x, y, z = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
+            roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+            pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+            touch = any({int(c.geom1), int(c.geom2)} & self.body_geoms for c in d.contact[:d.ncon])
+            q = d.qpos[FREE_Q:]
+            out[i] = touch or abs(roll) > max_roll_rad or abs(pitch) > max_pitch_rad or d.qpos[2] < min_base_height_m \
+                or bool(np.any((q < self.q_lower) | (q > self.q_upper))) or not np.all(np.isfinite(d.qpos))
+        return out
