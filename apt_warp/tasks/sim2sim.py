@@ -1,0 +1,142 @@
+"""``train.py --task sim2sim``: an exported graph in plain MuJoCo on the CPU, beside the Newton eval.
+
+    python train.py --task sim2sim --checkpoint pretrained/teacher_gpu/teacher_policy.pt   # exports, then runs
+    python train.py --task sim2sim --onnx artifacts/export/policy.onnx --no-newton          # a graph alone
+
+For every ``--speeds`` vx (heading 0), ``--num-envs`` robots run ``--duration`` seconds in MuJoCo
+(apt_warp/sim2sim), driven only through :mod:`apt_warp.deploy`, and, with a checkpoint, the same
+command in the Newton env (:func:`apt_warp.tasks.eval.run_case`, ``tau_dec`` x 1, auto gait). The
+metrics are ``--task eval``'s. ``--latency-steps``, ``--noise`` and ``--torque-delay-ticks`` degrade
+the MuJoCo loop. Writes ``sim2sim.json`` and ``sim2sim.png`` under ``--out`` (default
+``artifacts/sim2sim``). docs/deploy.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from apt_warp.tasks.registry import register_task
+
+DEFAULT_OUT = Path("artifacts/sim2sim")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from apt_warp.tasks.eval import add_policy_arguments
+
+    add_policy_arguments(parser)
+    parser.add_argument("--onnx", default=None, help="an exported policy.onnx / student_policy.onnx to run "
+                        "(default: export --checkpoint first)")
+    parser.add_argument("--student", default=None, help="a --task student student.pt: export and run its graph "
+                        "(needs depth rendering in MuJoCo: not available yet)")
+    parser.add_argument("--duration", type=float, default=5.0, help="seconds per run (default 5)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=[1.0], help="commanded vx [m/s] (default 1)")
+    parser.add_argument("--latency-steps", type=int, default=0, help="the graph sees readings this many policy steps old")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="sensor noise in units of apt_warp.sim2sim.rollout.NOISE_STD (default 0)")
+    parser.add_argument("--torque-delay-ticks", type=int, default=0, help="400 Hz ticks between torque and motor")
+    parser.add_argument("--terrain", nargs="+", default=None, help="not available yet: flat ground only")
+    parser.add_argument("--levels", type=int, nargs="+", default=None, help="with --terrain (not available yet)")
+    parser.add_argument("--no-newton", action="store_true", help="skip the Newton eval beside it")
+
+
+def _export(args, ckpt: Path, out: Path) -> Path:
+    """``--task export --what onnx`` of the checkpoint into ``out``; returns policy.onnx."""
+    from apt_warp.cli import UsageError, main
+
+    argv = ["--task", "export", "--what", "onnx", "--checkpoint", str(ckpt), "--out", str(out), "--seed", str(args.seed)]
+    if args.decoders:
+        argv += ["--decoders", args.decoders]
+    if args.stub_decoders:
+        argv += ["--stub-decoders"]
+    if main(argv) != 0:
+        raise UsageError(f"exporting {ckpt} failed (see above)")
+    return out / "policy.onnx"
+
+
+def _numbers(agents: dict, speed: float, mass_kg: float) -> dict:
+    from apt_warp.eval.metrics import summarize_run
+
+    keys = ("survived", "time_survived_s", "distance_m", "energy_J", "bound_steps", "alive_steps")
+    return summarize_run(**{k: agents[k] for k in keys}, speed_cmd_m_s=speed, mass_kg=mass_kg)
+
+
+@register_task("sim2sim", "an exported graph in plain MuJoCo through apt_warp.deploy, beside the Newton eval -> "
+               "artifacts/sim2sim/sim2sim.{json,png}", add_arguments=add_arguments)
+def run(args: argparse.Namespace) -> int:
+    from apt_warp.cli import UsageError
+
+    if args.terrain or args.levels:
+        raise UsageError("--terrain / --levels: sim2sim runs on flat ground only for now (a MuJoCo heightfield of "
+                         "the course is not built yet)")
+    if args.student:
+        raise UsageError("--student: the student graph needs the head depth camera rendered in MuJoCo, which "
+                         "sim2sim does not do yet; run the teacher graph")
+    if args.latency_steps < 0 or args.torque_delay_ticks < 0 or args.noise < 0 or not args.duration > 0:
+        raise UsageError("--latency-steps, --torque-delay-ticks and --noise must be >= 0, --duration > 0")
+    out = Path(args.out) if args.out else DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = None
+    if args.checkpoint or not args.onnx:
+        from apt_warp.tasks.eval import resolve_teacher_checkpoint
+
+        ckpt = resolve_teacher_checkpoint(args.checkpoint)
+    onnx = Path(args.onnx) if args.onnx else _export(args, ckpt, out / "export")
+    if not onnx.is_file():
+        raise UsageError(f"--onnx {onnx}: no such file (export one with `python train.py --task export --what onnx`)")
+    runs = _mujoco_runs(args, onnx)
+    if ckpt is not None and not args.no_newton:
+        runs += _newton_runs(args, ckpt)
+    result = {"onnx": str(onnx), "checkpoint": None if ckpt is None else str(ckpt), "num_envs": _num_envs(args),
+              "duration_s": args.duration, "seed": args.seed, "latency_steps": args.latency_steps,
+              "noise": args.noise, "torque_delay_ticks": args.torque_delay_ticks,
+              "title": f"{onnx.name}: MuJoCo (deploy kit) vs Newton, flat ground, friction 0.85", "runs": runs}
+    from apt_warp.sim2sim.plot import plot_sim2sim
+    from apt_warp.tasks.eval import _plain
+
+    result = _plain(result)
+    (out / "sim2sim.json").write_text(json.dumps(result, indent=1))
+    png = plot_sim2sim(result, out / "sim2sim.png")
+    for r in result["runs"]:
+        print(f"[sim2sim] {r['simulator']:>7} vx {r['vx_m_s']:g}: success {r['success_rate']:.2f}, speed "
+              f"{r['mean_speed_m_s']:.2f} m/s, tracking {r['tracking_score']:.2f}, COT {r['cot_mech']:.3f}, "
+              f"bound {r['bound_fraction']:.2f}")
+    print(f"[sim2sim] wrote {out / 'sim2sim.json'} and {png}")
+    return 0
+
+
+def _num_envs(args) -> int:
+    return args.num_envs or 4
+
+
+def _mujoco_runs(args, onnx: Path) -> list[dict]:
+    from apt_warp.sim2sim.rollout import Sim2SimCase, run_sim2sim
+    from robots import load_robot_spec
+
+    mass = load_robot_spec().total_mass_kg
+    steps = int(round(args.duration / 0.01))
+    runs = []
+    for v in args.speeds:
+        case = Sim2SimCase(vx_m_s=v, latency_steps=args.latency_steps, noise=args.noise,
+                           torque_delay_ticks=args.torque_delay_ticks)
+        agents = run_sim2sim(onnx, case, _num_envs(args), steps, seed=args.seed)
+        runs.append({"simulator": "mujoco", "vx_m_s": v, **_numbers(agents, case.speed_m_s, mass),
+                     "latent_clipped_steps": int(agents.pop("latent_clipped_steps")), "agents": agents})
+    return runs
+
+
+def _newton_runs(args, ckpt: Path) -> list[dict]:
+    from apt_warp.eval.rollout import EvalCase
+    from apt_warp.tasks.eval import eval_threads, run_case
+    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+
+    match_checkpoint_file_decoders(args, ckpt)
+    decoders = load_decoders(args, "cpu")
+    runs, loaded = [], None
+    with eval_threads("cpu"):
+        for v in args.speeds:
+            run, loaded = run_case(EvalCase(vx_m_s=v, tau_dec_scale=1.0), decoders, ckpt, num_envs=_num_envs(args),
+                                   duration_s=args.duration, device="cpu", seed=args.seed, loaded=loaded)
+            runs.append({"simulator": "newton", **run})
+    return runs
