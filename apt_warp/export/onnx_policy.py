@@ -42,6 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from apt_warp.deploy.controller import onnx_session
 from apt_warp.layouts import ACTION, DECODER_GAITS, EXTERO, POLICY, TORQUE_DIM
 from apt_warp.rl.models import estimated_slots_mask
 
@@ -272,17 +273,6 @@ def export_policy_onnx(module: nn.Module, path: str | Path, metadata: dict[str, 
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
     return path
-
-
-def onnx_session(path: str | Path, threads: int = 1):
-    """An onnxruntime CPU session with ``threads`` intra-op threads (the robot runs one policy)."""
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
 
 
 def compare_with_torch(module: nn.Module, path: str | Path, num_envs: int = 64, seed: int = 1
