@@ -37,11 +37,13 @@ PRESETS = {  # num_envs, duration [s]
 }
 
 
-def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
-    """--checkpoint, --decoders, --stub-decoders: the teacher to evaluate and its decoders."""
+def add_policy_arguments(parser: argparse.ArgumentParser,
+                         checkpoint_default: str = "the newest model_<it>.pt in artifacts/teacher") -> None:
+    """--checkpoint, --decoders, --stub-decoders: the teacher to evaluate and its decoders;
+    ``checkpoint_default`` says in the help what a missing --checkpoint means to the task."""
     parser.add_argument("--checkpoint", default=None,
-                        help="teacher policy file or checkpoint model_<it>.pt, or its run directory (default: the "
-                             "newest model_<it>.pt in artifacts/teacher)")
+                        help=f"teacher policy file or checkpoint model_<it>.pt, or its run directory (default: "
+                             f"{checkpoint_default})")
     parser.add_argument("--decoders", default=None,
                         help="TVAE artefact with the frozen decoders the teacher was trained with "
                              "(default: the one the checkpoint records)")
@@ -213,28 +215,27 @@ def resolve_teacher_checkpoint(given: str | Path | None) -> Path:
                          f"--checkpoint PATH") from None
 
 
-def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, device: str, seed: int,
+def case_env(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, device: str, seed: int,
              loaded: tuple | None = None, student=None, camera: dict | None = None,
-             motor_speed_envelope: bool | None = None) -> tuple[dict, tuple]:
-    """One run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`): a fresh env, the rollout, its
-    numbers. The policy is loaded from ``ckpt`` on the first call; pass the returned ``loaded``
-    (policy, checkpoint info, env meta) back to reuse it. The env is the one the checkpoint recorded
+             motor_speed_envelope: bool | None = None, tag: str = "eval") -> tuple:
+    """The env of one run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`) and the policy in it.
+    The policy is loaded from ``ckpt`` on the first call; pass the returned ``loaded`` (policy,
+    checkpoint info, env meta) back to reuse it. The env is the one the checkpoint recorded
     (:func:`~apt_warp.eval.rollout.make_eval_env` says which settings the evaluation sets itself);
     ``motor_speed_envelope`` (not None: ``--no-motor-envelope``) replaces its recorded value, with a
-    warning where they differ. Returns (the run's dict with its per-agent ``agents`` arrays,
-    ``loaded``); an unloadable checkpoint is a UsageError."""
+    warning where they differ; ``tag`` prefixes what is printed. Returns (env, ``loaded``); an
+    unloadable checkpoint is a UsageError."""
     from apt_warp.cli import UsageError
-    from apt_warp.eval.metrics import bound_fraction, clearance_parts, fall_reasons, limit_joints, summarize_run
-    from apt_warp.eval.rollout import load_policy, make_eval_env, rollout
+    from apt_warp.eval.rollout import load_policy, make_eval_env
     from apt_warp.rl.checkpoint import CheckpointError
     from apt_warp.tasks.env_record import checkpoint_env_config
     from apt_warp.tasks.teacher import checkpoint_teacher_cfg
 
     if loaded is None:
-        trained = checkpoint_env_config(checkpoint_teacher_cfg(ckpt), ckpt, "eval")
+        trained = checkpoint_env_config(checkpoint_teacher_cfg(ckpt), ckpt, tag)
         if trained is not None and motor_speed_envelope is not None \
                 and motor_speed_envelope != trained.sim.motor_speed_envelope:
-            print(f"[eval] warning: {ckpt} was trained with sim.motor_speed_envelope={trained.sim.motor_speed_envelope}; "
+            print(f"[{tag}] warning: {ckpt} was trained with sim.motor_speed_envelope={trained.sim.motor_speed_envelope}; "
                   f"this evaluation replaces it with {motor_speed_envelope} (--no-motor-envelope)")
     else:
         trained = loaded[1].get("env_cfg")
@@ -250,6 +251,22 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
                 "mass_kg": mass, "motor_speed_envelope": bool(env.cfg.sim.motor_speed_envelope),
                 "env_cfg_from": "checkpoint" if trained is not None else "today's defaults (older checkpoint)"}
         loaded = (policy, {**info, "env_cfg": trained}, meta)
+    return env, loaded
+
+
+def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, device: str, seed: int,
+             loaded: tuple | None = None, student=None, camera: dict | None = None,
+             motor_speed_envelope: bool | None = None) -> tuple[dict, tuple]:
+    """One run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`): a fresh env
+    (:func:`case_env`, which says what ``loaded``, ``student``, ``camera`` and ``motor_speed_envelope``
+    do), the rollout, its numbers. Returns (the run's dict with its per-agent ``agents`` arrays,
+    ``loaded``); an unloadable checkpoint is a UsageError."""
+    from apt_warp.eval.metrics import bound_fraction, clearance_parts, fall_reasons, limit_joints, summarize_run
+    from apt_warp.eval.rollout import rollout
+
+    env, loaded = case_env(case, decoders, ckpt, num_envs=num_envs, duration_s=duration_s, device=device,
+                           seed=seed, loaded=loaded, student=student, camera=camera,
+                           motor_speed_envelope=motor_speed_envelope)
     policy, _, meta = loaded
     num_steps = int(round(duration_s / env.cfg.policy_dt_s))
     agents = rollout(env, policy, case, num_steps, seed=seed)
