@@ -126,15 +126,18 @@ class NullView:
 
 class GlView(NullView):
     """Newton's OpenGL ``ViewerGL``: a window (needs a display and pyglet), the play keys polled every frame,
-    real-time pacing; robots on the flat plane (all at the origin) are shown ``spacing_m`` apart along y."""
+    real-time pacing; robots on the flat plane (all at the origin) are shown ``spacing_m`` apart along y.
+    ``headless`` (pyglet's EGL context, no window, no keys; set ``pyglet.options["headless"]`` before Newton
+    imports pyglet) renders ``num_frames`` frames offscreen: the test of this path on a machine without a display."""
 
     keyboard = True
     FOLLOW_OFFSET_M = (-2.5, -2.5, 1.5)  # camera position from robot 0 while following [m]
 
-    def __init__(self, env, spacing_m: float) -> None:
+    def __init__(self, env, spacing_m: float, headless: bool = False, num_frames: int | None = None) -> None:
         import newton.viewer
 
-        self.viewer = newton.viewer.ViewerGL()  # raises where there is no display or no pyglet
+        # raises where there is no display or no pyglet
+        self.viewer = newton.viewer.ViewerGL(headless=headless, num_frames=num_frames)
         self.viewer.set_model(env.sim.model)
         self.viewer.set_world_offsets((0.0, spacing_m if env.terrain is None else 0.0, 0.0))
         self.follow, self._down = True, {k: False for k in KEYS}
