@@ -24,7 +24,8 @@ import torch
 from apt_warp.eval.rollout import GAIT_MODES, EvalCase, GaitOverride, hold_commands
 
 VX_STEP_M_S, VY_STEP_M_S, YAW_STEP_RAD_S = 0.5, 0.25, 0.5
-KEYS = {  # Newton's own: WASD/QE and the arrows move the camera, space pauses, '.' steps, H hides the UI, F frames, Esc quits
+# Newton's own keys: WASD/QE and the arrows move the camera, space pauses, '.' steps, H hides the UI, F frames, Esc quits
+KEYS = {
     "i": f"vx + {VX_STEP_M_S:g} m/s", "k": f"vx - {VX_STEP_M_S:g} m/s",
     "j": f"vy + {VY_STEP_M_S:g} m/s (left)", "l": f"vy - {VY_STEP_M_S:g} m/s",
     "u": f"yaw rate + {YAW_STEP_RAD_S:g} rad/s (left)", "o": f"yaw rate - {YAW_STEP_RAD_S:g} rad/s",

@@ -49,7 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None,
                         help=f"simulated seconds (default: until the window is closed; {HEADLESS_S:g} for usd / null)")
     parser.add_argument("--vx", type=float, default=1.0, help="commanded forward speed [m/s] (default 1)")
-    parser.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s], left positive (default 0)")
+    parser.add_argument("--vy", type=float, default=0.0,
+                        help="commanded lateral speed [m/s], left positive (default 0)")
     parser.add_argument("--heading", type=float, default=None,
                         help="commanded heading [rad] in the world frame, which the env turns the robots toward "
                              "(default 0; excludes --yaw-rate)")
