@@ -108,18 +108,16 @@ def evaluate_teacher(label: str, checkpoint: str | Path, *, device: str, seed: i
 
 def record_teacher_usd(checkpoint: str | Path, path: Path, *, device: str, seed: int, robots: int,
                        seconds: float) -> dict:
-    """A USD rollout of a teacher on the showcase case (the eval env, its command held): the export
-    task's recorder; returns its summary (path, frames, resets, ...)."""
+    """A USD rollout of a teacher on the showcase case (the env it recorded, as the eval builds it, its
+    command held): the export task's recorder; returns its summary (path, frames, resets, ...)."""
     import torch
 
-    from apt_warp.eval.rollout import load_policy, make_eval_env
     from apt_warp.export.rollout_usd import record_rollout
-    from apt_warp.tasks.eval import resolve_teacher_checkpoint
+    from apt_warp.tasks.eval import case_env, resolve_teacher_checkpoint
 
     ckpt = resolve_teacher_checkpoint(checkpoint)
-    env = make_eval_env(_case(), _teacher_decoders(ckpt, device, seed), num_envs=robots, duration_s=seconds,
-                        device=device, seed=seed)
-    policy, _ = load_policy(ckpt, env, device)
+    env, (policy, _, _) = case_env(_case(), _teacher_decoders(ckpt, device, seed), ckpt, num_envs=robots,
+                                   duration_s=seconds, device=device, seed=seed, tag="all")
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
     return record_rollout(env, policy, seconds, path)
