@@ -1,5 +1,6 @@
 """The shipped teacher through the deploy kit in plain MuJoCo: at 1 m/s every robot stays up and
-moves at least 0.7 m/s (the Newton eval of the same policy: 0.89 m/s, docs/deploy.md)."""
+moves at least 0.7 m/s (the Newton eval of the same policy: 0.89 m/s, docs/deploy.md); the task writes
+its JSON and PNG, on the plane and on a terrain lane beside the Newton eval."""
 
 import numpy as np
 import pytest
@@ -36,3 +37,16 @@ def test_sim2sim_task_with_latency_noise_and_torque_delay_writes_json_and_png(gr
     result = json.loads((tmp_path / "sim2sim.json").read_text())
     assert [r["simulator"] for r in result["runs"]] == ["mujoco"] and result["latency_steps"] == 1
     assert (tmp_path / "sim2sim.png").stat().st_size > 0
+
+
+def test_sim2sim_task_on_a_terrain_lane_reports_both_simulators(tmp_path):
+    import json
+
+    assert main(["--task", "sim2sim", "--checkpoint", TEACHER, "--terrain", "stairs", "--levels", "2",
+                 "--duration", "0.5", "--num-envs", "1", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "sim2sim.json").read_text())
+    rows = {r["simulator"]: r for r in result["runs"]}
+    assert set(rows) == {"mujoco", "newton"}
+    for r in rows.values():
+        assert (r["terrain"], r["terrain_type"], r["level"]) == ("stairs level 2", "stairs", 2)
+        assert r["success_rate"] is not None and np.isfinite(r["mean_speed_m_s"])

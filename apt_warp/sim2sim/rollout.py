@@ -58,8 +58,9 @@ def read(robots: MujocoRobots, ctl: Controller, case: Sim2SimCase, torque_Nm: np
 
 
 def run_sim2sim(onnx_path, case: Sim2SimCase, num_robots: int, num_steps: int, seed: int = 0,
-                world: WorldConfig = WorldConfig(), terminations=None) -> dict[str, np.ndarray]:
-    """``num_steps`` policy steps; per agent [N] the keys ``apt_warp.eval.metrics.summarize_run`` takes
+                world: WorldConfig = WorldConfig(), terminations=None, terrain=None) -> dict[str, np.ndarray]:
+    """``num_steps`` policy steps on the plane or on ``terrain``'s lanes (a one-lane course,
+    :func:`apt_warp.sim2sim.course.lane_terrain`); per agent [N] the keys ``apt_warp.eval.metrics.summarize_run`` takes
     (``survived``, ``time_survived_s``, ``distance_m`` along the command, ``energy_J``, ``bound_steps``,
     ``alive_steps``) and ``displacement_m``. A robot counts until the first step after which it has
     fallen (``MujocoRobots.fallen``, the env's limits ``terminations``: a ``TerminationConfig``), and is
@@ -70,7 +71,7 @@ def run_sim2sim(onnx_path, case: Sim2SimCase, num_robots: int, num_steps: int, s
 
         terminations = TerminationConfig()
     rng = np.random.default_rng(seed)
-    robots = MujocoRobots(num_robots, world, seed)
+    robots = MujocoRobots(num_robots, world, seed, terrain)
     ctl = Controller(onnx_path, num_robots)
     spec, n, dt = ctl.spec, num_robots, ctl.spec.policy_dt_s
     along = command_direction_w(case.vx_m_s, case.vy_m_s, case.heading_rad)

@@ -1,7 +1,8 @@
-"""N HOUND robots in plain MuJoCo (one model, one MjData each): ``robots/hound.xml`` with a floor,
-friction 0.85 on the floor and the feet, torques applied through ``qfrc_applied`` (the MJCF has no
-actuators), and what a robot's sensors would read: joints, IMU, the terrain under the height
-samples, the 2D LiDAR's ranges (``mj_multiRay`` on the floor's geom group)."""
+"""N HOUND robots in plain MuJoCo (one model, one MjData each): ``robots/hound.xml`` with a floor (a
+plane, or a course's lanes as a heightfield, :mod:`apt_warp.sim2sim.course`), friction 0.85 on the
+floor and the feet, torques applied through ``qfrc_applied`` (the MJCF has no actuators), and what a
+robot's sensors would read: joints, IMU, the terrain under the height samples (the course's bilinear
+grid height, as the env reads it), the 2D LiDAR's ranges (``mj_multiRay`` on the floor's geom group)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,10 @@ import mujoco
 import numpy as np
 
 from apt_warp.deploy.sensors import lidar_beam_dirs_w, quat_rotate
+from apt_warp.sim2sim.course import add_hfield, lane_origins
 from kernels.sensor_layout import LidarConfig
 from robots import FOOT_SHAPE_NAMES, MJCF_PATH, NUM_JOINTS, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME
+from terrains.terrain import Terrain
 
 GROUND_GROUP = 0  # the floor's geom group: the only one the LiDAR sees (robot geoms are groups 1 and 3)
 FREE_Q, FREE_V = 7, 6
@@ -28,11 +31,15 @@ class WorldConfig:
     init_yaw_range_rad: tuple[float, float] = (-0.3, 0.3)
 
 
-def build_model(cfg: WorldConfig = WorldConfig()) -> mujoco.MjModel:
-    """hound.xml plus a floor plane at z = 0 (MuJoCo takes the larger friction of a pair: both set)."""
+def build_model(cfg: WorldConfig = WorldConfig(), terrain: Terrain | None = None) -> mujoco.MjModel:
+    """hound.xml plus a floor: the plane z = 0, or ``terrain`` as a heightfield (MuJoCo takes the larger
+    friction of a pair: both set)."""
     spec = mujoco.MjSpec.from_file(str(MJCF_PATH))
-    floor = spec.worldbody.add_geom()
-    floor.name, floor.type, floor.size = "floor", mujoco.mjtGeom.mjGEOM_PLANE, [0.0, 0.0, 0.05]
+    if terrain is None:
+        floor = spec.worldbody.add_geom()
+        floor.name, floor.type, floor.size = "floor", mujoco.mjtGeom.mjGEOM_PLANE, [0.0, 0.0, 0.05]
+    else:
+        floor = add_hfield(spec, terrain, "floor")
     floor.group, floor.contype, floor.conaffinity = GROUND_GROUP, 1, 1
     floor.friction = [cfg.friction, 0.005, 0.0001]
     for name in FOOT_SHAPE_NAMES:
@@ -50,8 +57,9 @@ def build_model(cfg: WorldConfig = WorldConfig()) -> mujoco.MjModel:
 class MujocoRobots:
     """The robots' MjData, their spawn, stepping under given joint torques, and their sensor readings."""
 
-    def __init__(self, num_robots: int, cfg: WorldConfig = WorldConfig(), seed: int = 0) -> None:
-        self.cfg, self.model = cfg, build_model(cfg)
+    def __init__(self, num_robots: int, cfg: WorldConfig = WorldConfig(), seed: int = 0,
+                 terrain: Terrain | None = None) -> None:
+        self.cfg, self.terrain, self.model = cfg, terrain, build_model(cfg, terrain)
         self.datas = [mujoco.MjData(self.model) for _ in range(num_robots)]
         self.lidar = LidarConfig()
         self._group = np.zeros(6, dtype=np.uint8)
@@ -63,21 +71,26 @@ class MujocoRobots:
         self.spawn(np.random.default_rng(seed))
 
     def spawn(self, rng: np.random.Generator) -> None:
-        """The standing keyframe with the env's reset noise (yaw, joint angles), lifted until the lowest
-        foot clears the floor by ``spawn_foot_clearance_m``; robot i at y = 2 i [m] (they never meet)."""
-        m, c = self.model, self.cfg
+        """As the env's reset: the standing keyframe (its base height above the spawn point) with the
+        reset noise (yaw, joint angles), lifted where the lowest foot would clear the terrain under it by
+        less than ``spawn_foot_clearance_m``. Spawn points: a course's lane origins
+        (:func:`~apt_warp.sim2sim.course.lane_origins`), on the plane (0, 2 i) [m] (robots never meet)."""
+        m, c, n = self.model, self.cfg, len(self.datas)
         key = m.key("stand").id
-        feet = [m.geom(n).id for n in FOOT_SHAPE_NAMES]
+        feet = [m.geom(name).id for name in FOOT_SHAPE_NAMES]
+        origins = lane_origins(self.terrain, n) if self.terrain is not None else \
+            np.stack([np.zeros(n), 2.0 * np.arange(n), np.zeros(n)], axis=1)
         for i, d in enumerate(self.datas):
             mujoco.mj_resetDataKeyframe(m, d, key)
             yaw = rng.uniform(*c.init_yaw_range_rad)
-            d.qpos[1] = 2.0 * i
+            d.qpos[:3] = origins[i] + [0.0, 0.0, m.key_qpos[key][2]]
             d.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
             q = d.qpos[FREE_Q:] + rng.uniform(-c.init_joint_noise_rad, c.init_joint_noise_rad, NUM_JOINTS)
             d.qpos[FREE_Q:] = np.clip(q, self.q_lower, self.q_upper)
             mujoco.mj_kinematics(m, d)
-            lowest = min(d.geom_xpos[g][2] - m.geom_size[g][0] for g in feet)
-            d.qpos[2] += c.spawn_foot_clearance_m - lowest
+            foot = np.array([d.geom_xpos[g] for g in feet])
+            clearance = foot[:, 2] - m.geom_size[feet, 0] - self.terrain_z(foot[:, :2])
+            d.qpos[2] += max(0.0, c.spawn_foot_clearance_m - float(clearance.min()))
             mujoco.mj_forward(m, d)
 
     def step(self, i: int, torque_Nm: np.ndarray) -> None:
@@ -104,8 +117,11 @@ class MujocoRobots:
         return np.stack([d.qvel[3:6] for d in self.datas])
 
     def terrain_z(self, points_w: np.ndarray) -> np.ndarray:
-        """Terrain height [N, P] [m] at world points [N, P, 2]: the floor, z = 0."""
-        return np.zeros(points_w.shape[:-1])
+        """Terrain height [...] [m] at world points [..., 2]: the course's bilinear grid height (what the
+        env's height samples and heights above the terrain read), or 0 on the plane."""
+        if self.terrain is None:
+            return np.zeros(points_w.shape[:-1])
+        return self.terrain.height_at(points_w[..., 0], points_w[..., 1])
 
     def lidar_ranges(self, which: np.ndarray) -> np.ndarray:
         """Beam ranges [N, R] [m] of the robots in ``which`` [N] bool (-1: no return within range; rows
@@ -125,14 +141,16 @@ class MujocoRobots:
 
     def fallen(self, max_roll_rad: float, max_pitch_rad: float, min_base_height_m: float) -> np.ndarray:
         """[N] bool: the env's termination rules a MuJoCo run can see: trunk or thigh touching the
-        floor, |roll| or |pitch| past its limit, the base below its minimum height, a joint beyond its range."""
+        floor, |roll| or |pitch| past its limit, the base below its minimum height above the terrain
+        under it, a joint beyond its range."""
         out = np.zeros(len(self.datas), dtype=bool)
+        base_height = self.base_pos()[:, 2] - self.terrain_z(self.base_pos()[:, :2])
         for i, d in enumerate(self.datas):
             w, x, y, z = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
             roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
             pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
             touch = any({int(c.geom1), int(c.geom2)} & self.body_geoms for c in d.contact[:d.ncon])
             q = d.qpos[FREE_Q:]
-            out[i] = touch or abs(roll) > max_roll_rad or abs(pitch) > max_pitch_rad or d.qpos[2] < min_base_height_m \
+            out[i] = touch or abs(roll) > max_roll_rad or abs(pitch) > max_pitch_rad or base_height[i] < min_base_height_m \
                 or bool(np.any((q < self.q_lower) | (q > self.q_upper))) or not np.all(np.isfinite(d.qpos))
         return out

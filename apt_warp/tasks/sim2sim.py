@@ -3,9 +3,13 @@
     python train.py --task sim2sim --checkpoint pretrained/teacher_gpu/teacher_policy.pt   # exports, then runs
     python train.py --task sim2sim --onnx artifacts/export/policy.onnx --no-newton          # a graph alone
 
+    python train.py --task sim2sim --checkpoint pretrained/teacher_gpu/teacher_policy.pt --terrain stairs --levels 3
+
 For every ``--speeds`` vx (heading 0), ``--num-envs`` robots run ``--duration`` seconds in MuJoCo
 (apt_warp/sim2sim), driven only through :mod:`apt_warp.deploy`, and, with a checkpoint, the same
-command in the Newton env (:func:`apt_warp.tasks.eval.run_case`, ``tau_dec`` x 1, auto gait). The
+command in the Newton env (:func:`apt_warp.tasks.eval.run_case`, ``tau_dec`` x 1, auto gait): on the
+flat plane, or with ``--terrain TYPE ... --levels L ...`` on the lanes of every (type, level) that
+``--task eval`` builds (the same generated course, a MuJoCo heightfield on that side). The
 metrics are ``--task eval``'s. ``--latency-steps``, ``--noise`` and ``--torque-delay-ticks`` degrade
 the MuJoCo loop. Writes ``sim2sim.json`` and ``sim2sim.png`` under ``--out`` (default
 ``artifacts/sim2sim``). docs/deploy.md.
@@ -36,8 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", type=float, default=0.0,
                         help="sensor noise in units of apt_warp.sim2sim.rollout.NOISE_STD (default 0)")
     parser.add_argument("--torque-delay-ticks", type=int, default=0, help="400 Hz ticks between torque and motor")
-    parser.add_argument("--terrain", nargs="+", default=None, help="not available yet: flat ground only")
-    parser.add_argument("--levels", type=int, nargs="+", default=None, help="with --terrain (not available yet)")
+    parser.add_argument("--terrain", nargs="+", default=None, metavar="TYPE",
+                        help="run on the --task eval lanes of these terrain types (terrains.config.TERRAIN_TYPES) "
+                             "instead of the flat plane")
+    parser.add_argument("--levels", type=int, nargs="+", default=None, metavar="L",
+                        help="with --terrain: the paper's curriculum levels 1..10 (default 3)")
     parser.add_argument("--no-newton", action="store_true", help="skip the Newton eval beside it")
 
 
@@ -67,9 +74,7 @@ def _numbers(agents: dict, speed: float, mass_kg: float) -> dict:
 def run(args: argparse.Namespace) -> int:
     from apt_warp.cli import UsageError
 
-    if args.terrain or args.levels:
-        raise UsageError("--terrain / --levels: sim2sim runs on flat ground only for now (a MuJoCo heightfield of "
-                         "the course is not built yet)")
+    lanes = _lanes(args)
     if args.student:
         raise UsageError("--student: the student graph needs the head depth camera rendered in MuJoCo, which "
                          "sim2sim does not do yet; run the teacher graph")
@@ -85,13 +90,15 @@ def run(args: argparse.Namespace) -> int:
     onnx = Path(args.onnx) if args.onnx else _export(args, ckpt, out / "export")
     if not onnx.is_file():
         raise UsageError(f"--onnx {onnx}: no such file (export one with `python train.py --task export --what onnx`)")
-    runs = _mujoco_runs(args, onnx)
+    runs = _mujoco_runs(args, onnx, lanes)
     if ckpt is not None and not args.no_newton:
-        runs += _newton_runs(args, ckpt)
+        runs += _newton_runs(args, ckpt, lanes)
     result = {"onnx": str(onnx), "checkpoint": None if ckpt is None else str(ckpt), "num_envs": _num_envs(args),
               "duration_s": args.duration, "seed": args.seed, "latency_steps": args.latency_steps,
               "noise": args.noise, "torque_delay_ticks": args.torque_delay_ticks,
-              "title": f"{onnx.name}: MuJoCo (deploy kit) vs Newton, flat ground, friction 0.85", "runs": runs}
+              "terrain": ", ".join(_label(t, lv) for t, lv in lanes),
+              "title": f"{onnx.name}: MuJoCo (deploy kit) vs Newton, {_label(*lanes[0]) if len(lanes) == 1 else 'terrain lanes'}"
+                       f", friction 0.85", "runs": runs}
     from apt_warp.sim2sim.plot import plot_sim2sim
     from apt_warp.tasks.eval import _plain
 
@@ -99,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "sim2sim.json").write_text(json.dumps(result, indent=1))
     png = plot_sim2sim(result, out / "sim2sim.png")
     for r in result["runs"]:
-        print(f"[sim2sim] {r['simulator']:>7} vx {r['vx_m_s']:g}: success {r['success_rate']:.2f}, speed "
+        print(f"[sim2sim] {r['simulator']:>7} {r['terrain']} vx {r['vx_m_s']:g}: success {r['success_rate']:.2f}, speed "
               f"{r['mean_speed_m_s']:.2f} m/s, tracking {r['tracking_score']:.2f}, COT {r['cot_mech']:.3f}, "
               f"bound {r['bound_fraction']:.2f}")
     print(f"[sim2sim] wrote {out / 'sim2sim.json'} and {png}")
@@ -110,23 +117,50 @@ def _num_envs(args) -> int:
     return args.num_envs or 4
 
 
-def _mujoco_runs(args, onnx: Path) -> list[dict]:
+def _lanes(args) -> list[tuple]:
+    """(terrain type, paper level) pairs of ``--terrain`` x ``--levels``, checked as ``--task eval``
+    checks them; [(None, None)]: the flat plane."""
+    from apt_warp.cli import UsageError
+    from apt_warp.eval.rollout import EvalCase
+
+    if args.levels and not args.terrain:
+        raise UsageError("--levels needs --terrain TYPE")
+    lanes = [(t, lv) for t in (args.terrain or []) for lv in (args.levels or [3])] or [(None, None)]
+    for t, lv in lanes:
+        try:
+            EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, terrain=t, level=lv)
+        except ValueError as e:
+            raise UsageError(f"--terrain / --levels: {e}") from None
+    return lanes
+
+
+def _label(terrain: str | None, level: int | None) -> str:
+    from apt_warp.eval.rollout import EvalCase
+
+    return EvalCase(vx_m_s=1.0, tau_dec_scale=1.0, terrain=terrain, level=level).terrain_label
+
+
+def _mujoco_runs(args, onnx: Path, lanes: list[tuple]) -> list[dict]:
+    from apt_warp.sim2sim.course import lane_terrain
     from apt_warp.sim2sim.rollout import Sim2SimCase, run_sim2sim
     from robots import load_robot_spec
 
     mass = load_robot_spec().total_mass_kg
     steps = int(round(args.duration / 0.01))
-    runs = []
-    for v in args.speeds:
-        case = Sim2SimCase(vx_m_s=v, latency_steps=args.latency_steps, noise=args.noise,
-                           torque_delay_ticks=args.torque_delay_ticks)
-        agents = run_sim2sim(onnx, case, _num_envs(args), steps, seed=args.seed)
-        runs.append({"simulator": "mujoco", "vx_m_s": v, **_numbers(agents, case.speed_m_s, mass),
-                     "latent_clipped_steps": int(agents.pop("latent_clipped_steps")), "agents": agents})
+    n, runs = _num_envs(args), []
+    for t, lv in lanes:
+        for v in args.speeds:
+            case = Sim2SimCase(vx_m_s=v, latency_steps=args.latency_steps, noise=args.noise,
+                               torque_delay_ticks=args.torque_delay_ticks)
+            course = None if t is None else lane_terrain(t, lv, n, args.duration, case.speed_m_s, args.seed)
+            agents = run_sim2sim(onnx, case, n, steps, seed=args.seed, terrain=course)
+            runs.append({"simulator": "mujoco", "vx_m_s": v, "terrain": _label(t, lv), "terrain_type": t, "level": lv,
+                         **_numbers(agents, case.speed_m_s, mass),
+                         "latent_clipped_steps": int(agents.pop("latent_clipped_steps")), "agents": agents})
     return runs
 
 
-def _newton_runs(args, ckpt: Path) -> list[dict]:
+def _newton_runs(args, ckpt: Path, lanes: list[tuple]) -> list[dict]:
     from apt_warp.eval.rollout import EvalCase
     from apt_warp.tasks.eval import eval_threads, run_case
     from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
@@ -135,8 +169,10 @@ def _newton_runs(args, ckpt: Path) -> list[dict]:
     decoders = load_decoders(args, "cpu")
     runs, loaded = [], None
     with eval_threads("cpu"):
-        for v in args.speeds:
-            run, loaded = run_case(EvalCase(vx_m_s=v, tau_dec_scale=1.0), decoders, ckpt, num_envs=_num_envs(args),
-                                   duration_s=args.duration, device="cpu", seed=args.seed, loaded=loaded)
-            runs.append({"simulator": "newton", **run})
+        for t, lv in lanes:
+            for v in args.speeds:
+                case = EvalCase(vx_m_s=v, tau_dec_scale=1.0, terrain=t, level=lv)
+                run, loaded = run_case(case, decoders, ckpt, num_envs=_num_envs(args), duration_s=args.duration,
+                                       device="cpu", seed=args.seed, loaded=loaded)
+                runs.append({"simulator": "newton", **run})
     return runs
