@@ -1,6 +1,7 @@
-"""One sim-to-sim run: a fixed command, N robots in MuJoCo, the exported graph driving them through
-:class:`apt_warp.deploy.Controller`, measured per agent as :func:`apt_warp.eval.rollout.rollout` does
-(the metrics are :mod:`apt_warp.eval.metrics`'). Options degrade the loop to show the margin: the
+"""One sim-to-sim run: a fixed command, N robots in MuJoCo, the exported graph (the teacher's on height
+samples and LiDAR, or the student's on depth images and LiDAR, its GRU state carried by the
+controller) driving them through :class:`apt_warp.deploy.Controller`, measured per agent as
+:func:`apt_warp.eval.rollout.rollout` does (the metrics are :mod:`apt_warp.eval.metrics`'). Options degrade the loop to show the margin: the
 observation one or more policy steps late, sensor noise, and a torque applied some 400 Hz ticks late."""
 
 from __future__ import annotations
@@ -45,13 +46,17 @@ def read(robots: MujocoRobots, ctl: Controller, case: Sim2SimCase, torque_Nm: np
     yaw_rate = heading_yaw_rate(case.heading_rad, yaw_rad(q), spec.heading_kp, spec.max_yaw_rate_rad_s)
     n = len(pos)
     command = np.stack([np.full(n, case.vx_m_s), np.full(n, case.vy_m_s), yaw_rate], axis=1)
+    teacher, student = "extero" in ctl.input_names, "depth" in ctl.input_names  # the graph's exteroception
     r = Readings(joint_pos_rad=robots.joint_pos(), joint_vel_rad_s=robots.joint_vel(), joint_torque_Nm=torque_Nm.copy(),
                  base_quat_wxyz=q, base_ang_vel_b_rad_s=robots.gyro_b(), command=command,
-                 terrain_z_m=robots.terrain_z(height_sample_points_w(pos, q)), base_z_m=pos[:, 2],
-                 lidar_ranges_m=robots.lidar_ranges(scanned), lidar_scanned=scanned)
+                 terrain_z_m=robots.terrain_z(height_sample_points_w(pos, q)) if teacher else None,
+                 base_z_m=pos[:, 2] if teacher else None, lidar_ranges_m=robots.lidar_ranges(scanned),
+                 lidar_scanned=scanned, depth_m=robots.depth_images(spec.depth_camera) if student else None)
     if case.noise > 0:
         for name, std in NOISE_STD.items():
             v = getattr(r, name)
+            if v is None:
+                continue
             noisy = v + case.noise * std * rng.standard_normal(v.shape)
             setattr(r, name, np.where(np.isfinite(v) & (v > 0) if name == "lidar_ranges_m" else True, noisy, v))
     return r

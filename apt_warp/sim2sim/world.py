@@ -2,7 +2,8 @@
 plane, or a course's lanes as a heightfield, :mod:`apt_warp.sim2sim.course`), friction 0.85 on the
 floor and the feet, torques applied through ``qfrc_applied`` (the MJCF has no actuators), and what a
 robot's sensors would read: joints, IMU, the terrain under the height samples (the course's bilinear
-grid height, as the env reads it), the 2D LiDAR's ranges (``mj_multiRay`` on the floor's geom group)."""
+grid height, as the env reads it), the 2D LiDAR's ranges and the head camera's depth image
+(``mj_multiRay`` on the floor's geom group)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from apt_warp.deploy.sensors import lidar_beam_dirs_w, quat_rotate
+from apt_warp.deploy.sensors import depth_camera_rays_w, lidar_beam_dirs_w, quat_rotate
 from apt_warp.sim2sim.course import add_hfield, lane_origins
-from kernels.sensor_layout import LidarConfig
+from kernels.sensor_layout import DepthCameraConfig, LidarConfig
 from robots import FOOT_SHAPE_NAMES, MJCF_PATH, NUM_JOINTS, THIGH_SHAPE_NAMES, TRUNK_SHAPE_NAME
 from terrains.terrain import Terrain
 
@@ -123,6 +124,15 @@ class MujocoRobots:
             return np.zeros(points_w.shape[:-1])
         return self.terrain.height_at(points_w[..., 0], points_w[..., 1])
 
+    def cast(self, i: int, origin_w: np.ndarray, dirs_w: np.ndarray, cutoff_m: float) -> np.ndarray:
+        """Distances [R] [m] along unit rays [R, 3] from ``origin_w`` [3] to the floor (its geom group
+        only: a robot does not see itself) in robot ``i``'s world; -1 where nothing lies within ``cutoff_m``."""
+        nray = len(dirs_w)
+        geomid, dist = np.zeros(nray, dtype=np.int32), np.zeros(nray)
+        mujoco.mj_multiRay(self.model, self.datas[i], origin_w, np.ascontiguousarray(dirs_w).ravel(), self._group, 1, -1,
+                           geomid, dist, None, nray, cutoff_m)
+        return np.where((geomid >= 0) & (dist <= cutoff_m), dist, -1.0)
+
     def lidar_ranges(self, which: np.ndarray) -> np.ndarray:
         """Beam ranges [N, R] [m] of the robots in ``which`` [N] bool (-1: no return within range; rows
         of the others are nan)."""
@@ -130,14 +140,21 @@ class MujocoRobots:
         dirs = lidar_beam_dirs_w(q, self.lidar)
         origin = self.base_pos() + quat_rotate(q, np.broadcast_to(np.asarray(self.lidar.sensor_pos_b), q.shape[:-1] + (3,)))
         out = np.full(dirs.shape[:2], np.nan)
-        nray = dirs.shape[1]
-        geomid = np.zeros(nray, dtype=np.int32)
-        dist = np.zeros(nray)
         for i in np.flatnonzero(which):
-            mujoco.mj_multiRay(self.model, self.datas[i], origin[i], dirs[i].ravel(), self._group, 1, -1, geomid, dist, None,
-                               nray, self.lidar.max_range_m)
-            out[i] = np.where((geomid >= 0) & (dist <= self.lidar.max_range_m), dist, -1.0)
+            out[i] = self.cast(i, origin[i], dirs[i], self.lidar.max_range_m)
         return out
+
+    def depth_images(self, cfg: DepthCameraConfig) -> np.ndarray:
+        """The head camera's depth [N, H, W] [m] along the optical axis, as the env's camera renders it:
+        the floor only, ``far_m`` where no surface lies within ``far_m`` of depth; row 0 at the top."""
+        origin, dirs, cos = depth_camera_rays_w(self.base_pos(), self.base_quat_wxyz(), cfg)
+        cutoff = cfg.far_m / float(cos.min())  # the longest ray that can still be within far_m of depth
+        out = np.empty((len(self.datas), cfg.height * cfg.width))
+        for i in range(len(self.datas)):
+            dist = self.cast(i, origin[i], dirs[i], cutoff)
+            depth = dist * cos
+            out[i] = np.where((dist >= 0) & (depth <= cfg.far_m), depth, cfg.far_m)
+        return out.reshape(-1, cfg.height, cfg.width)
 
     def fallen(self, max_roll_rad: float, max_pitch_rad: float, min_base_height_m: float) -> np.ndarray:
         """[N] bool: the env's termination rules a MuJoCo run can see: trunk or thigh touching the

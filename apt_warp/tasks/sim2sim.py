@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--onnx", default=None, help="an exported policy.onnx / student_policy.onnx to run "
                         "(default: export --checkpoint first)")
     parser.add_argument("--student", default=None, help="a --task student student.pt: export and run its graph "
-                        "(needs depth rendering in MuJoCo: not available yet)")
+                        "(depth images and LiDAR rendered in MuJoCo); the Newton side runs --task eval --student")
     parser.add_argument("--duration", type=float, default=5.0, help="seconds per run (default 5)")
     parser.add_argument("--speeds", type=float, nargs="+", default=[1.0], help="commanded vx [m/s] (default 1)")
     parser.add_argument("--latency-steps", type=int, default=0, help="the graph sees readings this many policy steps old")
@@ -49,7 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _export(args, ckpt: Path, out: Path) -> Path:
-    """``--task export --what onnx`` of the checkpoint into ``out``; returns policy.onnx."""
+    """``--task export --what onnx`` of the checkpoint (with ``--student``, of the student too) into
+    ``out``; returns policy.onnx, or student_policy.onnx with a student."""
     from apt_warp.cli import UsageError, main
 
     argv = ["--task", "export", "--what", "onnx", "--checkpoint", str(ckpt), "--out", str(out), "--seed", str(args.seed)]
@@ -57,9 +58,11 @@ def _export(args, ckpt: Path, out: Path) -> Path:
         argv += ["--decoders", args.decoders]
     if args.stub_decoders:
         argv += ["--stub-decoders"]
+    if args.student:
+        argv += ["--student", str(args.student)]
     if main(argv) != 0:
         raise UsageError(f"exporting {ckpt} failed (see above)")
-    return out / "policy.onnx"
+    return out / ("student_policy.onnx" if args.student else "policy.onnx")
 
 
 def _numbers(agents: dict, speed: float, mass_kg: float) -> dict:
@@ -75,25 +78,32 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.cli import UsageError
 
     lanes = _lanes(args)
-    if args.student:
-        raise UsageError("--student: the student graph needs the head depth camera rendered in MuJoCo, which "
-                         "sim2sim does not do yet; run the teacher graph")
     if args.latency_steps < 0 or args.torque_delay_ticks < 0 or args.noise < 0 or not args.duration > 0:
         raise UsageError("--latency-steps, --torque-delay-ticks and --noise must be >= 0, --duration > 0")
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
-    ckpt = None
-    if args.checkpoint or not args.onnx:
+    ckpt, student = None, None
+    given = args.checkpoint
+    if args.student:
+        from apt_warp.export.policy_io import student_and_teacher
+        from apt_warp.rl.checkpoint import CheckpointError
+
+        try:
+            student, _, given = student_and_teacher(args.student, given)
+        except CheckpointError as e:
+            raise UsageError(f"--student: {e}") from None
+    if given or not args.onnx:
         from apt_warp.tasks.eval import resolve_teacher_checkpoint
 
-        ckpt = resolve_teacher_checkpoint(args.checkpoint)
+        ckpt = resolve_teacher_checkpoint(given)
     onnx = Path(args.onnx) if args.onnx else _export(args, ckpt, out / "export")
     if not onnx.is_file():
         raise UsageError(f"--onnx {onnx}: no such file (export one with `python train.py --task export --what onnx`)")
     runs = _mujoco_runs(args, onnx, lanes)
     if ckpt is not None and not args.no_newton:
-        runs += _newton_runs(args, ckpt, lanes)
-    result = {"onnx": str(onnx), "checkpoint": None if ckpt is None else str(ckpt), "num_envs": _num_envs(args),
+        runs += _newton_runs(args, ckpt, lanes, student)
+    result = {"onnx": str(onnx), "checkpoint": None if ckpt is None else str(ckpt), "student": args.student,
+              "num_envs": _num_envs(args),
               "duration_s": args.duration, "seed": args.seed, "latency_steps": args.latency_steps,
               "noise": args.noise, "torque_delay_ticks": args.torque_delay_ticks,
               "terrain": ", ".join(_label(t, lv) for t, lv in lanes),
@@ -160,19 +170,24 @@ def _mujoco_runs(args, onnx: Path, lanes: list[tuple]) -> list[dict]:
     return runs
 
 
-def _newton_runs(args, ckpt: Path, lanes: list[tuple]) -> list[dict]:
+def _newton_runs(args, ckpt: Path, lanes: list[tuple], student=None) -> list[dict]:
+    """``--task eval``'s run of every (lane, speed), with ``student`` in the loop as ``--task eval --student``."""
     from apt_warp.eval.rollout import EvalCase
     from apt_warp.tasks.eval import eval_threads, run_case
     from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
 
     match_checkpoint_file_decoders(args, ckpt)
     decoders = load_decoders(args, "cpu")
-    runs, loaded = [], None
+    runs, loaded, camera = [], None, {}
+    if student is not None and student.cfg.use_depth:
+        from kernels.sensor_layout import DepthCameraConfig
+
+        camera = {"depth_camera": DepthCameraConfig(), "depth_frames": student.cfg.depth_frames}
     with eval_threads("cpu"):
         for t, lv in lanes:
             for v in args.speeds:
                 case = EvalCase(vx_m_s=v, tau_dec_scale=1.0, terrain=t, level=lv)
                 run, loaded = run_case(case, decoders, ckpt, num_envs=_num_envs(args), duration_s=args.duration,
-                                       device="cpu", seed=args.seed, loaded=loaded)
+                                       device="cpu", seed=args.seed, loaded=loaded, student=student, camera=camera)
                 runs.append({"simulator": "newton", **run})
     return runs
