@@ -1,5 +1,5 @@
 """The shipped teacher through the deploy kit in plain MuJoCo: at 1 m/s every robot stays up and
-moves at least 0.7 m/s (the Newton eval of the same policy: 0.89 m/s, docs/deploy.md); the task writes
+moves at least 0.7 m/s (the Newton eval of the same policy: 0.92 m/s, docs/deploy.md); the task writes
 its JSON and PNG, on the plane and on a terrain lane beside the Newton eval."""
 
 import numpy as np
