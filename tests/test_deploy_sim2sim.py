@@ -50,3 +50,21 @@ def test_sim2sim_task_on_a_terrain_lane_reports_both_simulators(tmp_path):
     for r in rows.values():
         assert (r["terrain"], r["terrain_type"], r["level"]) == ("stairs level 2", "stairs", 2)
         assert r["success_rate"] is not None and np.isfinite(r["mean_speed_m_s"])
+
+
+def test_mujoco_run_as_usd_follows_the_robots(graph, tmp_path):
+    """The stage has a frame per policy step plus the spawn, and each base's path in it ends as far from
+    its start as the run measured."""
+    from pxr import Usd, UsdGeom
+
+    from apt_warp.sim2sim.rollout import Sim2SimCase, run_sim2sim
+
+    path = tmp_path / "run.usda"
+    agents = run_sim2sim(graph, Sim2SimCase(vx_m_s=1.0), num_robots=2, num_steps=30, usd_path=path)
+    stage = Usd.Stage.Open(str(path))
+    assert stage.GetEndTimeCode() == 30
+    for i in range(2):
+        base = UsdGeom.Xformable(stage.GetPrimAtPath(f"/World/robots/env_{i:03d}/base"))
+        p0, p1 = (base.ComputeLocalToWorldTransform(k).ExtractTranslation() for k in (0, 30))
+        assert abs(np.hypot(p1[0] - p0[0], p1[1] - p0[1]) - agents["displacement_m"][i]) < 1e-4
+    assert agents["displacement_m"].min() > 0.1

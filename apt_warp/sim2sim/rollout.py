@@ -63,13 +63,16 @@ def read(robots: MujocoRobots, ctl: Controller, case: Sim2SimCase, torque_Nm: np
 
 
 def run_sim2sim(onnx_path, case: Sim2SimCase, num_robots: int, num_steps: int, seed: int = 0,
-                world: WorldConfig = WorldConfig(), terminations=None, terrain=None) -> dict[str, np.ndarray]:
+                world: WorldConfig = WorldConfig(), terminations=None, terrain=None,
+                usd_path=None) -> dict[str, np.ndarray]:
     """``num_steps`` policy steps on the plane or on ``terrain``'s lanes (a one-lane course,
     :func:`apt_warp.sim2sim.course.lane_terrain`); per agent [N] the keys ``apt_warp.eval.metrics.summarize_run`` takes
     (``survived``, ``time_survived_s``, ``distance_m`` along the command, ``energy_J``, ``bound_steps``,
     ``alive_steps``) and ``displacement_m``. A robot counts until the first step after which it has
     fallen (``MujocoRobots.fallen``, the env's limits ``terminations``: a ``TerminationConfig``), and is
-    frozen from then on. Energy is sampled as in the eval: the last tick's torque times the joint
+    frozen from then on. ``usd_path``: also write the run there as a USD stage (frame 0 the spawn,
+    frame k the state after step k; :mod:`apt_warp.sim2sim.usd`). Energy is sampled as in the eval:
+    the last tick's torque times the joint
     velocity after the step, times the policy dt."""
     if terminations is None:
         from apt_warp.env.config import TerminationConfig
@@ -87,6 +90,12 @@ def run_sim2sim(onnx_path, case: Sim2SimCase, num_robots: int, num_steps: int, s
     stats = {k: np.zeros(n) for k in ("energy_J", "bound_steps", "alive_steps")}
     start_xy = robots.base_pos()[:, :2].copy()
     last_xy = start_xy.copy()
+    usd = None
+    if usd_path is not None:
+        from apt_warp.sim2sim.usd import MujocoUsdRecorder
+
+        usd = MujocoUsdRecorder(usd_path, robots, 1.0 / dt)
+        usd.add_frame(ctl.psi)
     ctl.reset()
     first = read(robots, ctl, case, applied, np.ones(n, dtype=bool), rng)
     seen = deque([first] * (case.latency_steps + 1), maxlen=case.latency_steps + 1)
@@ -105,6 +114,10 @@ def run_sim2sim(onnx_path, case: Sim2SimCase, num_robots: int, num_steps: int, s
         last_xy = np.where(alive[:, None], robots.base_pos()[:, :2], last_xy)
         scanned = advance_scan_clocks(clock, per_step) if per_step is not None else np.ones(n, dtype=bool)
         seen.append(read(robots, ctl, case, applied, scanned, rng))
+        if usd is not None:
+            usd.add_frame(ctl.psi)
+    if usd is not None:
+        usd.close()
     return {"survived": alive.astype(np.float64), "distance_m": (last_xy - start_xy) @ along,
             "displacement_m": np.linalg.norm(last_xy - start_xy, axis=1), **stats,
             "time_survived_s": stats["alive_steps"] * dt, "latent_clipped_steps": np.array(ctl.latent_clipped_steps)}

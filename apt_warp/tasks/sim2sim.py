@@ -11,8 +11,9 @@ command in the Newton env (:func:`apt_warp.tasks.eval.run_case`, ``tau_dec`` x 1
 flat plane, or with ``--terrain TYPE ... --levels L ...`` on the lanes of every (type, level) that
 ``--task eval`` builds (the same generated course, a MuJoCo heightfield on that side). The
 metrics are ``--task eval``'s. ``--latency-steps``, ``--noise`` and ``--torque-delay-ticks`` degrade
-the MuJoCo loop. Writes ``sim2sim.json`` and ``sim2sim.png`` under ``--out`` (default
-``artifacts/sim2sim``). docs/deploy.md.
+the MuJoCo loop. ``--student S`` runs the student's graph (depth and LiDAR rendered in MuJoCo) beside
+``--task eval --student S``. Writes ``sim2sim.json`` and ``sim2sim.png`` under ``--out`` (default
+``artifacts/sim2sim``), with ``--usd`` a USD stage of every MuJoCo run. docs/deploy.md.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--levels", type=int, nargs="+", default=None, metavar="L",
                         help="with --terrain: the paper's curriculum levels 1..10 (default 3)")
     parser.add_argument("--no-newton", action="store_true", help="skip the Newton eval beside it")
+    parser.add_argument("--usd", action="store_true", help="also write every MuJoCo run as a USD stage "
+                        "(rollout_mujoco_<terrain>_vx<v>.usdc under --out)")
 
 
 def _export(args, ckpt: Path, out: Path) -> Path:
@@ -163,8 +166,10 @@ def _mujoco_runs(args, onnx: Path, lanes: list[tuple]) -> list[dict]:
             case = Sim2SimCase(vx_m_s=v, latency_steps=args.latency_steps, noise=args.noise,
                                torque_delay_ticks=args.torque_delay_ticks)
             course = None if t is None else lane_terrain(t, lv, n, args.duration, case.speed_m_s, args.seed)
-            agents = run_sim2sim(onnx, case, n, steps, seed=args.seed, terrain=course)
+            usd = Path(args.out or DEFAULT_OUT) / f"rollout_mujoco_{t or 'flat'}{lv or ''}_vx{v:g}.usdc" if args.usd else None
+            agents = run_sim2sim(onnx, case, n, steps, seed=args.seed, terrain=course, usd_path=usd)
             runs.append({"simulator": "mujoco", "vx_m_s": v, "terrain": _label(t, lv), "terrain_type": t, "level": lv,
+                         "usd": None if usd is None else str(usd),
                          **_numbers(agents, case.speed_m_s, mass),
                          "latent_clipped_steps": int(agents.pop("latent_clipped_steps")), "agents": agents})
     return runs
