@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from kernels.sensor_layout import NUM_HEIGHT_SAMPLES, LidarConfig  # the sensor geometry lives there
 from robots import NUM_JOINTS, NUM_LEGS
 
 
@@ -120,8 +121,6 @@ assert POLICY.dim == 171
 ESTIMATED_FIELDS: tuple[str, ...] = ("base_lin_vel_b", "base_height", "foot_height", "foot_contact")
 ESTIMATOR_TARGET = Layout("estimator_target", tuple((f, POLICY[f].stop - POLICY[f].start) for f in ESTIMATED_FIELDS))
 assert ESTIMATOR_TARGET.dim == 12
-
-from kernels.sensor_layout import NUM_HEIGHT_SAMPLES, LidarConfig  # noqa: E402  (the sensor geometry lives there)
 
 NUM_LIDAR_BINS = LidarConfig.num_bins  # 45 bins, 0.6 .. 5.0 m
 EXTERO = Layout("extero", (("height_samples", NUM_HEIGHT_SAMPLES), ("lidar", NUM_LIDAR_BINS)))
