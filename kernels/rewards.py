@@ -35,6 +35,27 @@ REWARD_TERMS: tuple[tuple[str, float], ...] = (
 )
 NUM_REWARD_TERMS = len(REWARD_TERMS)
 TERM_INDEX = {name: k for k, (name, _) in enumerate(REWARD_TERMS)}
+
+# the kernel's output columns, by name (order of REWARD_TERMS)
+_LIN_VEL_TRACKING = wp.constant(TERM_INDEX["lin_vel_tracking"])
+_ANG_VEL_TRACKING = wp.constant(TERM_INDEX["ang_vel_tracking"])
+_LATENT_ACTION_SMOOTHNESS = wp.constant(TERM_INDEX["latent_action_smoothness"])
+_AUX_ACTION_SMOOTHNESS = wp.constant(TERM_INDEX["aux_action_smoothness"])
+_AUX_ACTION_SCALE = wp.constant(TERM_INDEX["aux_action_scale"])
+_JOINT_TORQUE = wp.constant(TERM_INDEX["joint_torque"])
+_JOINT_ACCELERATION = wp.constant(TERM_INDEX["joint_acceleration"])
+_TERMINATION = wp.constant(TERM_INDEX["termination"])
+_GAIT_DIVERSITY = wp.constant(TERM_INDEX["gait_diversity"])
+_GAIT_CHANGE = wp.constant(TERM_INDEX["gait_change"])
+_FOOT_CLEARANCE = wp.constant(TERM_INDEX["foot_clearance"])
+_FOOT_BRUSHING = wp.constant(TERM_INDEX["foot_brushing"])
+_FOOT_AIRTIME = wp.constant(TERM_INDEX["foot_airtime"])
+_NOMINAL_CONFIGURATION = wp.constant(TERM_INDEX["nominal_configuration"])
+_FOOT_COLLISION = wp.constant(TERM_INDEX["foot_collision"])
+_FOOT_CONTACT_VELOCITY = wp.constant(TERM_INDEX["foot_contact_velocity"])
+_ROLL_ANGLE_LIMIT = wp.constant(TERM_INDEX["roll_angle_limit"])
+_BODY_SHAKING = wp.constant(TERM_INDEX["body_shaking"])
+_SIMULTANEOUS_CONTACT = wp.constant(TERM_INDEX["simultaneous_contact"])
 SCHEDULED_TERMS = ("termination", "gait_diversity", "gait_change")
 """Negative terms outside the penalty curriculum: the termination penalty and the gait terms with
 their own S3 iteration schedules."""
@@ -127,10 +148,10 @@ def reward_terms_kernel(
     c = cmd[w]
     stand = standing[w] > 0.5
 
-    terms[w, 0] = lin_vel_tracking(c, v_avg[w])
-    terms[w, 1] = ang_vel_tracking(c, v_avg[w])
-    terms[w, 2] = smoothness(latent_hist, w, 0.15)
-    terms[w, 3] = smoothness(aux_hist, w, 1.0)
+    terms[w, _LIN_VEL_TRACKING] = lin_vel_tracking(c, v_avg[w])
+    terms[w, _ANG_VEL_TRACKING] = ang_vel_tracking(c, v_avg[w])
+    terms[w, _LATENT_ACTION_SMOOTHNESS] = smoothness(latent_hist, w, 0.15)
+    terms[w, _AUX_ACTION_SMOOTHNESS] = smoothness(aux_hist, w, 1.0)
 
     aux2 = float(0.0)
     tau2 = float(0.0)
@@ -142,12 +163,12 @@ def reward_terms_kernel(
         tau2 += torque[w, j] * torque[w, j]
         acc2 += qdd[w, j] * qdd[w, j]
         nom += q_rel[w, j] * q_rel[w, j]
-    terms[w, 4] = aux2
-    terms[w, 5] = torque_coef * tau2
-    terms[w, 6] = acc2
-    terms[w, 7] = terminated[w]
-    terms[w, 8] = gait_diversity(psi_hist, w)
-    terms[w, 9] = gait_change(psi_hist, w)
+    terms[w, _AUX_ACTION_SCALE] = aux2
+    terms[w, _JOINT_TORQUE] = torque_coef * tau2
+    terms[w, _JOINT_ACCELERATION] = acc2
+    terms[w, _TERMINATION] = terminated[w]
+    terms[w, _GAIT_DIVERSITY] = gait_diversity(psi_hist, w)
+    terms[w, _GAIT_CHANGE] = gait_change(psi_hist, w)
 
     clearance = float(0.0)
     brushing = float(0.0)
@@ -176,14 +197,14 @@ def reward_terms_kernel(
             collision = 1.0
         contact_vel += first_contact[w, f] * speed
         n_contact += cf
-    terms[w, 10] = wp.where(stand, 0.0, clearance)
-    terms[w, 11] = brushing
-    terms[w, 12] = airtime
+    terms[w, _FOOT_CLEARANCE] = wp.where(stand, 0.0, clearance)
+    terms[w, _FOOT_BRUSHING] = brushing
+    terms[w, _FOOT_AIRTIME] = airtime
     cmd_xy2 = c[0] * c[0] + c[1] * c[1]
-    terms[w, 13] = nom / wp.max(cmd_xy2, 1.0)
-    terms[w, 14] = collision
-    terms[w, 15] = contact_vel
-    terms[w, 16] = wp.where(wp.abs(roll_rad[w]) > ROLL_LIMIT_RAD, 1.0, 0.0)
+    terms[w, _NOMINAL_CONFIGURATION] = nom / wp.max(cmd_xy2, 1.0)
+    terms[w, _FOOT_COLLISION] = collision
+    terms[w, _FOOT_CONTACT_VELOCITY] = contact_vel
+    terms[w, _ROLL_ANGLE_LIMIT] = wp.where(wp.abs(roll_rad[w]) > ROLL_LIMIT_RAD, 1.0, 0.0)
 
     vz = lin_vel_b[w][2]
     wx = ang_vel_b[w][0]
@@ -191,7 +212,7 @@ def reward_terms_kernel(
     shake_ang = 0.5 * (wx * wx + wy * wy)
     if cmd_xy2 > 1.0:
         shake_ang = shake_ang / cmd_xy2
-    terms[w, 17] = vz * vz + shake_ang
+    terms[w, _BODY_SHAKING] = vz * vz + shake_ang
 
     want = wp.where(stand, 4.0, 2.0)
-    terms[w, 18] = wp.where(n_contact != want, 1.0, 0.0)
+    terms[w, _SIMULTANEOUS_CONTACT] = wp.where(n_contact != want, 1.0, 0.0)
