@@ -43,8 +43,9 @@ class Rows(list):
         self.save(self)
 
 
-def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False):
-    """Add the rows of one world count to ``rows``; their 'of bare plane' is filled in at the end."""
+def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False, bare="all"):
+    """Add the rows of one world count to ``rows``; their 'of bare plane' is filled in at the end. ``bare``:
+    which bare-simulation rows follow ('all'; 'plane': the plane with our contacts only; 'none')."""
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -104,7 +105,7 @@ def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",)
     for label, fn, contacts in (("bare sim, plane", None, "warp"), ("bare sim, plane, MuJoCo contacts", None, "mujoco"),
                                 ("bare sim, course", course, "warp"),
                                 ("bare sim, course, MuJoCo contacts", course, "mujoco")):
-        if fn is not None and terrain is None:
+        if (fn is not None and terrain is None) or bare == "none" or (bare == "plane" and label != "bare sim, plane"):
             continue
         sim = QuadrupedSim(dataclasses.replace(sim_cfg, ground_contacts=contacts), terrain_fn=fn,
                            ground_grid=grid if fn is not None else None)
@@ -121,10 +122,11 @@ def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",)
         sim = None
     # The reference is the faster of the two bare-plane rows (either contact path).
     mine = rows[first:]
-    plane = max(r["policy_steps_per_s"] for r in mine if r["variant"].startswith("bare sim, plane"))
+    planes = [r["policy_steps_per_s"] for r in mine if r["variant"].startswith("bare sim, plane")]
     for r in mine:
         r["physics_steps_per_s"] = 4 * r["policy_steps_per_s"]
-        r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / plane
+        if planes:
+            r["fraction_of_bare_plane"] = r["policy_steps_per_s"] / max(planes)
 
 
 COLUMNS = [("variant", "variant", "s"), ("worlds", "worlds", "d"), ("policy_steps_per_s", "policy steps/s", ",.0f"),
@@ -146,6 +148,9 @@ def main() -> int:
                         "CUDA-graph row (default: warp)")
     p.add_argument("--depth-camera", action="store_true",
                    help="add a row of the env with the student's depth camera (EnvConfig.depth_camera)")
+    p.add_argument("--bare", choices=("all", "plane", "none"), default="all",
+                   help="bare-simulation rows: all four, the plane with our contacts only, or none (then no "
+                        "'of bare plane'); the quick GPU stage trims them")
     args = p.parse_args()
     gpu = init_bench(args.device)
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
@@ -157,7 +162,8 @@ def main() -> int:
                                          "rows": list(rows)})
     rows = Rows(save)
     for n in worlds:
-        run_row(rows, n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera)
+        run_row(rows, n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera,
+                args.bare)
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         save(rows)
     print(f"device: {name}; {steps} timed policy steps per row, random actions")

@@ -54,11 +54,11 @@ for stage in "$@"; do
   case "$stage" in
     quick) tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
              "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)")
-           timeout 150 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 \
+           timeout 150 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 --bare plane \
              --out "bench/results/env_throughput_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_env.log"
            timeout 90 python -m bench.perception_throughput --device cuda --no-mesh --blocks --chunks \
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
-           timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera \
+           timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera --bare none \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
            timeout 60 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high \
              --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
