@@ -5,7 +5,7 @@
 # live under $ART (default /tmp/art) so later calls on the same machine resume them.
 # Usage: bash tools/gpu_suite.sh STAGE [STAGE ...]
 #   sim env perception tvae-bench     the benches (PERCEPTION_ARGS: extra flags, e.g. "--no-mesh --blocks" to skip variants)
-#   quick                             the short bench to ride along in a training call (about 2 min with the
+#   quick                             the short bench to ride along in a training call (4.6 min with the
 #                                     first call's compilation): the env against the bare plane at 8192 worlds
 #                                     and perception at 4096 (40 Hz, 0.5 deg fan), the student's depth env at 1024
 #                                     beside the teacher env at 1024, the PPO update at 4096 envs in
