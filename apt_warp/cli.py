@@ -40,6 +40,10 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--max-iterations", type=_positive_int, default=None, help="training iterations / steps")
     g.add_argument("--resume", default=None, help="checkpoint to resume from")
     g.add_argument("--preset", default="default", help="named configuration, e.g. 'default' or 'paper'")
+    g.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="change one config field, after the preset and the flags; repeatable, e.g. "
+                        "--set env.rewards.weights.lin_vel_tracking=2.0 --set env.terminations.max_roll_rad=0.9 "
+                        "(the sections a task takes are in its help; README.md, 'Changing a setting')")
 
 
 def build_parser(task: Task | None = None) -> argparse.ArgumentParser:
@@ -94,7 +98,54 @@ def parse_args(argv: list[str] | None = None) -> tuple[Task, argparse.Namespace]
     args = build_parser(task).parse_args(argv)
     if args.preset not in task.presets:
         raise UsageError(f"--preset {args.preset!r} is not known to task {task.name!r}; choose from {task.presets}")
+    check_sets(task, args.set)
     return task, args
+
+
+def check_sets(task: Task, sets: list[str]) -> None:
+    """Every ``--set`` reads SECTION.FIELD=VALUE with a section the task takes (its fields are checked
+    where the task builds its configs)."""
+    from apt_warp.config_set import SetError, close_match, parse_assignment
+
+    for text in sets:
+        try:
+            section, _, _ = parse_assignment(text)
+        except SetError as e:
+            raise UsageError(str(e)) from None
+        if section not in task.settable:
+            takes = f"it takes {', '.join(task.settable)}" if task.settable else "it takes no --set"
+            raise UsageError(f"--set {text}: task {task.name!r} has no config section {section!r}"
+                             f"{close_match(section, task.settable)}; {takes}")
+
+
+def set_changes(args: argparse.Namespace, section: str) -> dict[str, str]:
+    """The ``--set`` assignments of ``section`` as {dotted field: value text}, in command-line order
+    (a later one of the same field wins)."""
+    from apt_warp.config_set import parse_assignment
+
+    out = {}
+    for text in getattr(args, "set", None) or []:
+        sec, path, value = parse_assignment(text)
+        if sec == section:
+            out[path] = value
+    return out
+
+
+def apply_sets(cfg, args: argparse.Namespace, section: str, extra: dict | None = None, fixed: dict | None = None):
+    """``cfg`` with ``extra`` (typed values, e.g. of flags that alias fields) and then the ``--set``
+    assignments of ``section``; a bad path or value is a UsageError. ``fixed``: {dotted field: the flag
+    that sets it}, fields ``--set`` may not touch."""
+    from apt_warp.config_set import SetError, set_fields
+
+    sets = set_changes(args, section)
+    for path in sets:
+        for name, flag in (fixed or {}).items():
+            if path == name or path.startswith(name + "."):
+                raise UsageError(f"--set {section}.{path}: {section}.{name} is set by {flag}")
+    try:
+        return set_fields(cfg, {**(extra or {}), **sets}, f"{section}.")
+    except SetError as e:
+        raise UsageError(str(e)) from None
 
 
 def main(argv: list[str] | None = None) -> int:

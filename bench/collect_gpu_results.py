@@ -40,7 +40,11 @@ def teacher_record(summary: dict, source: str) -> dict:
     cfg = summary.get("teacher_cfg", {})
     rec["config"] = {k: cfg[k] for k in ("env_preset", "decoders", "seed", "curriculum", "flat_iterations",
                                           "reward_composition", "exp_temperature_per_s", "penalty_curriculum_init")
-                     if k in cfg}
+                     if k in cfg}  # the reward keys: teacher records from before they moved to the env's config
+    rewards = (cfg.get("env_cfg") or {}).get("rewards") or {}
+    rec["config"].update({k: rewards[f] for k, f in (("reward_composition", "composition"),
+                                                     ("exp_temperature_per_s", "exp_temperature_per_s"),
+                                                     ("penalty_curriculum_init", "penalty_curriculum_init")) if f in rewards})
     rec["source"] = source
     return rec
 

@@ -343,13 +343,12 @@ def test_checkpoint_and_policy_file_record_the_env_config_of_the_run(checkpoint,
     from apt_warp.rl.checkpoint import read_checkpoint, write_policy_file
     from apt_warp.rl.config import teacher_config
 
-    teacher = teacher_config("default")
+    teacher = teacher_config("default")  # the teacher's own env defaults: ENV_CHANGES and its S3 schedule length
     for f in (checkpoint, write_policy_file(checkpoint, tmp_path / "policy.pt")):
         rec = read_checkpoint(f)["teacher_cfg"]["env_cfg"]
         cfg = EnvConfig.from_dict(rec)
         assert cfg.num_envs == 2 and cfg.seed == SEED and cfg.terrain is None
-        assert cfg.commands.vx_curriculum is teacher.vx_curriculum
-        assert cfg.rewards.composition == teacher.reward_composition
+        assert cfg.commands.vx_curriculum is True and cfg.rewards.composition == "exp"
         assert cfg.rewards.gait_schedule_iterations == teacher.schedule_iterations
         assert cfg.sim.kp_Nm_per_rad == 80.0 and cfg.sim.motor_speed_envelope is True
     assert "env_cfg" in json.loads((checkpoint.parent / "teacher_config.json").read_text())

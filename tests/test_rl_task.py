@@ -39,20 +39,10 @@ def test_flags_reach_the_config():
     from apt_warp.tasks.teacher import make_config
 
     args = argparse.Namespace(preset="paper", num_envs=64, max_iterations=7, curriculum="full", flat_iterations=3,
-                              save_interval=9, reward_composition="clip", exp_temperature=5.0, penalty_curriculum=0.2,
-                              matmul_precision="high")
+                              save_interval=9, matmul_precision="high", set=["teacher.learning_rate=1e-4"])
     cfg = make_config(args)
-    assert cfg.matmul_precision == "high"
+    assert cfg.matmul_precision == "high" and cfg.learning_rate == 1e-4
     assert (cfg.num_envs, cfg.max_iterations, cfg.curriculum, cfg.flat_iterations, cfg.save_interval) == (64, 7, "full", 3, 9)
-    assert (cfg.reward_composition, cfg.exp_temperature_per_s, cfg.penalty_curriculum_init) == ("clip", 5.0, 0.2)
-    assert teacher_default_rewards() == ("exp", 25.0, 1.0)
-
-
-def teacher_default_rewards():
-    from apt_warp.rl.config import teacher_config
-
-    c = teacher_config("paper")
-    return c.reward_composition, c.exp_temperature_per_s, c.penalty_curriculum_init
 
 
 def test_reward_flags_reach_the_env():
@@ -361,22 +351,29 @@ def test_paper_literal_preset_has_the_tables_values_and_paper_lists_its_departur
 
     # the paper as written (S3 weights summed, vx in -1..7 m/s from the start, no flat-first stage,
     # S3's epoch / 50000 gait schedules), set down here by hand as the reference
-    lit = teacher_config("paper-literal")
-    assert (lit.reward_composition, lit.vx_curriculum, lit.curriculum, lit.schedule_iterations) == ("sum", False,
-                                                                                                   "full", 50_000)
-    assert paper_departures(lit) == []
+    from apt_warp.tasks.teacher import make_env_config
+
+    def env_of(preset, *sets):
+        args = argparse.Namespace(preset=preset, seed=0, set=list(sets))
+        return make_env_config(args, teacher_config(preset), "cpu")
+
+    lit, lit_env = teacher_config("paper-literal"), env_of("paper-literal")
+    assert (lit_env.rewards.composition, lit_env.commands.vx_curriculum, lit.curriculum, lit.schedule_iterations) \
+        == ("sum", False, "full", 50_000)
+    assert lit_env.rewards.gait_schedule_iterations == 50_000
+    assert paper_departures(lit, lit_env) == []
     assert (lit.num_envs, lit.num_steps_per_env) == (4096, 50)  # otherwise the paper preset (S4)
-    names = [d["setting"] for d in paper_departures(teacher_config("paper"))]
-    assert sorted(names) == ["curriculum", "reward_composition", "schedule_iterations", "vx_curriculum"]
-    # a flag that sets the paper's value removes its row
-    names = [d["setting"] for d in paper_departures(teacher_config("paper", reward_composition="sum"))]
-    assert "reward_composition" not in names
+    names = [d["setting"] for d in paper_departures(teacher_config("paper"), env_of("paper"))]
+    assert sorted(names) == ["curriculum", "env.commands.vx_curriculum", "env.rewards.composition", "schedule_iterations"]
+    # a --set that sets the paper's value removes its row
+    names = [d["setting"] for d in paper_departures(teacher_config("paper"), env_of("paper", "env.rewards.composition=sum"))]
+    assert "env.rewards.composition" not in names
 
     # every run prints them at its start
     assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--max-iterations", "1", "--num-envs", "4",
                  "--out", str(tmp_path / "t")]) == 0
     out = capsys.readouterr().out
-    assert "settings depart from the paper's tables" in out and "reward_composition = 'exp' (paper: 'sum')" in out
+    assert "settings depart from the paper's tables" in out and "env.rewards.composition = 'exp' (paper: 'sum')" in out
 
 
 def test_resume_continues_in_the_recorded_env_and_names_what_a_flag_replaces(tmp_path, capsys):
@@ -403,6 +400,7 @@ def test_resume_continues_in_the_recorded_env_and_names_what_a_flag_replaces(tmp
     cfg = EnvConfig.from_dict(teacher["env_cfg"])
     assert cfg.sim.kp_Nm_per_rad == 60.0 and cfg.sim.motor_speed_envelope is False
     assert cfg.rewards.composition == "clip"
-    # the teacher fields of the record agree with the env it resumed in
     assert tuple(cfg.rewards.additive_terms) == ("gait_diversity",)
-    assert tuple(teacher["additive_reward_terms"]) == ("gait_diversity",) and teacher["reward_composition"] == "clip"
+    # the run directory's resolved config is the env it resumed in
+    resolved = json.loads((out / "resolved_config.json").read_text())
+    assert EnvConfig.from_dict(resolved["env"]) == cfg

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
+from typing import Literal
 
 from apt_warp.layouts import DEPTH_FRAMES
 from apt_warp.sim.config import SimConfig
@@ -56,7 +58,8 @@ class CommandConfig:
                 raise ValueError(f"vx_curriculum_threshold must be in (0, 1), got {self.vx_curriculum_threshold}")
 
 
-REWARD_COMPOSITIONS = ("sum", "clip", "exp")
+RewardComposition = Literal["sum", "clip", "exp"]
+REWARD_COMPOSITIONS = typing.get_args(RewardComposition)
 
 
 @dataclass
@@ -70,7 +73,7 @@ class RewardConfig:
     motor_phase_resistance_ohm: float = 0.57  # S2
     motor_torque_constant_Nm_A: float = 0.72  # S2
     velocity_average_s: float = 0.1  # time constant of the averaged body velocity v-bar (S2)
-    composition: str = "exp"
+    composition: RewardComposition = "exp"
     """How a step's weighted terms (termination excluded) become its reward; the paper is silent.
     'sum': the plain sum. 'clip': the sum clipped at zero (legged_gym's only_positive_rewards).
     'exp': r_pos * exp(r_neg / exp_temperature_per_s), r_pos and r_neg being the sums of the positive

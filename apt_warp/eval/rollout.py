@@ -145,7 +145,7 @@ def eval_terrain(case: EvalCase, num_envs: int, duration_s: float, seed: int = 0
 
 def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
                   seed: int = 0, depth_camera=None, depth_frames: int | None = None,
-                  motor_speed_envelope: bool | None = None, trained=None):
+                  motor_speed_envelope: bool | None = None, trained=None, env_changes: dict | None = None):
     """The run's env. ``trained``: the ``EnvConfig`` the policy was trained in (the checkpoint's record,
     :func:`apt_warp.tasks.env_record.checkpoint_env_config`; None: today's defaults), which gives the
     dynamics and what the policy observes: sim (PD gains, motor envelope, physics rate, contacts),
@@ -155,7 +155,8 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
     ``eval_friction``, the paper's 0.85, no added mass), no reference-frame resets, no CUDA graphs, the
     env count, device and seed. ``depth_camera`` (a ``DepthCameraConfig``) adds the student's "depth"
     group of ``depth_frames`` images; ``motor_speed_envelope`` (not None) replaces
-    ``SimConfig.motor_speed_envelope``."""
+    ``SimConfig.motor_speed_envelope``. ``env_changes`` ({dotted EnvConfig field: value}, ``--set env.*``)
+    come last and replace any of these (apt_warp/config_set.py)."""
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.env.config import RandomizationConfig
 
@@ -171,6 +172,10 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
     cfg = replace(base, num_envs=num_envs, device=device, seed=seed, evaluation=True, cuda_graphs=False,
                   episode_length_s=duration_s + EPISODE_MARGIN_S, commands=fixed_commands(base.commands, case),
                   sim=sim, randomization=randomization, **extra)
+    if env_changes:
+        from apt_warp.config_set import set_fields
+
+        cfg = set_fields(cfg, env_changes, "env.")
     env = AptEnv(cfg, decoders=ScaledDecoders(decoders, case.tau_dec_scale))
     hold_commands(env, case)
     return env

@@ -9,11 +9,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-from apt_warp.env.config import CommandConfig, RewardConfig, check_reference_init_share
+from apt_warp.env.config import RewardConfig
 
-_REWARDS = RewardConfig()  # the env's reward defaults, so the two configs cannot drift apart
-PAPER_SCHEDULE_ITERATIONS = int(_REWARDS.gait_schedule_iterations)  # S3: epoch / 50000
-_COMMANDS = CommandConfig()
+PAPER_SCHEDULE_ITERATIONS = int(RewardConfig().gait_schedule_iterations)  # S3: epoch / 50000
 
 CURRICULA = ("staged", "full", "flat")
 """staged: the two flat levels only for ``flat_iterations``, then the full curriculum (one command);
@@ -60,22 +58,13 @@ class TeacherConfig:
     curriculum: str = "staged"
     flat_iterations: int = 500  # our choice: iterations on the two flat levels before the obstacles
     num_flat_levels: int = 2  # paper: two flat levels before the 10 curriculum levels
-    # reward composition and schedule (docs/teacher.md, "Reward composition"); passed to the env's RewardConfig
-    reward_composition: str = _REWARDS.composition  # 'sum' | 'clip' | 'exp' (apt_warp.env.config.RewardConfig)
-    exp_temperature_per_s: float = _REWARDS.exp_temperature_per_s  # 'exp' only [reward/s]
-    penalty_curriculum_init: float = _REWARDS.penalty_curriculum_init  # k_0; 1 = full S3 penalties from the start
-    penalty_curriculum_decay: float = _REWARDS.penalty_curriculum_decay  # k = k_0 ** (decay ** iteration)
-    additive_reward_terms: tuple[str, ...] = _REWARDS.additive_terms  # S3 terms added, not composed
+    # The reward composition, penalty curriculum, vx curriculum, CUDA graphs and reference-init share are
+    # env settings (EnvConfig; --set env.*, or their teacher flags); the teacher's own env defaults are
+    # ENV_CHANGES below. The env's S3 schedule length (rewards.gait_schedule_iterations) is this one:
     # the iteration at which S3's gait-diversity and gait-change coefficients reach their end values
     # (c_gd = 1 - it/N -> 0, c_gc -> 1/3); S3 writes N = 50,000 (PAPER_SCHEDULE_ITERATIONS), which no run
     # here reaches; 5,000 fits the lineages of 3,000-10,000 iterations (docs/teacher.md, "Schedules")
     schedule_iterations: int = 5_000
-    # command curriculum: the top of the vx range grows from 1.5 m/s to the paper's 7 m/s as tracking
-    # allows (apt_warp.env.config.CommandConfig.vx_curriculum; not in the paper; docs/teacher.md)
-    vx_curriculum: bool = True
-    vx_curriculum_start_m_s: float = _COMMANDS.vx_curriculum_init_max_m_s  # top of the vx range at the start [m/s]
-    # replay the env step's torch parts as CUDA graphs (EnvConfig.cuda_graphs; GPU only)
-    cuda_graphs: bool = False
     # torch's float32 matmul precision for the run ('high' lets CUDA use TF32 in the networks; the PPO
     # update is 44 % of an iteration on an H100, docs/performance.md). Not measured on the losses yet
     matmul_precision: str = "highest"
@@ -83,12 +72,11 @@ class TeacherConfig:
     # zero action stands instead of sagging. Not in the paper; off, as it trained worse in a CPU A/B
     # (docs/teacher.md, "Initial aux action")
     aux_stance_init: bool = False
-    # share of resets that start from a motion-dataset frame, commanded at its speed (reference state
-    # initialisation; apt_warp/env/reference.py; not in the paper; docs/teacher.md)
-    reference_init_share: float = 0.0
+    # motion-dataset frames per gait loaded for the env's reference-frame resets (reference state
+    # initialisation, EnvConfig.randomization.reference_init_share > 0; apt_warp/env/reference.py)
     reference_frames_per_gait: int = 4096
     # actor weights to start from (a teacher policy file or checkpoint, e.g. the behaviour-cloned trot of
-    # bench/bc_probe.py); the action std still starts at init_var_*, the critic fresh. Not in the paper
+    # --task bc); the action std still starts at init_var_*, the critic fresh. Not in the paper
     init_policy: str | None = None
     # a policy file or checkpoint to continue from without an exact resume (actor with its std, critic,
     # learning rate, iteration; fresh optimiser and env): a run carried on in another session
@@ -105,34 +93,18 @@ class TeacherConfig:
             raise ValueError(f"curriculum must be one of {CURRICULA}, got {self.curriculum!r}")
         if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
             raise ValueError("num_envs * num_steps_per_env must be at least num_mini_batches")
-        self.rewards()  # RewardConfig checks the reward fields
-        check_reference_init_share(self.reference_init_share)
         if self.matmul_precision not in ("highest", "high", "medium"):
             raise ValueError(f"matmul_precision must be highest, high or medium, got {self.matmul_precision!r}")
         if self.reset_gait_std and not self.warm_start:
             raise ValueError("reset_gait_std applies to a warm start (init_policy starts the std at init_var_gait already)")
         if self.init_policy and self.warm_start:
             raise ValueError("init_policy and warm_start exclude each other: warm_start already brings the actor")
-        self.commands()  # CommandConfig checks the vx curriculum fields
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
         if self.schedule_iterations < 1:
             raise ValueError(f"schedule_iterations must be >= 1, got {self.schedule_iterations}")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
             raise ValueError("flat_iterations must be >= 0 and num_flat_levels >= 1")
-
-    def rewards(self, base: RewardConfig | None = None) -> RewardConfig:
-        """``base`` (default: the env's defaults) with this run's reward composition and schedules."""
-        return replace(base if base is not None else RewardConfig(), composition=self.reward_composition,
-                       exp_temperature_per_s=self.exp_temperature_per_s,
-                       penalty_curriculum_init=self.penalty_curriculum_init,
-                       penalty_curriculum_decay=self.penalty_curriculum_decay,
-                       additive_terms=tuple(self.additive_reward_terms),
-                       gait_schedule_iterations=float(self.schedule_iterations))
-
-    def commands(self, base: CommandConfig | None = None) -> CommandConfig:
-        """``base`` (default: the env's defaults) with this run's vx curriculum."""
-        return replace(base if base is not None else CommandConfig(), vx_curriculum=self.vx_curriculum, vx_curriculum_init_max_m_s=self.vx_curriculum_start_m_s)
 
     def train_cfg(self, run_name: str | None = None, stance_aux: list[float] | None = None) -> dict:
         """The rsl-rl ``OnPolicyRunner`` configuration dict; ``stance_aux`` (12 floats, from the env's
@@ -198,27 +170,48 @@ class TeacherConfig:
         return cls(**kw)
 
 
-# Where --preset paper is not tables S1-S5 read literally: field -> (the paper's value, why we depart).
+# The teacher's env settings that are not EnvConfig's defaults (dotted EnvConfig fields, as --set env.*
+# takes them; applied before the teacher's flags and --set). Command curriculum: the top of the vx range
+# grows from 1.5 m/s to the paper's 7 m/s as tracking allows (CommandConfig.vx_curriculum; not in the
+# paper; docs/teacher.md).
+ENV_CHANGES: dict[str, object] = {"commands.vx_curriculum": True}
+
+# Where --preset paper is not tables S1-S5 read literally: setting -> (the paper's value, why we depart);
+# "env.<field>" names an EnvConfig field, the others TeacherConfig fields.
 PAPER_LITERAL: dict[str, tuple[object, str]] = {
-    "reward_composition": ("sum", "S3 lists weights only; a plain sum of them taught the untrained policy to end "
+    "env.rewards.composition": ("sum", "S3 lists weights only; a plain sum of them taught the untrained policy to end "
                                   "its episodes (docs/teacher.md, 'Reward composition')"),
-    "vx_curriculum": (False, "the paper samples vx in -1..7 m/s from the start; we open the top as tracking allows"),
+    "env.commands.vx_curriculum": (False, "the paper samples vx in -1..7 m/s from the start; we open the top as tracking allows"),
     "curriculum": ("full", "we hold every env on the two flat levels for flat_iterations first"),
     "schedule_iterations": (PAPER_SCHEDULE_ITERATIONS, "S3's epoch/50000 ends its gait schedules after 50,000 "
                                                        "iterations, which no run here reaches"),
 }
 
 
-def paper_departures(cfg: "TeacherConfig") -> list[dict]:
-    """The settings of ``cfg`` that differ from the paper's literal values, each with both values and why."""
-    return [{"setting": k, "ours": getattr(cfg, k), "paper": paper, "why": why}
-            for k, (paper, why) in PAPER_LITERAL.items() if getattr(cfg, k) != paper]
+def setting_of(cfg: "TeacherConfig", env_cfg, name: str):
+    """The value of a :data:`PAPER_LITERAL` setting: ``env.<field>`` of ``env_cfg``, else of ``cfg``."""
+    from apt_warp.env.config import get_field
+
+    return get_field(env_cfg, name[4:]) if name.startswith("env.") else getattr(cfg, name)
+
+
+def paper_departures(cfg: "TeacherConfig", env_cfg) -> list[dict]:
+    """The settings of ``cfg`` and its env's ``env_cfg`` that differ from the paper's literal values, each
+    with both values and why."""
+    return [{"setting": k, "ours": setting_of(cfg, env_cfg, k), "paper": paper, "why": why}
+            for k, (paper, why) in PAPER_LITERAL.items() if setting_of(cfg, env_cfg, k) != paper]
+
+
+def teacher_env_changes(preset: str) -> dict[str, object]:
+    """The env fields a teacher preset sets (:data:`ENV_CHANGES`; 'paper-literal': the paper's values)."""
+    literal = {k[4:]: paper for k, (paper, _) in PAPER_LITERAL.items() if k.startswith("env.")}
+    return {**ENV_CHANGES, **(literal if preset == "paper-literal" else {})}
 
 
 PRESETS: dict[str, dict] = {
     "paper": {},
     # tables S3/S4 as written, where the paper preset departs from them (PAPER_LITERAL)
-    "paper-literal": {k: paper for k, (paper, _) in PAPER_LITERAL.items()},
+    "paper-literal": {k: paper for k, (paper, _) in PAPER_LITERAL.items() if not k.startswith("env.")},
     # A CPU laptop run in minutes: 16 envs, horizon 24, a few iterations, paper-sized networks.
     "default": {"num_envs": 16, "num_steps_per_env": 24, "max_iterations": 4, "num_mini_batches": 4,
                 "flat_iterations": 2, "save_interval": 2},

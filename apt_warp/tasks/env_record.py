@@ -6,23 +6,16 @@ resume"). Older checkpoints, without the record, load with today's defaults and 
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 # The env settings of a resumed run: from the checkpoint's record, except the run's own (RUN_LOCAL), the
 # ones this command resolves against the checkpoint itself (FROM_COMMAND: the S3 schedule length, see
-# match_checkpoint_schedule; the reference-init share, whose frames the command loads), and the fields of
-# the teacher flags given on the command line (FLAG_FIELDS), which replace the record with a warning.
+# match_checkpoint_schedule; the reference-init share, whose frames the command loads), and the fields the
+# command sets itself (its env flags and --set env.*, apt_warp.tasks.teacher.env_fields_given), which
+# replace the record with a warning.
 # sim.nconmax / sim.njmax: AptEnv raises the contact budget for a terrain on the config it is given
 RUN_LOCAL = ("num_envs", "device", "seed", "cuda_graphs", "sim.num_worlds", "sim.device", "sim.nconmax", "sim.njmax")
 FROM_COMMAND = ("rewards.gait_schedule_iterations", "randomization.reference_init_share")
-FLAG_FIELDS = {
-    "reward_composition": ("rewards.composition",), "exp_temperature": ("rewards.exp_temperature_per_s",),
-    "additive_reward_terms": ("rewards.additive_terms",),
-    "penalty_curriculum": ("rewards.penalty_curriculum_init",),
-    "vx_curriculum": ("commands.vx_curriculum",), "vx_curriculum_start": ("commands.vx_curriculum_init_max_m_s",),
-    "init_terrain_level": ("curriculum",), "env_preset": ("terrain", "curriculum"),
-}
 
 
 def checkpoint_env_config(teacher_cfg: dict | None, checkpoint: str | Path, tag: str = "teacher"):
@@ -67,13 +60,13 @@ def format_differences(rows) -> str:
     return ", ".join(f"{name} (recorded {a!r}, now {b!r})" for name, a, b in rows)
 
 
-def resumed_env_config(env_cfg, trained, args: argparse.Namespace, checkpoint: str | Path):
+def resumed_env_config(env_cfg, trained, given: list[str], checkpoint: str | Path):
     """The env of ``--resume``: ``trained`` (the checkpoint's record) with the fields of RUN_LOCAL,
-    FROM_COMMAND and the given flags' FLAG_FIELDS from ``env_cfg`` (what this command builds); prints the
-    replaced recorded values, and the recorded values kept where this command's defaults differ."""
+    FROM_COMMAND and ``given`` (the dotted fields this command sets itself) from ``env_cfg`` (what this
+    command builds); prints the replaced recorded values, and the recorded values kept where this
+    command's defaults differ."""
     from apt_warp.env.config import config_differences, copy_fields
 
-    given = [f for flag, fields in FLAG_FIELDS.items() if getattr(args, flag, None) is not None for f in fields]
     taken = [*RUN_LOCAL, *FROM_COMMAND, *given]
     cfg = copy_fields(trained, env_cfg, taken)
 

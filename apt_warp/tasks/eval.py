@@ -129,6 +129,7 @@ def _fmt(x, spec: str = ".3f") -> str:
     add_arguments=add_arguments,
     presets=tuple(PRESETS),
     order=40,
+    settable=("env",),
 )
 def run(args: argparse.Namespace) -> int:
     import torch
@@ -215,15 +216,17 @@ def resolve_teacher_checkpoint(given: str | Path | None) -> Path:
 
 def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, device: str, seed: int,
              loaded: tuple | None = None, student=None, camera: dict | None = None,
-             motor_speed_envelope: bool | None = None) -> tuple[dict, tuple]:
+             motor_speed_envelope: bool | None = None, env_changes: dict | None = None) -> tuple[dict, tuple]:
     """One run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`): a fresh env, the rollout, its
     numbers. The policy is loaded from ``ckpt`` on the first call; pass the returned ``loaded``
     (policy, checkpoint info, env meta) back to reuse it. The env is the one the checkpoint recorded
     (:func:`~apt_warp.eval.rollout.make_eval_env` says which settings the evaluation sets itself);
     ``motor_speed_envelope`` (not None: ``--no-motor-envelope``) replaces its recorded value, with a
-    warning where they differ. Returns (the run's dict with its per-agent ``agents`` arrays,
+    warning where they differ; ``env_changes`` ({dotted EnvConfig field: value}: ``--set env.*``) come last.
+    Returns (the run's dict with its per-agent ``agents`` arrays,
     ``loaded``); an unloadable checkpoint is a UsageError."""
     from apt_warp.cli import UsageError
+    from apt_warp.config_set import SetError
     from apt_warp.eval.metrics import bound_fraction, fall_reasons, limit_joints, summarize_run
     from apt_warp.eval.rollout import load_policy, make_eval_env, rollout
     from apt_warp.rl.checkpoint import CheckpointError
@@ -238,8 +241,12 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
                   f"this evaluation replaces it with {motor_speed_envelope} (--no-motor-envelope)")
     else:
         trained = loaded[1].get("env_cfg")
-    env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration_s, device=device, seed=seed,
-                        motor_speed_envelope=motor_speed_envelope, trained=trained, **(camera or {}))
+    try:
+        env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=duration_s, device=device, seed=seed,
+                            motor_speed_envelope=motor_speed_envelope, trained=trained, env_changes=env_changes,
+                            **(camera or {}))
+    except SetError as e:
+        raise UsageError(str(e)) from None
     if loaded is None:
         try:
             policy, info = load_policy(ckpt, env, device, student=student)
@@ -249,7 +256,7 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
         meta = {"policy_dt_s": env.cfg.policy_dt_s, "friction": round(float(env.b.friction.mean().item()), 6),
                 "mass_kg": mass, "motor_speed_envelope": bool(env.cfg.sim.motor_speed_envelope),
                 "env_cfg_from": "checkpoint" if trained is not None else "today's defaults (older checkpoint)"}
-        loaded = (policy, {**info, "env_cfg": trained}, meta)
+        loaded = (policy, {**info, "env_cfg": trained, "first_env_cfg": env.cfg}, meta)
     policy, _, meta = loaded
     num_steps = int(round(duration_s / env.cfg.policy_dt_s))
     agents = rollout(env, policy, case, num_steps, seed=seed)
@@ -293,6 +300,9 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g, terrain=t, level=lv)
              for t, lv in lanes for g in gaits for s in scales for v in speeds]
     envelope = False if getattr(args, "no_motor_envelope", False) else None  # None: the checkpoint's
+    from apt_warp.cli import set_changes
+
+    env_changes = set_changes(args, "env")
     where = "flat ground" if lanes[0][0] is None else f"{len(lanes)} terrain lanes"
     print(f"[eval] {ckpt}: {len(cases)} runs ({len(speeds)} speeds x {len(scales)} tau_dec scales x "
           f"{len(gaits)} gait modes{'' if lanes[0][0] is None else f' x {len(lanes)} (terrain, level)'}) of "
@@ -307,7 +317,11 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
                             + ("" if case.terrain is None else f" {case.terrain_label}"))
         run, loaded = run_case(case, decoders, ckpt, num_envs=num_envs, duration_s=duration, device=device,
                                seed=args.seed, loaded=loaded, student=student, camera=camera,
-                               motor_speed_envelope=envelope)
+                               motor_speed_envelope=envelope, env_changes=env_changes)
+        if not runs:
+            from apt_warp.config_set import write_resolved_config
+
+            write_resolved_config(out, {"env": loaded[1]["first_env_cfg"]}, getattr(args, "set", []), "eval")
         runs.append(run)
         bar.set_postfix(success=_fmt(run["success_rate"], ".2f"), track=_fmt(run["tracking_score"], ".2f"))
     bar.close()

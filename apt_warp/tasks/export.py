@@ -180,6 +180,12 @@ def _export_usd(args, actor, decoders, out: Path, student=None, trained=None) ->
     from apt_warp.tasks.env_record import with_scene
 
     cfg = with_scene(trained, cfg)
+    from apt_warp.cli import apply_sets
+
+    cfg = apply_sets(cfg, args, "env", fixed={"num_envs": "--num-envs", "device": "--device", "seed": "--seed"})
+    from apt_warp.config_set import write_resolved_config
+
+    write_resolved_config(out, {"env": cfg}, getattr(args, "set", []), "export")
     name, who = "rollout", "teacher"
     if student is not None:
         from apt_warp.rl.distill import StudentPolicy
@@ -202,7 +208,7 @@ def _export_usd(args, actor, decoders, out: Path, student=None, trained=None) ->
 
 
 @register_task("export", "ONNX policy (actor + estimator + decoders + PD target) and a USD rollout -> artifacts/export",
-               add_arguments=add_arguments, presets=("default", "paper"), order=60)
+               add_arguments=add_arguments, presets=("default", "paper"), order=60, settable=("env",))
 def run(args: argparse.Namespace) -> int:
     import torch
 

@@ -24,6 +24,8 @@ class Task:
     presets: tuple[str, ...] = ("default",)
     order: int = 100
     """Position in ``--task all`` (lower first); tasks with order >= 100 are not part of ``all``."""
+    settable: tuple[str, ...] = ()
+    """The config sections ``--set SECTION.FIELD=VALUE`` may change (apt_warp/config_set.py), e.g. ("env",)."""
     extra: dict = field(default_factory=dict)
 
 
@@ -37,13 +39,14 @@ def register_task(
     add_arguments: AddArgsFn | None = None,
     presets: tuple[str, ...] = ("default",),
     order: int = 100,
+    settable: tuple[str, ...] = (),
 ) -> Callable[[TaskFn], TaskFn]:
     """Decorator: register ``fn`` as the task ``name``."""
 
     def deco(fn: TaskFn) -> TaskFn:
         if name in _TASKS and _TASKS[name].run is not fn:
             raise ValueError(f"task {name!r} is registered twice")
-        _TASKS[name] = Task(name, help, fn, add_arguments, tuple(presets), order)
+        _TASKS[name] = Task(name, help, fn, add_arguments, tuple(presets), order, tuple(settable))
         return fn
 
     return deco

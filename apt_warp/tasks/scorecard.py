@@ -30,9 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
-def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress: bool = False) -> dict:
+def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress: bool = False,
+                  env_changes: dict | None = None) -> dict:
     """Run every distinct case of ``cfg`` (a :class:`~apt_warp.eval.scorecard.ScorecardConfig`) with the
-    policy of ``ckpt`` and return the card (the JSON dict, plain data)."""
+    policy of ``ckpt`` and return the card (the JSON dict, plain data); ``env_changes``: ``--set env.*``
+    ({dotted EnvConfig field: value}), recorded in the card."""
     from tqdm import tqdm
 
     from apt_warp.cli import UsageError
@@ -45,7 +47,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     for case in bar:
         bar.set_description(f"scorecard {case.terrain_label} vx {case.vx_m_s:g} {case.gait}")
         runs[case], loaded = run_case(case, decoders, ckpt, num_envs=cfg.num_envs, duration_s=cfg.duration_s,
-                                      device=device, seed=seed, loaded=loaded)
+                                      device=device, seed=seed, loaded=loaded, env_changes=env_changes)
         if abs(loaded[2]["friction"] - cfg.friction) > 1e-6:  # after the first run, not after the whole card
             raise UsageError(f"the eval env's friction is {loaded[2]['friction']}, the card's {cfg.friction}: "
                              f"EnvConfig.eval_friction changed; fix the card or the env")
@@ -59,7 +61,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
         "iteration": info["iteration"], "last_iteration": last,
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": device,
         "num_envs": cfg.num_envs, "duration_s": cfg.duration_s, "seed": seed, **meta,
-        "config": asdict(cfg), "num_cases": len(scored), "num_runs": len(runs),
+        "config": asdict(cfg), "env_changes": dict(env_changes or {}), "num_cases": len(scored), "num_runs": len(runs),
         "wall_time_s": time.perf_counter() - started, "summary": summary, "m1": m1, "cases": scored,
     }
     return _plain(card)
@@ -70,11 +72,12 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     "the fixed scorecard of a teacher (flat 0-5 m/s, rough, 7 obstacle types x levels, gait modes; milestone "
     "M1) -> artifacts/scorecard/scorecard.{json,csv,png}",
     add_arguments=add_arguments,
+    settable=("env",),
 )
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from apt_warp.cli import UsageError
+    from apt_warp.cli import UsageError, set_changes
     from apt_warp.eval.scorecard import ScorecardConfig
     from apt_warp.eval.scorecard_plot import plot_scorecard
     from apt_warp.tasks.eval import _write_csv, resolve_teacher_checkpoint
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
           f"{cfg.num_envs} envs x {cfg.duration_s:g} s, device {args.device}")
     with eval_threads(args.device):
         card = run_scorecard(cfg, ckpt, decoders, device=args.device, seed=args.seed,
-                             progress=not getattr(args, "no_progress", False))
+                             progress=not getattr(args, "no_progress", False), env_changes=set_changes(args, "env"))
     card["decoders"] = decoders_source(args)  # "stub:<seed>" or the artefact's path
     if not card["cases"]:
         raise UsageError("the card has no cases")

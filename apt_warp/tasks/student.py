@@ -53,12 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_arguments=add_arguments,
     presets=tuple(PRESETS),
     order=50,
+    settable=("env", "distill"),
 )
 def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
-    from apt_warp.cli import UsageError
+    from apt_warp.cli import UsageError, apply_sets
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.files import save_atomic
     from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path
@@ -76,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--time-budget-min must be > 0, got {budget_min}")
     try:
         flags = {"learning_rate": args.learning_rate, "gradient_length": args.gradient_length}
-        dcfg = DistillConfig(**{k: v for k, v in flags.items() if v is not None})
+        dcfg = apply_sets(DistillConfig(), args, "distill", extra={k: v for k, v in flags.items() if v is not None})
         use_depth, use_lidar = VARIANTS[args.variant]
         scfg = StudentEncoderConfig(use_depth=use_depth, use_lidar=use_lidar)
     except ValueError as e:
@@ -94,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, depth_camera=DepthCameraConfig(), depth_frames=scfg.depth_frames)
     # the teacher's env (its record), on this preset's terrain and scale
     cfg = with_scene(checkpoint_env_config(checkpoint_teacher_cfg(ckpt), ckpt, "student"), cfg)
+    cfg = apply_sets(cfg, args, "env", fixed={"num_envs": "--num-envs", "device": "--device", "seed": "--seed"})
     env = AptEnv(cfg, decoders=decoders)
     try:
         runner, info = runner_from_checkpoint(ckpt, env, args.device)
@@ -103,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
     alg = LatentDistillation(runner.alg.actor, student, dcfg)
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
+    from apt_warp.config_set import write_resolved_config
+
+    write_resolved_config(out, {"env": cfg, "distill": dcfg, "student": scfg}, getattr(args, "set", []), "student")
     start, history = 0, []
     if args.resume:
         if not Path(args.resume).is_file():

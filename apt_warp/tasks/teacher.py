@@ -19,6 +19,15 @@ from apt_warp.tasks.registry import register_task
 DEFAULT_OUT = Path("artifacts/teacher")
 ENV_PRESET_OF = {"paper-literal": "paper"}  # teacher presets whose env preset has another name
 DEFAULT_DECODERS = Path("artifacts/tvae/apt_module.pt")
+# Teacher flags that set an env field: thin aliases of ``--set env.<field>=VALUE`` (argparse dest -> field)
+ENV_FLAGS = {"reward_composition": "rewards.composition", "exp_temperature": "rewards.exp_temperature_per_s",
+             "additive_reward_terms": "rewards.additive_terms", "penalty_curriculum": "rewards.penalty_curriculum_init",
+             "vx_curriculum": "commands.vx_curriculum", "vx_curriculum_start": "commands.vx_curriculum_init_max_m_s",
+             "cuda_graphs": "cuda_graphs", "reference_init": "randomization.reference_init_share"}
+# Env fields the teacher sets from its own settings, which ``--set env.*`` may not touch
+ENV_FIXED = {"num_envs": "--num-envs (teacher.num_envs)", "device": "--device", "seed": "--seed",
+             "sim.num_worlds": "--num-envs (teacher.num_envs)", "sim.device": "--device",
+             "rewards.gait_schedule_iterations": "--schedule-iterations (teacher.schedule_iterations)"}
 # Decoders shipped with the repository, used when no --task tvae artefact exists yet.
 SHIPPED_DECODERS = Path(__file__).resolve().parents[2] / "pretrained" / "tvae" / "apt_module.pt"
 
@@ -160,8 +169,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference-dataset", default=str(DEFAULT_DATASET),
                         help="motion dataset for --reference-init (from --task dataset)")
     parser.add_argument("--init-policy", default=None, metavar="PATH",
-                        help="start the actor from this policy file or checkpoint's weights (e.g. bench/bc_probe.py's "
-                             "cloned trot); the action std starts at --init-var-*, the critic fresh")
+                        help="start the actor from this policy file or checkpoint's weights (e.g. the cloned trot "
+                             "of --task bc); the action std starts at --init-var-*, the critic fresh")
     parser.add_argument("--warm-start", default=None, metavar="PATH",
                         help="continue from this policy file or checkpoint where --resume cannot (e.g. a shipped "
                              "policy, another session): actor with its std, critic, learning rate and iteration; "
@@ -179,15 +188,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train on the small fake VecEnv (apt_warp.rl.fake_env): a smoke test of the learning side")
 
 
-def _tuple_or_none(values):
-    return None if values is None else tuple(values)
-
-
-def print_paper_departures(cfg) -> None:
+def print_paper_departures(cfg, env_cfg) -> None:
     """Every setting in force that departs from tables S1-S5 as written (--preset paper-literal has none)."""
     from apt_warp.rl.config import paper_departures
 
-    rows = paper_departures(cfg)
+    rows = paper_departures(cfg, env_cfg)
     if not rows:
         print("[teacher] every listed setting is the paper's literal value (docs/teacher.md, 'Where the presets depart')")
         return
@@ -197,32 +202,27 @@ def print_paper_departures(cfg) -> None:
 
 
 def make_config(args: argparse.Namespace):
+    """The TeacherConfig of ``--preset``, the flags and ``--set teacher.*``."""
+    from apt_warp.cli import apply_sets
     from apt_warp.rl.config import teacher_config
 
-    return teacher_config(
+    cfg = teacher_config(
         getattr(args, "preset", "default"),
         num_envs=getattr(args, "num_envs", None),
         max_iterations=getattr(args, "max_iterations", None),
         curriculum=getattr(args, "curriculum", None),
         flat_iterations=getattr(args, "flat_iterations", None),
         save_interval=getattr(args, "save_interval", None),
-        penalty_curriculum_init=getattr(args, "penalty_curriculum", None),
-        reward_composition=getattr(args, "reward_composition", None),
-        exp_temperature_per_s=getattr(args, "exp_temperature", None),
-        additive_reward_terms=_tuple_or_none(getattr(args, "additive_reward_terms", None)),
         schedule_iterations=getattr(args, "schedule_iterations", None),
-        vx_curriculum=getattr(args, "vx_curriculum", None),
-        vx_curriculum_start_m_s=getattr(args, "vx_curriculum_start", None),
-        cuda_graphs=getattr(args, "cuda_graphs", None),
         matmul_precision=getattr(args, "matmul_precision", None),
         aux_stance_init=getattr(args, "aux_stance_init", None),
-        reference_init_share=getattr(args, "reference_init", None),
         init_policy=getattr(args, "init_policy", None),
         warm_start=getattr(args, "warm_start", None),
         reset_gait_std=getattr(args, "reset_gait_std", None),
         init_var_latent=getattr(args, "init_var_latent", None),
         init_var_aux=getattr(args, "init_var_aux", None),
     )
+    return apply_sets(cfg, args, "teacher")
 
 
 def load_decoders(args: argparse.Namespace, device: str):
@@ -244,22 +244,40 @@ def load_decoders(args: argparse.Namespace, device: str):
         raise UsageError(f"{path}: cannot load the frozen decoders ({e}); re-run `python train.py --task tvae`") from None
 
 
-def make_env(args: argparse.Namespace, cfg, decoders, device: str, terrain_changes: dict | None = None,
-             resume_cfg: dict | None = None):
-    """The teacher's env; ``terrain_changes``: fields of the preset's ``TerrainConfig`` to replace (benches);
+def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
+    """The env fields this command sets itself (teacher flags, ``--set env.*``, the terrain flags), down
+    to a field of a config (a dict such as the S3 weights is one field): a resume takes them from the
+    command instead of the checkpoint's record."""
+    from apt_warp.cli import set_changes
+
+    paths = [f for dest, f in ENV_FLAGS.items() if getattr(args, dest, None) is not None] + list(set_changes(args, "env"))
+    if getattr(args, "init_terrain_level", None) is not None:
+        paths.append("curriculum")
+    if getattr(args, "env_preset", None) is not None:
+        paths += ["terrain", "curriculum"]
+    out = []
+    for path in paths:
+        parts, node = [], env_cfg
+        for part in path.split("."):
+            parts.append(part)
+            node = getattr(node, part, None)
+            if not dataclasses.is_dataclass(node):
+                break
+        out.append(".".join(parts))
+    return list(dict.fromkeys(out))
+
+
+def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes: dict | None = None,
+                    resume_cfg: dict | None = None):
+    """The teacher's ``EnvConfig``: the env preset, the teacher's env defaults (``teacher_env_changes``),
+    its S3 schedule length, the flags that alias env fields (:data:`ENV_FLAGS`) and ``--set env.*``, in
+    that order. ``terrain_changes``: fields of the preset's ``TerrainConfig`` to replace (benches);
     ``resume_cfg``: the teacher config of the ``--resume`` checkpoint, whose recorded env config the run
     continues in (:func:`apt_warp.tasks.env_record.resumed_env_config`)."""
-    from apt_warp.cli import UsageError
+    from apt_warp.cli import UsageError, apply_sets
+    from apt_warp.env import EnvConfig
+    from apt_warp.rl.config import teacher_env_changes
 
-    if getattr(args, "fake_env", False):
-        from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
-
-        return FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs, seed=args.seed, device=device), decoders=decoders)
-    try:
-        from apt_warp.env import AptEnv, EnvConfig
-    except ImportError as e:
-        raise UsageError(f"the environment apt_warp.env is not available ({e}); use --fake-env for a smoke run "
-                         f"of the learning side") from None
     env_preset = getattr(args, "env_preset", None) or ENV_PRESET_OF.get(args.preset, args.preset)
     try:
         env_cfg = EnvConfig.preset(env_preset, num_envs=cfg.num_envs, device=device, seed=args.seed)
@@ -283,18 +301,37 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str, terrain_chang
         if cfg.curriculum != "full":
             print(f"[teacher] note: --curriculum {cfg.curriculum} holds every env on the flat levels first, "
                   f"so --init-terrain-level {init_level} has no effect until then")
-    env_cfg.rewards = cfg.rewards(env_cfg.rewards)
-    env_cfg.commands = cfg.commands(env_cfg.commands)
-    env_cfg.cuda_graphs = cfg.cuda_graphs
-    env_cfg.randomization = dataclasses.replace(env_cfg.randomization, reference_init_share=cfg.reference_init_share)
+    flags = {f: getattr(args, dest) for dest, f in ENV_FLAGS.items() if getattr(args, dest, None) is not None}
+    teacher = {**teacher_env_changes(args.preset), "rewards.gait_schedule_iterations": float(cfg.schedule_iterations)}
+    env_cfg = apply_sets(env_cfg, args, "env", extra={**teacher, **flags}, fixed=ENV_FIXED)
     if resume_cfg is not None:
         from apt_warp.tasks.env_record import checkpoint_env_config, resumed_env_config
 
         trained = checkpoint_env_config(resume_cfg, args.resume)
         if trained is not None:
-            env_cfg = resumed_env_config(env_cfg, trained, args, args.resume)
+            env_cfg = resumed_env_config(env_cfg, trained, env_fields_given(args, env_cfg), args.resume)
+    return env_cfg
+
+
+def make_env(args: argparse.Namespace, cfg, decoders, device: str, terrain_changes: dict | None = None,
+             resume_cfg: dict | None = None, env_cfg=None):
+    """The teacher's env, of ``env_cfg`` (default: :func:`make_env_config` of the other arguments); with
+    ``--fake-env`` the small fake VecEnv."""
+    from apt_warp.cli import UsageError
+
+    if getattr(args, "fake_env", False):
+        from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
+
+        return FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs, seed=args.seed, device=device), decoders=decoders)
+    try:
+        from apt_warp.env import AptEnv
+    except ImportError as e:
+        raise UsageError(f"the environment apt_warp.env is not available ({e}); use --fake-env for a smoke run "
+                         f"of the learning side") from None
+    if env_cfg is None:
+        env_cfg = make_env_config(args, cfg, device, terrain_changes, resume_cfg)
     reference = None
-    if cfg.reference_init_share > 0:
+    if env_cfg.randomization.reference_init_share > 0:
         from apt_warp.env.reference import ReferenceFrames
         from apt_warp.trajopt.io import DEFAULT_PATH, MotionDatasetError, load_motion_dataset
 
@@ -304,20 +341,6 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str, terrain_chang
             raise UsageError(f"--reference-init: {e}") from None
         reference = ReferenceFrames.from_dataset(ds, cfg.reference_frames_per_gait, seed=args.seed, device=device)
     return AptEnv(env_cfg, decoders=decoders, reference=reference)
-
-
-def teacher_fields_of_env(cfg, env):
-    """``cfg`` with its reward and command fields read back from the env it built (a resume rebuilds the
-    recorded env, whose values may differ from this command's defaults)."""
-    ec = getattr(env, "cfg", None)
-    if not hasattr(ec, "rewards") or not hasattr(ec, "commands"):
-        return cfg  # the fake env
-    r, c = ec.rewards, ec.commands
-    return dataclasses.replace(
-        cfg, reward_composition=r.composition, exp_temperature_per_s=r.exp_temperature_per_s,
-        additive_reward_terms=tuple(r.additive_terms), penalty_curriculum_init=r.penalty_curriculum_init,
-        penalty_curriculum_decay=r.penalty_curriculum_decay, vx_curriculum=c.vx_curriculum,
-        vx_curriculum_start_m_s=c.vx_curriculum_init_max_m_s)
 
 
 def env_stance_aux(env) -> list[float] | None:
@@ -367,6 +390,7 @@ def distributed_device(device: str) -> tuple[str, int]:
     add_arguments=add_arguments,
     presets=("default", "paper", "paper-literal"),
     order=30,
+    settable=("env", "teacher"),
 )
 def run(args: argparse.Namespace) -> int:
     import random
@@ -403,8 +427,8 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
-    env = make_env(args, cfg, decoders, device, resume_cfg=resume_cfg)
-    cfg = teacher_fields_of_env(cfg, env)  # a resume keeps the recorded env: the teacher record says the same
+    env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg)
+    env = make_env(args, cfg, decoders, device, env_cfg=env_cfg)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     # What exports and evaluations need to rebuild the same setting, stored in every checkpoint.
@@ -412,6 +436,10 @@ def run(args: argparse.Namespace) -> int:
                 "seed": base_seed, "env_preset": getattr(args, "env_preset", None) or ENV_PRESET_OF.get(args.preset, args.preset)}
     if hasattr(env.cfg, "to_dict"):  # the env itself, after every flag (eval, export, student and --resume rebuild it)
         run_info["env_cfg"] = env.cfg.to_dict()
+    if rank == 0:
+        from apt_warp.config_set import write_resolved_config
+
+        write_resolved_config(out, {"env": env_cfg, "teacher": cfg}, getattr(args, "set", []), "teacher")
     schedule = CurriculumSchedule(cfg.curriculum, cfg.flat_iterations, cfg.num_flat_levels)
     train_cfg = cfg.train_cfg(run_name=out.name, stance_aux=env_stance_aux(env))
     runner = AptRunner(env, train_cfg, log_dir=str(out), device=device, curriculum=schedule, teacher_cfg=run_info)
@@ -440,10 +468,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"[teacher] preset {args.preset}: {cfg.num_envs} envs x {cfg.num_steps_per_env} steps, curriculum "
           f"{cfg.curriculum} (flat for {cfg.flat_iterations} it), S3 gait schedules over {cfg.schedule_iterations} "
           f"it, {todo} of {cfg.max_iterations} iterations to go, device {device}, out {out}")
-    print_paper_departures(cfg)
-    if cfg.additive_reward_terms and cfg.reward_composition == "sum":
-        print(f"[teacher] note: --additive-reward-terms {' '.join(cfg.additive_reward_terms)} changes nothing "
-              "under --reward-composition sum (every term is added as it is)")
+    print_paper_departures(cfg, env_cfg)
+    if env_cfg.rewards.additive_terms and env_cfg.rewards.composition == "sum":
+        print(f"[teacher] note: additive reward terms {' '.join(env_cfg.rewards.additive_terms)} change nothing "
+              "under reward composition sum (every term is added as it is)")
     if todo == 0:
         print(f"[teacher] nothing to do: the run is at iteration {done} and --max-iterations {cfg.max_iterations} "
               "is the run's total, counted from iteration 0 (a resumed or warm-started run's included); "
