@@ -32,106 +32,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from apt_warp.eval.replay import (RewardTally, cycle_aux, cycle_of, encode_cycle, rollout_row,  # noqa: E402
+                                  start_from_cycle)
 from apt_warp.trajopt.io import DEFAULT_PATH as DEFAULT_DATASET  # noqa: E402
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json  # noqa: E402
 
 MODES = ("zero", "latent", "latent+aux", "aux")
-
-
-class RewardTally:
-    """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each world's reward and
-    weighted S3 terms (``terms`` [N, K], order of ``REWARD_TERMS``, per policy step as the env adds
-    them) while it is alive (the rollout freezes a world at its first done)."""
-
-    def __init__(self, env):
-        import torch
-
-        from kernels.rewards import NUM_REWARD_TERMS
-
-        self._env = env
-        self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
-        self.reward = torch.zeros(env.num_envs, device=env.device)
-        self.terms = torch.zeros(env.num_envs, NUM_REWARD_TERMS, device=env.device)
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-    @property
-    def lin_vel(self):
-        from kernels.rewards import TERM_INDEX
-
-        return self.terms[:, TERM_INDEX["lin_vel_tracking"]]
-
-    def step(self, actions):
-        env = self._env
-        before = env.b.episode_sums.clone()
-        obs, rew, done, extras = env.step(actions)
-        # a done world's sums were reset in step(): its last terms are lost, and it is frozen anyway
-        ok = (self.alive & ~done).float()
-        self.terms += (env.b.episode_sums - before) * ok.view(-1, 1)
-        self.reward += rew * ok
-        self.alive &= ~done
-        return obs, rew, done, extras
-
-
-def cycle_of(ds, gait: str, speed: float) -> dict:
-    """The trajectory of ``gait`` nearest to ``speed``: raw states [L, 69], torques [L, 12], speed."""
-    from apt_warp.layouts import GAIT_ID
-
-    idx = np.nonzero(ds.gait == GAIT_ID[gait])[0]
-    i = idx[np.argmin(np.abs(ds.speed[idx] - speed))]
-    s, n = int(ds.start[i]), int(ds.length[i])
-    return {"states": ds.states[s:s + n], "torques": ds.torques[s:s + n], "speed": float(ds.speed[i]), "length": n}
-
-
-def encode_cycle(encoder, decoders, cyc: dict, gait: str) -> tuple[np.ndarray, float]:
-    """mu of every (wrapped) 3-frame window of the cycle [L, 16], and the decoders' torque RMSE on it [N m]."""
-    import torch
-
-    from apt_warp.layouts import GAIT_ID
-
-    n = cyc["length"]
-    rows = (np.arange(n)[:, None] + np.arange(3)[None, :]) % n
-    with torch.no_grad():
-        mu, _ = encoder(torch.as_tensor(cyc["states"][rows]))
-        tau = decoders(mu, torch.full((n,), GAIT_ID[gait], dtype=torch.long))
-    rmse = float(torch.sqrt(((tau - torch.as_tensor(cyc["torques"])) ** 2).mean()))
-    return mu.numpy(), rmse
-
-
-def start_from_cycle(env, frame: np.ndarray) -> None:
-    """Put the worlds in the state of dataset frames (69-d, MOTION_STATE; one frame [69] for all worlds or
-    one per world [N, 69]), as the env's reference-frame reset does: body height above the flat eval
-    ground (z = 0), pitch from the projected gravity, roll and yaw 0, body-frame velocities rotated to
-    the world, joint angles and rates."""
-    import torch
-
-    from apt_warp.env.reference import ReferenceFrames
-
-    n = env.num_envs
-    frames = np.broadcast_to(np.asarray(frame, dtype=np.float32), (n, frame.shape[-1]))
-    ref = ReferenceFrames.from_states(frames, np.zeros(n))
-    origins = env.sim.joint_q[:, :3].clone()
-    origins[:, 2] = 0.0
-    q, qd = ref.sim_state(torch.arange(n), torch.zeros(n), origins)
-    env.sim.reset_worlds(torch.ones(n, dtype=torch.bool, device=env.device), q, qd)
-
-
-def cycle_aux(cyc: dict, env) -> np.ndarray:
-    """The aux action [L, 12] that moves the PD target onto the cycle's joint angles."""
-    from apt_warp.layouts import MOTION_STATE
-
-    q_ref = cyc["states"][:, MOTION_STATE["joint_pos"]]
-    return (q_ref - env.sim.spec.q_default_rad[None, :]) / env.sim.cfg.a_scale_rad
-
-
-def rollout_row(env, tally, out: dict) -> dict:
-    """Share alive, time alive, forward speed, reward and linear-velocity tracking per second of a rollout."""
-    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
-    return {"survived": float(out["survived"].mean()), "time_survived_s": float(out["time_survived_s"].mean()),
-            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
-            "reward_per_s": float(np.mean(tally.reward.numpy() / alive_s)),
-            "lin_vel_tracking_per_s": float(np.mean(tally.lin_vel.numpy() / alive_s))}
 
 
 def run_mode(mode: str, gait: str, cyc: dict, mu: np.ndarray, decoders, args, cycle_start: bool = False) -> dict:

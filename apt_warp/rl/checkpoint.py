@@ -82,6 +82,22 @@ def write_policy_file(src: str | Path, dst: str | Path) -> Path:
     return Path(dst)
 
 
+def write_actor_file(dst: str | Path, actor_state_dict: dict, train_cfg: dict, teacher_cfg: dict, infos: dict,
+                     iteration: int = 0) -> Path:
+    """A policy file (:data:`POLICY_KEYS`) of an actor trained outside PPO (``--task bc``): no critic, so
+    ``--task eval`` / ``--task export`` and ``--task teacher --init-policy`` read it, and ``--warm-start``
+    / ``--resume`` refuse it. ``teacher_cfg`` (plain data) should hold ``decoders`` and ``env_cfg``, as a
+    teacher's does."""
+    from apt_warp.files import save_atomic
+    from apt_warp.rl.runner import layout_signature
+
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
+    save_atomic({"format": FORMAT, "iteration": int(iteration), "actor_state_dict": actor_state_dict,
+                 "signature": layout_signature(0), "train_cfg": to_plain(train_cfg),
+                 "teacher_cfg": to_plain(teacher_cfg), "infos": to_plain(infos)}, dst)
+    return Path(dst)
+
+
 # ---------------------------------------------------------------------- plain data
 def to_plain(obj):
     """Make a state tree ``weights_only``-loadable: numpy -> tensors (tagged), classes -> "module:Name"."""
