@@ -139,7 +139,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--additive-reward-terms", nargs="+", default=None, metavar="TERM",
                         help="S3 terms added to the composed reward as they are, like the termination penalty "
                              "(e.g. gait_diversity: under --reward-composition exp it otherwise only damps the "
-                             "positive part by a few per cent; docs/teacher.md, 'Reward composition')")
+                             "positive part by a few per cent; added, it collapsed a GPU run: docs/teacher.md, "
+                             "'Reward composition')")
     parser.add_argument("--penalty-curriculum", type=float, default=None, metavar="K0",
                         help="start the S3 regularisation/style penalties at K0 x their weight, rising to 1 "
                              "as K0 ** (0.997 ** iteration); 1 = off (docs/teacher.md)")
