@@ -63,7 +63,8 @@ def test_cuda_check_needs_no_warp(monkeypatch):
 
     import torch
 
-    from apt_warp.cli import UsageError, check_device
+    from apt_warp.cli import check_device
+    from apt_warp.usage import UsageError
 
     monkeypatch.setitem(sys.modules, "warp", None)  # import warp -> ImportError
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)

@@ -7,7 +7,8 @@ import re
 import pytest
 import torch
 
-from apt_warp.cli import UsageError, main
+from apt_warp.cli import main
+from apt_warp.usage import UsageError
 from apt_warp.eval.play import KEYS, PlayCommand
 
 torch.set_num_threads(1)

@@ -166,7 +166,7 @@ def test_policy_file_exports_the_same_actor_and_cannot_resume(tmp_path, capsys):
 def test_checkpoint_decoders_are_used_and_another_file_is_refused(tmp_path):
     import hashlib
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.tasks.teacher import match_checkpoint_decoders
 
     trained, other = tmp_path / "trained.pt", tmp_path / "other.pt"
@@ -198,7 +198,7 @@ def test_checkpoint_decoders_are_used_and_another_file_is_refused(tmp_path):
 
 
 def test_init_policy_copies_the_actor_weights_but_keeps_the_configured_std(tmp_path):
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.export.policy_io import build_actor
     from apt_warp.rl.config import teacher_config
     from apt_warp.tasks.teacher import load_init_policy

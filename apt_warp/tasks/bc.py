@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from apt_warp.cli import UsageError, apply_sets
+    from apt_warp.usage import UsageError, apply_sets
     from apt_warp.config_set import write_resolved_config
     from apt_warp.env.config import EnvConfig
     from apt_warp.files import file_sha256

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.trajopt.build import build_dataset
     from apt_warp.trajopt.config import dataset_preset
     from apt_warp.trajopt.io import FORMAT_VERSION, save_motion_dataset

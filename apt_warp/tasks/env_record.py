@@ -22,7 +22,7 @@ def checkpoint_env_config(teacher_cfg: dict | None, checkpoint: str | Path, tag:
     """The ``EnvConfig`` a checkpoint's teacher was trained in (``teacher_cfg["env_cfg"]``), or None, with a
     note, for a file from before the record; fields that today's code and the file do not share are
     named in one line. A record today's code refuses is a UsageError."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.env.config import EnvConfig
 
     recorded = (teacher_cfg or {}).get("env_cfg")

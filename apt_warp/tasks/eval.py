@@ -136,7 +136,7 @@ def _fmt(x, spec: str = ".3f") -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError
 
     env_default, duration_default = PRESETS[args.preset]
@@ -204,7 +204,7 @@ def eval_threads(device: str):
 def resolve_teacher_checkpoint(given: str | Path | None) -> Path:
     """``--checkpoint`` (a file or run directory; ``None``: the newest in artifacts/teacher) as a file;
     a missing one is a UsageError that says how to get one."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path
 
     try:
@@ -228,7 +228,7 @@ def case_env(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
     warning where they differ; ``env_changes`` ({dotted EnvConfig field: value}: ``--set env.*``) come
     last; ``tag`` prefixes what is printed. Returns (env, ``loaded``); an unloadable checkpoint or a bad
     change is a UsageError."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.config_set import SetError
     from apt_warp.eval.rollout import load_policy, make_eval_env
     from apt_warp.rl.checkpoint import CheckpointError
@@ -319,7 +319,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     cases = [EvalCase(vx_m_s=v, tau_dec_scale=s, gait=g, terrain=t, level=lv)
              for t, lv in lanes for g in gaits for s in scales for v in speeds]
     envelope = False if getattr(args, "no_motor_envelope", False) else None  # None: the checkpoint's
-    from apt_warp.cli import set_changes
+    from apt_warp.usage import set_changes
 
     env_changes = set_changes(args, "env")
     where = "flat ground" if lanes[0][0] is None else f"{len(lanes)} terrain lanes"

@@ -48,7 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _fail(msg: str):
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
 
     return UsageError(msg)
 
@@ -180,7 +180,7 @@ def _export_usd(args, actor, decoders, out: Path, student=None, trained=None) ->
     from apt_warp.tasks.env_record import with_scene
 
     cfg = with_scene(trained, cfg)
-    from apt_warp.cli import apply_sets
+    from apt_warp.usage import apply_sets
 
     cfg = apply_sets(cfg, args, "env", fixed={"num_envs": "--num-envs", "device": "--device", "seed": "--seed"})
     from apt_warp.config_set import write_resolved_config

@@ -75,7 +75,7 @@ def _check(args: argparse.Namespace):
     """The starting command and the env's case; a bad option is a UsageError that names it."""
     import dataclasses
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.eval.play import PlayCommand
 
     for name in ("vx", "vy", "heading", "yaw_rate", "duration", "episode_s"):
@@ -111,7 +111,7 @@ def _has_display() -> bool:
 def open_view(kind: str, env, out: str | None, duration_s: float | None):
     """(view, kind, duration [s]) for ``--viewer kind``: auto tries the OpenGL viewer and falls back to a
     USD; an OpenGL viewer asked for by name that does not start is a UsageError."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.eval.play import GlView, NullView, UsdView
     from apt_warp.export.rollout_usd import FLAT_SPACING_M
 

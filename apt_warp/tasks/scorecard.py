@@ -37,7 +37,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     ({dotted EnvConfig field: value}), recorded in the card."""
     from tqdm import tqdm
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.eval.scorecard import distinct_runs, score_case, summarize
     from apt_warp.tasks.eval import _plain, run_case
 
@@ -77,7 +77,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from apt_warp.cli import UsageError, set_changes
+    from apt_warp.usage import UsageError, set_changes
     from apt_warp.eval.scorecard import ScorecardConfig
     from apt_warp.eval.scorecard_plot import plot_scorecard
     from apt_warp.tasks.eval import _write_csv, resolve_teacher_checkpoint

@@ -54,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _export(args, ckpt: Path, out: Path) -> Path:
     """``--task export --what onnx`` of the checkpoint (with ``--student``, of the student too) into
     ``out``; returns policy.onnx, or student_policy.onnx with a student."""
-    from apt_warp.cli import UsageError, main
+    from apt_warp.cli import main
+    from apt_warp.usage import UsageError
 
     argv = ["--task", "export", "--what", "onnx", "--checkpoint", str(ckpt), "--out", str(out), "--seed", str(args.seed)]
     if args.decoders:
@@ -78,7 +79,7 @@ def _numbers(agents: dict, speed: float, mass_kg: float) -> dict:
 @register_task("sim2sim", "an exported graph in plain MuJoCo through apt_warp.deploy, beside the Newton eval -> "
                "artifacts/sim2sim/sim2sim.{json,png}", add_arguments=add_arguments)
 def run(args: argparse.Namespace) -> int:
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
 
     lanes = _lanes(args)
     if args.latency_steps < 0 or args.torque_delay_ticks < 0 or args.noise < 0 or not args.duration > 0:
@@ -133,7 +134,7 @@ def _num_envs(args) -> int:
 def _lanes(args) -> list[tuple]:
     """(terrain type, paper level) pairs of ``--terrain`` x ``--levels``, checked as ``--task eval``
     checks them; [(None, None)]: the flat plane."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.eval.rollout import EvalCase
 
     if args.levels and not args.terrain:

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
-    from apt_warp.cli import UsageError, apply_sets
+    from apt_warp.usage import UsageError, apply_sets
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.files import save_atomic
     from apt_warp.rl.checkpoint import CheckpointError, resolve_checkpoint_path

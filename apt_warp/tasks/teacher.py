@@ -55,7 +55,7 @@ def match_checkpoint_decoders(args: argparse.Namespace, teacher_cfg: dict | None
     """Point ``args`` at the decoders a checkpoint's teacher was trained with (the decoders are part of
     its dynamics), unless ``--decoders`` / ``--stub-decoders`` say otherwise, and refuse a decoders file
     whose sha256 differs from the one the checkpoint recorded (checkpoints from before the record pass)."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
 
     cfg = teacher_cfg or {}
     recorded, sha = cfg.get("decoders"), cfg.get("decoders_sha256")
@@ -79,7 +79,7 @@ def match_checkpoint_decoders(args: argparse.Namespace, teacher_cfg: dict | None
 def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
     """The teacher config recorded in ``checkpoint`` (file or run directory); an unreadable checkpoint
     is a UsageError naming it."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
 
     try:
@@ -204,7 +204,7 @@ def print_paper_departures(cfg, env_cfg) -> None:
 
 def make_config(args: argparse.Namespace):
     """The TeacherConfig of ``--preset``, the flags and ``--set teacher.*``."""
-    from apt_warp.cli import apply_sets
+    from apt_warp.usage import apply_sets
     from apt_warp.rl.config import teacher_config
 
     cfg = teacher_config(
@@ -227,7 +227,7 @@ def make_config(args: argparse.Namespace):
 
 
 def load_decoders(args: argparse.Namespace, device: str):
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.tvae.frozen import FrozenDecoders
 
     if getattr(args, "stub_decoders", False):
@@ -249,7 +249,7 @@ def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
     """The env fields this command sets itself (teacher flags, ``--set env.*``, the terrain flags), down
     to a field of a config (a dict such as the S3 weights is one field): a resume takes them from the
     command instead of the checkpoint's record."""
-    from apt_warp.cli import set_changes
+    from apt_warp.usage import set_changes
 
     paths = [f for dest, f in ENV_FLAGS.items() if getattr(args, dest, None) is not None] + list(set_changes(args, "env"))
     if getattr(args, "init_terrain_level", None) is not None:
@@ -275,7 +275,7 @@ def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes:
     that order. ``terrain_changes``: fields of the preset's ``TerrainConfig`` to replace (benches);
     ``resume_cfg``: the teacher config of the ``--resume`` checkpoint, whose recorded env config the run
     continues in (:func:`apt_warp.tasks.env_record.resumed_env_config`)."""
-    from apt_warp.cli import UsageError, apply_sets
+    from apt_warp.usage import UsageError, apply_sets
     from apt_warp.env import EnvConfig
     from apt_warp.rl.config import teacher_env_changes
 
@@ -318,7 +318,7 @@ def make_env(args: argparse.Namespace, cfg, decoders, device: str, terrain_chang
              resume_cfg: dict | None = None, env_cfg=None):
     """The teacher's env, of ``env_cfg`` (default: :func:`make_env_config` of the other arguments); with
     ``--fake-env`` the small fake VecEnv."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
 
     if getattr(args, "fake_env", False):
         from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
@@ -357,7 +357,7 @@ def env_stance_aux(env) -> list[float] | None:
 def load_init_policy(actor, path: str) -> None:
     """Copy the actor weights (networks and normalisers) of a policy file or checkpoint into ``actor``,
     leaving its action distribution (the configured initial std) as it is."""
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
 
     try:
@@ -399,7 +399,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError
     from apt_warp.rl.runner import AptRunner, CurriculumSchedule
 

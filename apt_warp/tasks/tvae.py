@@ -68,7 +68,7 @@ def make_config(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from apt_warp.cli import UsageError
+    from apt_warp.usage import UsageError
     from apt_warp.tvae.config import TVAENetConfig
     from apt_warp.tvae.data import DatasetMissingError, file_fingerprint, load_motion_file, to_tensors
     from apt_warp.tvae.runner import TVAERunner
