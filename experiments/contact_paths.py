@@ -26,7 +26,7 @@ def run(mode: str, args) -> dict:
 
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.eval.rollout import load_policy
-    from apt_warp.tasks.teacher import load_decoders
+    from apt_warp.tvae.source import load_decoders
 
     dec_args = argparse.Namespace(decoders=args.decoders, stub_decoders=False, seed=args.seed)
     cfg = EnvConfig.preset(args.preset, num_envs=args.num_envs, device=args.device, seed=args.seed)

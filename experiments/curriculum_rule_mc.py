@@ -82,6 +82,7 @@ def policy_row(args, global_noise: str) -> dict:
     from apt_warp.eval.rollout import load_policy
     from apt_warp.cli import add_common_arguments
     from apt_warp.tasks import teacher as T
+    from apt_warp.tvae.source import load_decoders
 
     parser = argparse.ArgumentParser()
     add_common_arguments(parser)
@@ -89,7 +90,7 @@ def policy_row(args, global_noise: str) -> dict:
     targs = parser.parse_args(["--preset", "paper", "--num-envs", str(args.policy_envs), "--env-preset", "obstacles",
                                "--curriculum", "full", "--seed", str(args.seed), "--device", "cpu"])
     cfg = T.make_config(targs)
-    env = T.make_env(targs, cfg, T.load_decoders(targs, "cpu"), "cpu", terrain_changes={"global_noise": global_noise})
+    env = T.make_env(targs, cfg, load_decoders(targs, "cpu"), "cpu", terrain_changes={"global_noise": global_noise})
     policy, _ = load_policy(args.policy, env, "cpu")
     cur = env.curriculum
     resets = promoted = demoted = 0.0

@@ -113,7 +113,7 @@ def main() -> int:
     import torch
 
     from apt_warp.layouts import GAIT_ID
-    from apt_warp.tasks.teacher import SHIPPED_DECODERS
+    from apt_warp.tvae.source import SHIPPED_DECODERS
     from apt_warp.trajopt.io import load_motion_dataset
     from apt_warp.tvae.artifact import load_encoder
     from apt_warp.tvae.frozen import FrozenDecoders

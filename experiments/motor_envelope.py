@@ -77,7 +77,7 @@ def main() -> int:
     p.add_argument("--out", default=None, help="JSON path (default experiments/results/motor_envelope_<card>.json)")
     args = p.parse_args()
     init_bench(args.device)
-    from apt_warp.tasks.teacher import load_decoders
+    from apt_warp.tvae.source import load_decoders
 
     decoders = load_decoders(argparse.Namespace(decoders=args.decoders, stub_decoders=False, seed=args.seed), args.device)
     rows = [r for vx in args.speeds for r in run_speed(args, vx, decoders)]

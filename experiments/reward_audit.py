@@ -82,7 +82,7 @@ def main() -> int:
     import torch
 
     from apt_warp.env.config import EnvConfig
-    from apt_warp.tasks.teacher import SHIPPED_DECODERS
+    from apt_warp.tvae.source import SHIPPED_DECODERS
     from apt_warp.tvae.frozen import FrozenDecoders
 
     torch.manual_seed(args.seed)

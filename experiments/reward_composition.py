@@ -24,7 +24,7 @@ def run_row(composition: str, args) -> dict:
 
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.layouts import ACTION
-    from apt_warp.tasks.teacher import SHIPPED_DECODERS
+    from apt_warp.tvae.source import SHIPPED_DECODERS
     from apt_warp.tvae.frozen import FrozenDecoders
     from kernels.rewards import REWARD_TERMS, TERM_INDEX
 

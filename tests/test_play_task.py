@@ -106,7 +106,8 @@ def test_the_opengl_viewer_renders_the_robots_offscreen():
     from apt_warp.eval.play import GlView, play
     from apt_warp.tasks.all import SHIPPED_TEACHER
     from apt_warp.tasks.eval import case_env
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
 
     dec_args = argparse.Namespace(decoders=None, stub_decoders=False, seed=0)
     match_checkpoint_file_decoders(dec_args, SHIPPED_TEACHER)

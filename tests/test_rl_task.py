@@ -167,7 +167,7 @@ def test_checkpoint_decoders_are_used_and_another_file_is_refused(tmp_path):
     import hashlib
 
     from apt_warp.usage import UsageError
-    from apt_warp.tasks.teacher import match_checkpoint_decoders
+    from apt_warp.tvae.source import match_checkpoint_decoders
 
     trained, other = tmp_path / "trained.pt", tmp_path / "other.pt"
     trained.write_bytes(b"decoders the teacher saw")

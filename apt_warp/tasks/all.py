@@ -78,7 +78,8 @@ def run_stages(args: argparse.Namespace) -> int:
 
 def _teacher_decoders(ckpt: Path, device: str, seed: int):
     """The frozen decoders ``ckpt`` records (the teacher task's resolution and sha256 check)."""
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
 
     dec_args = argparse.Namespace(decoders=None, stub_decoders=False, seed=seed)
     match_checkpoint_file_decoders(dec_args, ckpt)

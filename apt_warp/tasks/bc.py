@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.files import file_sha256
     from apt_warp.rl.bc import PRESETS, BcConfig, Sources, clone, collect_all, eval_rows
     from apt_warp.rl.checkpoint import write_actor_file
-    from apt_warp.tasks.teacher import decoders_source
+    from apt_warp.tvae.source import decoders_source
     from apt_warp.trajopt.io import MotionDatasetError, load_motion_dataset
     from apt_warp.tvae.artifact import load_encoder
     from apt_warp.tvae.frozen import FrozenDecoders

@@ -304,7 +304,8 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     from apt_warp.eval.metrics import G_M_S2
     from apt_warp.eval.plots import plot_eval
     from apt_warp.eval.rollout import EvalCase
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
 
     torch.manual_seed(args.seed)
     match_checkpoint_file_decoders(args, ckpt)

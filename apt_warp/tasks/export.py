@@ -55,7 +55,7 @@ def _fail(msg: str):
 
 def _decoders(args: argparse.Namespace):
     """The frozen decoders and where they came from, resolved exactly as the teacher task does."""
-    from apt_warp.tasks.teacher import decoders_source, load_decoders
+    from apt_warp.tvae.source import decoders_source, load_decoders
 
     if args.stub_policy:
         args.stub_decoders = True

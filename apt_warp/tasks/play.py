@@ -141,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.eval.play import KEYS, play
     from apt_warp.tasks.all import SHIPPED_TEACHER
     from apt_warp.tasks.eval import case_env, eval_threads, resolve_teacher_checkpoint
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
 
     command, case = _check(args)
     ckpt = resolve_teacher_checkpoint(args.checkpoint or SHIPPED_TEACHER)

@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.eval.scorecard import ScorecardConfig
     from apt_warp.eval.scorecard_plot import plot_scorecard
     from apt_warp.tasks.eval import _write_csv, resolve_teacher_checkpoint
-    from apt_warp.tasks.teacher import decoders_source, load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import decoders_source, load_decoders
 
     cfg = ScorecardConfig()
     cfg = cfg.quick_card() if getattr(args, "quick", False) else cfg

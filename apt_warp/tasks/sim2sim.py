@@ -180,7 +180,8 @@ def _newton_runs(args, ckpt: Path, lanes: list[tuple], student=None) -> list[dic
     """``--task eval``'s run of every (lane, speed), with ``student`` in the loop as ``--task eval --student``."""
     from apt_warp.eval.rollout import EvalCase
     from apt_warp.tasks.eval import eval_threads, run_case
-    from apt_warp.tasks.teacher import load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
 
     match_checkpoint_file_decoders(args, ckpt)
     decoders = load_decoders(args, "cpu")

@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.rl.student import StudentEncoder, StudentEncoderConfig
     from apt_warp.tasks.eval import default_checkpoint
     from apt_warp.tasks.env_record import checkpoint_env_config, with_scene
-    from apt_warp.tasks.teacher import checkpoint_teacher_cfg, load_decoders, match_checkpoint_file_decoders
+    from apt_warp.tasks.teacher import checkpoint_teacher_cfg, match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
     from kernels.sensor_layout import DepthCameraConfig
 
     env_preset, env_default, windows_default = PRESETS[args.preset]
