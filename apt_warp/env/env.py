@@ -13,28 +13,32 @@ One policy step (:meth:`AptEnv.step`), all on the device, no host synchronisatio
 The torch parts run as four segments (pre-physics, post-physics, reset, observations) through
 ``self.graphs``; with ``cfg.cuda_graphs`` on a GPU each is replayed as a CUDA graph
 (apt_warp/graphs.py), so they touch persistent tensors only and draw no random numbers.
+
+This module holds the step (actions, physics, sensors, terminations, rewards, observations); the
+world build and randomisation (``world.py``), the resets (``resets.py``), the log scalars
+(``env_log.py``) and the checkpointed state (``state.py``) are mixins of :class:`AptEnv`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
 import torch
 import warp as wp
 from tensordict import TensorDict
 
 from apt_warp.env.buffers import EnvBuffers
-from apt_warp.env.commands import RESAMPLE_DRAWS, CommandSampler
+from apt_warp.env.commands import CommandSampler
 from apt_warp.env.config import EnvConfig, check_reference_init_share
+from apt_warp.env.env_log import LogMixin
 from apt_warp.env.observations import pack_observations, preprocess_depth, push_depth_, sanitize_
+from apt_warp.env.resets import RESET_DRAWS, RESET_DRAWS_WITH_REFERENCE, ResetMixin
+from apt_warp.env.state import StateMixin
+from apt_warp.env.world import WorldMixin
 from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION, ACTION_CLIP, CRITIC, DEPTH_OBS_HW, ESTIMATOR_TARGET, EXTERO, POLICY
-from apt_warp.sim import QuadrupedSim
 from apt_warp.warp_init import init_warp
 from kernels.body_clearance import PART_KIND_OF_COLUMN, BodyClearance
 from kernels.depth_camera import DepthCamera
-from kernels.height_samples import HeightSampler, all_worlds, flat_grid, grid_from_terrain
+from kernels.height_samples import HeightSampler, all_worlds
 from kernels.lidar import Lidar2D
 from kernels.rewards import REWARD_TERMS, SCHEDULED_TERMS, TERM_INDEX, reward_terms_kernel
 from kernels.robot_state import roll_pitch_yaw_kernel
@@ -42,9 +46,7 @@ from kernels.sensor_layout import advance_scan_clocks, scan_phases
 from kernels.terminations import (CLEARANCE_END_KEYS, EPISODE_END_KEYS, TERMINATION_REASONS, termination_kernel,
                                   termination_limits)
 from kernels.terrain_heights import terrain_heights_kernel
-from robots import NUM_JOINTS, load_robot_spec
-from terrains.config import TYPE_ID
-from terrains.curriculum import LEVEL_BY_TYPE_PREFIX, LEVEL_SHARE_PREFIX
+from robots import load_robot_spec
 
 try:  # rsl-rl is a dependency; the env is usable without it for tests of its own
     from rsl_rl.env import VecEnv
@@ -52,17 +54,9 @@ except ImportError:  # pragma: no cover
     VecEnv = object
 
 CONTACT_THRESHOLD_N = 1.0
-EPISODE_REWARD_KEYS = tuple(f"Episode_Reward/{name}" for name, _ in REWARD_TERMS)
-# uniform draws per env at every reset (AptEnv._reset), by use
-U_WRAP, U_COMMANDS, U_YAW = 0, slice(1, 1 + RESAMPLE_DRAWS), 1 + RESAMPLE_DRAWS
-U_JOINT_NOISE = slice(U_YAW + 1, U_YAW + 1 + NUM_JOINTS)
-U_BASE_VEL = slice(U_JOINT_NOISE.stop, U_JOINT_NOISE.stop + 2)
-RESET_DRAWS = U_BASE_VEL.stop
-U_REF, U_REF_FRAME = RESET_DRAWS, RESET_DRAWS + 1  # drawn only with reference frames (the default stream stays)
-RESET_DRAWS_WITH_REFERENCE = U_REF_FRAME + 1
 
 
-class AptEnv(VecEnv):
+class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
     def __init__(self, cfg: EnvConfig, decoders: torch.nn.Module | None = None, reference=None):
         """``decoders``: the frozen torque decoders, ``(latent [N, 16], gait [N]) -> tau_dec [N, 12]`` [N m]
         (:class:`~apt_warp.tvae.frozen.FrozenDecoders`); required, random ones only on request
@@ -157,84 +151,7 @@ class AptEnv(VecEnv):
         self._compute_observations()
 
     # ------------------------------------------------------------------ construction
-    def _build_world(self) -> None:
-        cfg, n = self.cfg, self.cfg.num_envs
-        r = cfg.randomization
-        rng = np.random.default_rng(cfg.seed)
-        if cfg.evaluation or not r.randomize_friction:
-            friction = np.full(n, r.eval_friction)
-        else:
-            friction = rng.uniform(*r.friction_range, n)
-        added = rng.uniform(*r.added_mass_range_kg, n) if (r.randomize_mass and not cfg.evaluation) else np.zeros(n)
-        self._friction = torch.as_tensor(friction, dtype=torch.float32)
-        self._added_mass = torch.as_tensor(added, dtype=torch.float32)
 
-        self.terrain = None
-        self.curriculum = None
-        terrain_fn = None
-        if cfg.terrain is not None:
-            from terrains.curriculum import LaneCurriculum
-            from terrains.newton_terrain import add_terrain
-            from terrains.terrain import generate_terrain
-
-            self.terrain = generate_terrain(cfg.terrain, device=cfg.device)
-            self.curriculum = LaneCurriculum(self.terrain, n, device=self.device, cfg=cfg.curriculum, seed=cfg.seed)
-            terrain_fn = lambda builder: add_terrain(builder, self.terrain)  # noqa: E731
-            from terrains.newton_terrain import contact_budget
-
-            ncon, nj = contact_budget()
-            cfg.sim = dataclasses.replace(cfg.sim, nconmax=max(cfg.sim.nconmax, ncon), njmax=max(cfg.sim.njmax, nj))
-        self.grid = grid_from_terrain(self.terrain) if self.terrain is not None else flat_grid(cfg.device)
-        self.sim = QuadrupedSim(cfg.sim, terrain_fn=terrain_fn, spec=self.spec, model_fn=self._randomize_model,
-                                ground_grid=self.grid)
-
-    def _randomize_model(self, model) -> None:
-        """Per-world foot friction and trunk mass, written before the solver copies the model."""
-        n = self.cfg.num_envs
-        labels = [lbl.rsplit("/", 1)[-1] for lbl in model.shape_label]
-        worlds = model.shape_world.numpy()
-        mu = model.shape_material_mu.numpy()
-        friction = self._friction.numpy()
-        ground_mu = float(friction.min())
-        for i, name in enumerate(labels):
-            if name.endswith("_foot") and worlds[i] >= 0:
-                mu[i] = friction[worlds[i]]
-            elif worlds[i] < 0:
-                mu[i] = ground_mu  # MuJoCo takes the larger coefficient of a pair: the foot's rules
-        model.shape_material_mu.assign(mu)
-        mass = model.body_mass.numpy()
-        per_world = model.body_count // n
-        base = np.arange(n) * per_world
-        mass[base] += self._added_mass.numpy()
-        model.body_mass.assign(mass)
-        inv = model.body_inv_mass.numpy()
-        inv[base] = 1.0 / mass[base]
-        model.body_inv_mass.assign(inv)
-
-    def _wp_views(self) -> None:
-        """Zero-copy Warp views of the torch buffers the kernels read and write."""
-        b, f = self.b, wp.from_torch
-        self._wp = {
-            "height": f(b.height_samples), "lidar": f(b.lidar), "base_height": f(b.base_height),
-            "foot_height": f(b.foot_height), "cmd": f(self.commands.vel, dtype=wp.vec3),
-            "v_avg": f(b.v_avg, dtype=wp.vec3), "lin_vel_b": self.sim._lin_vel_b, "ang_vel_b": self.sim._ang_vel_b,
-            "latent_hist": f(b.latent_hist), "aux_hist": f(b.aux_hist), "torque": f(b.torque_hist[:, 0]),
-            "qdd": f(b.qdd), "q_rel": f(b.q_rel), "terminated": f(b.terminated_f), "psi_hist": f(b.psi_hist),
-            "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
-            "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
-            "pitch": f(b.pitch), "yaw": f(b.yaw),
-            "standing": f(b.standing_f), "terms": f(b.terms), "body_clearance": f(b.body_clearance),
-            "scan_due": f(self._scan_due, dtype=wp.bool),
-            "joint_q": f(self.sim.joint_q), "joint_qd": f(self.sim.joint_qd),
-            "contact_force": f(self.sim.contact_force_w, dtype=wp.vec3), "q_lower": f(b.q_lower), "q_upper": f(b.q_upper),
-            "terminated_now": f(self._terminated_now, dtype=wp.bool), "nonfinite_now": f(self._nonfinite_now, dtype=wp.bool),
-            "term_reason": f(self._term_reason, dtype=wp.int32), "term_joint": f(self._term_joint, dtype=wp.int32),
-            "term_part": f(self._term_part, dtype=wp.int32),
-        }
-        if self._depth_m is not None:
-            self._wp["depth_m"] = f(self._depth_m)
-
-    # ------------------------------------------------------------------ VecEnv
     def get_observations(self) -> TensorDict:
         return TensorDict(dict(self.obs), batch_size=[self.num_envs], device=self.device)
 
@@ -318,6 +235,7 @@ class AptEnv(VecEnv):
         self._log_values(done)
 
     # ------------------------------------------------------------------ per-step physics readout
+
     def _launch_sensors(self, scan: wp.array | None = None, moved: wp.array | None = None) -> None:
         """Height samples, LiDAR, terrain heights, body clearance, depth images (with ``cfg.depth_camera``):
         Warp launches, recorded in the sim's step graph. ``scan`` [W] wp.bool limits the LiDAR to the
@@ -428,122 +346,6 @@ class AptEnv(VecEnv):
         return rest + added  # the termination penalty is never composed
 
     # ------------------------------------------------------------------ resets
-    def _reset(self, mask: torch.Tensor, first: bool = False) -> None:
-        """Reset the envs where ``mask`` [N] bool is true (``first``: the constructor's reset of all,
-        which has no episode to score). The random numbers are drawn here, the rest is graphable."""
-        torch.rand(self._reset_u.shape, generator=self.gen, device=self.device, out=self._reset_u)
-        self._reset_mask.copy_(mask)
-        if first:
-            self._reset_masked(score=False)
-        else:
-            self.graphs.run("reset", self._reset_masked)
-
-    def _reset_masked(self, score: bool = True) -> None:
-        """Curriculum (``score``: move the envs' levels by their episode), commands, pose of the envs in
-        ``_reset_mask``, from the draws in ``_reset_u``; then their sensors and fresh buffers."""
-        b, cfg, n, mask, u = self.b, self.cfg, self.num_envs, self._reset_mask, self._reset_u
-        r = cfg.randomization
-        high_stairs = None
-        if self.curriculum is not None:
-            if score:
-                displacement = self.sim.base_pos_w[:, :2] - b.spawn_xy
-                self.curriculum.update_masked(mask, displacement, b.commanded_distance, u[:, U_WRAP])
-                self.curriculum.env_level.clamp_(max=self._level_cap)
-            origins = self.curriculum.origins()
-            high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (
-                self.curriculum.env_level >= cfg.commands.high_stairs_min_level)
-        else:
-            origins = torch.zeros(n, 3, device=self.device)
-        new_commands = mask
-        if self._resample_steps is not None:  # running episodes get new commands every resample_s
-            due = (self.episode_length_buf % self._resample_steps == 0) & (self.episode_length_buf > 0)
-            new_commands = mask | due
-        self.commands.resample(new_commands, high_stairs, u[:, U_COMMANDS])
-
-        q = self.sim.default_joint_q.expand(n, -1).clone()
-        q[:, :3] = origins
-        q[:, 2] += self.spec.nominal_base_height_m
-        yaw = r.init_yaw_range_rad[0] + (r.init_yaw_range_rad[1] - r.init_yaw_range_rad[0]) * u[:, U_YAW]
-        q[:, 3:7] = torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2), torch.cos(yaw / 2)], 1)
-        noise = r.init_joint_noise_rad * (2 * u[:, U_JOINT_NOISE] - 1)
-        q[:, 7:] = torch.clamp(q[:, 7:] + noise, b.q_lower, b.q_upper)
-        qd = torch.zeros(n, self.sim.dof_stride, device=self.device)
-        qd[:, :2] = r.init_base_vel_noise_m_s * (2 * u[:, U_BASE_VEL] - 1)
-        if self._reference is not None:
-            self._reference_state(mask, u, yaw, origins, q, qd)
-        # lift each reset world so that its lowest foot (after the joint noise) clears the terrain
-        self.sim.place(mask, q)
-        self._launch_terrain_heights()
-        lift = (r.spawn_foot_clearance_m - b.foot_height.amin(dim=1)).clamp(min=0.0)
-        q[:, 2] += torch.where(mask, lift, torch.zeros_like(lift))
-        self.sim.reset_worlds(mask, q, qd)
-        b.spawn_xy.copy_(torch.where(mask.view(-1, 1), q[:, :2], b.spawn_xy))
-        self._read_sensors(moved=self.sim.reset_mask_wp)
-        b.reset(mask, self.sim.q, self.sim.foot_pos_w)
-        self.episode_length_buf.masked_fill_(mask, 0)
-
-    def _reference_state(self, mask, u, yaw, origins, q, qd) -> None:
-        """The share ``reference_init_share`` of the reset worlds starts from a random dataset frame
-        (those whose frame is faster than the command range allows keep the default stance); their
-        command becomes the frame's speed, straight ahead."""
-        f, c, b = self._reference, self.commands, self.b
-        k = (u[:, U_REF_FRAME] * f.count).long().clamp(max=f.count - 1)
-        speed = f.speed[k]
-        ref = mask & (u[:, U_REF] < self.cfg.randomization.reference_init_share) & (speed <= c.vx_max)
-        ref_q, ref_qd = f.sim_state(k, yaw, origins)
-        ref_q[:, 7:] = torch.clamp(ref_q[:, 7:], b.q_lower, b.q_upper)
-        q.copy_(torch.where(ref.view(-1, 1), ref_q, q))
-        qd.copy_(torch.where(ref.view(-1, 1), ref_qd, qd))
-        c.vel[:, 0] = torch.where(ref, speed, c.vel[:, 0])
-        c.vel[:, 1] = torch.where(ref, torch.zeros_like(speed), c.vel[:, 1])
-        c.heading.copy_(torch.where(ref, yaw, c.heading))
-        c.standing.copy_(c.standing & ~ref)
-
-    def _log_values(self, done: torch.Tensor) -> None:
-        """The step's log scalars into ``_log_vec`` (names: ``_log_keys``), on the device: part of the
-        graphed post-physics segment. Episode means of every reward term are per second of episode and
-        change only when episodes end."""
-        b = self.b
-        count = done.float().sum()
-        seconds = torch.clamp(self.episode_length_buf.float() * self.cfg.policy_dt_s, min=self.cfg.policy_dt_s)
-        per_s = (b.episode_sums * done.float().view(-1, 1) / seconds.view(-1, 1)).sum(dim=0) / torch.clamp(count, min=1)
-        b.episode_term_means.copy_(torch.where(count > 0, per_s, b.episode_term_means))
-        rules = (self._term_reason.unsqueeze(1) >> self._reason_bits) & 1
-        hit = self._term_part >= 0
-        kind = (self._part_kind[self._term_part.clamp(min=0)].unsqueeze(1) == self._kind_ids) & hit.unsqueeze(1)
-        ends = torch.cat([self._time_out.unsqueeze(1), rules.bool(), kind], dim=1) & done.unsqueeze(1)
-        self._end_shares.copy_(torch.where(count > 0, ends.float().sum(dim=0) / torch.clamp(count, min=1),
-                                           self._end_shares))
-        # |tau_dec| against |tau_dec| + |rest of the applied torque| (PD part and clipping), per env
-        tau_dec = self.sim.tau_dec.abs().sum(dim=1)
-        tau_rest = (self.sim.torque - self.sim.tau_dec).abs().sum(dim=1)
-        scalars = {
-            "Gait/bound_fraction": b.psi.mean(),
-            "Torque/decoder_share": (tau_dec / torch.clamp(tau_dec + tau_rest, min=1e-6)).mean(),
-            "Env/nonfinite_resets_total": b.nonfinite_count.float(),
-            "Env/terminated_fraction": b.terminated_f.mean(),
-            # worlds whose last policy step dropped contacts or hit a solver limit (SimConfig.print_solver_warnings)
-            "Env/solver_overflow_fraction": (self.sim.overflow_mask != 0).float().mean(),
-            "Curriculum/command_vx_max_m_s": self.commands.vx_max,
-        }
-        if self.curriculum is not None:
-            scalars["Curriculum/terrain_mean_level"] = self.curriculum.mean_level()
-            # of the envs that reset most recently, the shares the rule promoted / demoted (level-0 demotions count)
-            scalars["Curriculum/promoted_share"] = self.curriculum.promoted_share
-            scalars["Curriculum/demoted_share"] = self.curriculum.demoted_share
-            # where the envs are: per type (mean level index) and over the levels (shares), for the ledger
-            c = self.curriculum
-            scalars.update(zip((f"{LEVEL_BY_TYPE_PREFIX}{t}" for t in c.type_names), c.type_mean_levels().unbind()))
-            scalars.update(zip((f"{LEVEL_SHARE_PREFIX}{k}" for k in range(c.num_levels)), c.level_shares().unbind()))
-        scalars.update(zip((*EPISODE_END_KEYS, *CLEARANCE_END_KEYS), self._end_shares.unbind()))
-        self._log_keys = [*EPISODE_REWARD_KEYS, *scalars]
-        torch.cat([b.episode_term_means, torch.stack(list(scalars.values()))], out=self._log_vec)
-
-    def _log(self) -> dict:
-        """``extras["log"]``: this step's scalars, as views of one fresh copy (the logger keeps every step's)."""
-        log = dict(zip(self._log_keys, self._log_vec.clone().unbind()))
-        log["Curriculum/penalty_scale"] = self.penalty_scale()
-        return log
 
     def _compute_observations(self) -> None:
         o = self.obs
@@ -556,6 +358,7 @@ class AptEnv(VecEnv):
             sanitize_(v)
 
     # ------------------------------------------------------------------ curriculum stages and checkpoints
+
     def set_curriculum_max_level(self, level: int | None) -> None:
         """Cap the terrain level an env may hold (the staged schedule's flat stage); None lifts the cap."""
         self.curriculum_max_level = None if level is None else int(level)
@@ -563,66 +366,3 @@ class AptEnv(VecEnv):
             top = self.curriculum.num_levels - 1
             self._level_cap.fill_(top if level is None else min(int(level), top))
             self.curriculum.env_level.clamp_(max=self._level_cap)
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        """Policy steps since each env's episode began, [num_envs] int64."""
-        return self._episode_length
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        # rsl-rl assigns a new tensor (init_at_random_ep_len); the captured CUDA graphs read this one
-        self._episode_length.copy_(value)
-
-    def state_dict(self) -> dict:
-        """Everything a resumed run needs to continue the same episodes: robots, buffers, commands,
-        episode counters, RNG, curriculum, MuJoCo's solver warm start."""
-        tensors = {k: v.clone() for k, v in vars(self.b).items() if isinstance(v, torch.Tensor)}
-        return {
-            "training_iteration": self.training_iteration,
-            "generator": self.gen.get_state(),
-            "curriculum": None if self.curriculum is None else self.curriculum.state_dict(),
-            "curriculum_max_level": self.curriculum_max_level,
-            "joint_q": self.sim.joint_q.clone(),
-            "joint_qd": self.sim.joint_qd.clone(),
-            "tau_dec": self.sim.tau_dec.clone(),
-            "a_aux": self.sim.a_aux.clone(),
-            "solver": self.sim.solver_state(),
-            "buffers": tensors,
-            "commands": self.commands.state_dict(),
-            "policy_steps": self._policy_steps,
-            "episode_length_buf": self.episode_length_buf.clone(),
-            "lidar_scan_clock": self._scan_clock.clone(),
-            "obs": {k: v.clone() for k, v in self.obs.items()},
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        if (state["curriculum"] is None) != (self.curriculum is None):
-            raise ValueError("checkpoint and env disagree on whether a terrain curriculum is used")
-        if state["joint_q"].shape != self.sim.joint_q.shape:
-            raise ValueError(f"checkpoint env state is for {state['joint_q'].shape[0]} envs, not {self.num_envs}")
-        self.set_training_iteration(int(state["training_iteration"]))
-        self.gen.set_state(state["generator"])
-        if self.curriculum is not None:
-            self.curriculum.load_state_dict(state["curriculum"])
-        self.set_curriculum_max_level(state["curriculum_max_level"])
-        dev = self.device
-        everyone = torch.ones(self.num_envs, dtype=torch.bool, device=dev)
-        self.sim.reset_worlds(everyone, state["joint_q"].to(dev), state["joint_qd"].to(dev))
-        self.sim.tau_dec.copy_(state["tau_dec"])
-        self.sim.a_aux.copy_(state["a_aux"])
-        self.sim.load_solver_state(state["solver"])
-        for k, v in state["buffers"].items():
-            buf = getattr(self.b, k)
-            if buf.shape != v.shape:  # e.g. the body-clearance columns before the shank points
-                raise ValueError(f"env buffer {k}: checkpoint {tuple(v.shape)}, this env {tuple(buf.shape)}; a "
-                                 "checkpoint of older code cannot resume exactly: carry the run on with "
-                                 "--warm-start from its policy file")
-            buf.copy_(v)
-        self.commands.load_state_dict(state["commands"])
-        self._policy_steps = int(state.get("policy_steps", 0))
-        self.episode_length_buf.copy_(state["episode_length_buf"])
-        if "lidar_scan_clock" in state:  # checkpoints from before the 40 Hz LiDAR scanned every step
-            self._scan_clock.copy_(state["lidar_scan_clock"])
-        for k, v in state["obs"].items():
-            self.obs[k].copy_(v)

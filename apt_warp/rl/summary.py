@@ -16,7 +16,7 @@ from apt_warp.device_info import device_name
 from kernels.terminations import CLEARANCE_END_KEYS, CLEARANCE_ENDS, EPISODE_END_KEYS, EPISODE_ENDS
 from terrains.curriculum import LEVEL_BY_TYPE_PREFIX, LEVEL_SHARE_PREFIX
 
-# env log keys quoted in the summary (apt_warp/env/env.py:_log) -> summary names
+# env log keys quoted in the summary (apt_warp/env/env_log.py: LogMixin._log) -> summary names
 QUOTED_KEYS = {
     # weighted reward per second of episode; divided by the S3 weight (1.5, 0.5) it is the mean of the
     # exp(-error) kernel, 1 for perfect tracking
