@@ -108,7 +108,7 @@ def convert(value, tp, where: str):
         for option in (a for a in args if a is not type(None)):
             try:
                 return convert(value, option, where)
-            except SetError as e:
+            except SetError:
                 errors.append(type_name(option))
         raise SetError(f"{where}={value!r}: expected {' or '.join(errors + (['None'] if type(None) in args else []))}")
     if origin is typing.Literal:

@@ -80,7 +80,7 @@ def policy_row(args, global_noise: str) -> dict:
     import torch
 
     from apt_warp.eval.rollout import load_policy
-    from apt_warp.cli import add_common_arguments
+    from apt_warp.tasks.command import add_common_arguments
     from apt_warp.tasks import teacher as T
     from apt_warp.tvae.source import load_decoders
 

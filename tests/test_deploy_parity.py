@@ -14,7 +14,7 @@ from apt_warp.deploy import ObservationBuilder, PolicySpec, Readings, pd_torque
 from apt_warp.deploy.sensors import heading_yaw_rate, lidar_bins, preprocess_depth
 from apt_warp.env import AptEnv, EnvConfig
 from apt_warp.env.observations import preprocess_depth as env_preprocess_depth
-from apt_warp.layouts import ACTION, DEPTH_OBS_HW, EXTERO, POLICY
+from apt_warp.layouts import ACTION, DEPTH_OBS_HW, POLICY
 from apt_warp.tvae.frozen import FrozenDecoders
 from kernels.height_samples import height_grid
 from kernels.lidar import Lidar2D

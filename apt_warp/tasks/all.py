@@ -49,7 +49,7 @@ def _interactive() -> bool:
 def stage_args(task, args: argparse.Namespace, progress: bool) -> tuple[list[str], argparse.Namespace]:
     """The command line of one stage and its parsed namespace; without ``progress``, ``--no-progress``
     is added where the stage has that flag."""
-    from apt_warp.cli import build_parser
+    from apt_warp.tasks.command import build_parser
 
     argv = ["--task", task.name, *_common_argv(args)]
     parser = build_parser(task)

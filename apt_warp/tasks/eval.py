@@ -134,8 +134,6 @@ def _fmt(x, spec: str = ".3f") -> str:
     settable=("env",),
 )
 def run(args: argparse.Namespace) -> int:
-    import torch
-
     from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError
 

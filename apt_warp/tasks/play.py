@@ -138,7 +138,7 @@ def open_view(kind: str, env, out: str | None, duration_s: float | None):
                "command; headless: a USD -> artifacts/play/play.usdc", add_arguments=add_arguments)
 def run(args: argparse.Namespace) -> int:
     from apt_warp.env import EnvConfig
-    from apt_warp.eval.play import KEYS, play
+    from apt_warp.eval.play import play
     from apt_warp.tasks.all import SHIPPED_TEACHER
     from apt_warp.tasks.eval import case_env, eval_threads, resolve_teacher_checkpoint
     from apt_warp.tasks.teacher import match_checkpoint_file_decoders

@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _export(args, ckpt: Path, out: Path) -> Path:
     """``--task export --what onnx`` of the checkpoint (with ``--student``, of the student too) into
     ``out``; returns policy.onnx, or student_policy.onnx with a student."""
-    from apt_warp.cli import main
+    from apt_warp.tasks.command import run_argv
     from apt_warp.usage import UsageError
 
     argv = ["--task", "export", "--what", "onnx", "--checkpoint", str(ckpt), "--out", str(out), "--seed", str(args.seed)]
@@ -64,7 +64,7 @@ def _export(args, ckpt: Path, out: Path) -> Path:
         argv += ["--stub-decoders"]
     if args.student:
         argv += ["--student", str(args.student)]
-    if main(argv) != 0:
+    if run_argv(argv) != 0:
         raise UsageError(f"exporting {ckpt} failed (see above)")
     return out / ("student_policy.onnx" if args.student else "policy.onnx")
 

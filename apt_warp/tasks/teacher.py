@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from apt_warp.tasks.registry import register_task
-from apt_warp.tvae.source import (DEFAULT_DECODERS, SHIPPED_DECODERS, decoders_fingerprint, decoders_source,
+from apt_warp.tvae.source import (DEFAULT_DECODERS, decoders_fingerprint, decoders_source,
                                   load_decoders, match_checkpoint_decoders)
 
 DEFAULT_OUT = Path("artifacts/teacher")
