@@ -150,3 +150,34 @@ def test_the_run_directory_stores_the_resolved_config_the_checkpoint_records(tmp
     assert teacher.learning_rate == 2e-4
     recorded = read_checkpoint(out / "model_0.pt")["teacher_cfg"]
     assert EnvConfig.from_dict(recorded["env_cfg"]) == env and recorded["learning_rate"] == 2e-4
+
+
+def test_teacher_flag_aliases_name_real_fields_and_flags():
+    """Every flag alias of the teacher is a flag of its parser and a field of the config it sets (a
+    renamed field would otherwise drop the flag silently: make_config skips a dest argparse lacks)."""
+    import dataclasses
+
+    from apt_warp.env import EnvConfig
+    from apt_warp.rl.config import TeacherConfig
+    from apt_warp.tasks.command import build_parser
+    from apt_warp.tasks.registry import get_task
+    from apt_warp.tasks.teacher import ENV_FLAGS, TEACHER_FLAGS
+
+    dests = {a.dest for a in build_parser(get_task("teacher"))._actions}
+    assert set(TEACHER_FLAGS) | set(ENV_FLAGS) <= dests
+    assert set(TEACHER_FLAGS) <= {f.name for f in dataclasses.fields(TeacherConfig)}
+    for path in ENV_FLAGS.values():
+        node = EnvConfig()
+        for part in path.split("."):
+            assert hasattr(node, part), path
+            node = getattr(node, part)
+
+
+def test_teacher_flags_and_set_reach_the_config():
+    from apt_warp.tasks.command import parse_args
+    from apt_warp.tasks.teacher import make_config
+
+    _, args = parse_args(["--task", "teacher", "--num-envs", "8", "--warm-start", "w.pt", "--reset-gait-std", "--init-var-aux", "0.5",
+                          "--set", "teacher.init_var_aux=0.25"])
+    cfg = make_config(args)
+    assert (cfg.num_envs, cfg.warm_start, cfg.reset_gait_std, cfg.init_var_aux) == (8, "w.pt", True, 0.25)  # --set last

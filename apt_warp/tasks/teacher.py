@@ -29,6 +29,12 @@ ENV_FLAGS = {"reward_composition": "rewards.composition", "exp_temperature": "re
 ENV_FIXED = {"num_envs": "--num-envs (teacher.num_envs)", "device": "--device", "seed": "--seed",
              "sim.num_worlds": "--num-envs (teacher.num_envs)", "sim.device": "--device",
              "rewards.gait_schedule_iterations": "--schedule-iterations (teacher.schedule_iterations)"}
+# Flags that set a TeacherConfig field of the same name: thin aliases of ``--set teacher.<field>=VALUE``
+TEACHER_FLAGS = ("num_envs", "max_iterations", "curriculum", "flat_iterations", "save_interval",
+                 "schedule_iterations", "matmul_precision", "aux_stance_init", "init_policy", "warm_start",
+                 "reset_gait_std", "init_var_latent", "init_var_aux")
+
+
 def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
     """The teacher config recorded in ``checkpoint`` (file or run directory); an unreadable checkpoint
     is a UsageError naming it."""
@@ -156,27 +162,14 @@ def print_paper_departures(cfg, env_cfg) -> None:
 
 
 def make_config(args: argparse.Namespace):
-    """The TeacherConfig of ``--preset``, the flags and ``--set teacher.*``."""
+    """The TeacherConfig of ``--preset``, the flags that alias its fields (:data:`TEACHER_FLAGS`) and
+    ``--set teacher.*``, in that order."""
     from apt_warp.usage import apply_sets
     from apt_warp.rl.config import teacher_config
 
-    cfg = teacher_config(
-        getattr(args, "preset", "default"),
-        num_envs=getattr(args, "num_envs", None),
-        max_iterations=getattr(args, "max_iterations", None),
-        curriculum=getattr(args, "curriculum", None),
-        flat_iterations=getattr(args, "flat_iterations", None),
-        save_interval=getattr(args, "save_interval", None),
-        schedule_iterations=getattr(args, "schedule_iterations", None),
-        matmul_precision=getattr(args, "matmul_precision", None),
-        aux_stance_init=getattr(args, "aux_stance_init", None),
-        init_policy=getattr(args, "init_policy", None),
-        warm_start=getattr(args, "warm_start", None),
-        reset_gait_std=getattr(args, "reset_gait_std", None),
-        init_var_latent=getattr(args, "init_var_latent", None),
-        init_var_aux=getattr(args, "init_var_aux", None),
-    )
-    return apply_sets(cfg, args, "teacher")
+    cfg = teacher_config(getattr(args, "preset", "default"))
+    flags = {f: getattr(args, f) for f in TEACHER_FLAGS if getattr(args, f, None) is not None}
+    return apply_sets(cfg, args, "teacher", extra=flags)
 
 
 def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
