@@ -73,7 +73,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="peak motor torque at any joint speed (SimConfig.motor_speed_envelope off; default: "
                              "the checkpoint's recorded setting, on for checkpoints without one: the torque-speed "
                              "envelope of docs/robot.md)")
-    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar: one line per finished run instead")
 
 
 def default_checkpoint() -> Path:
@@ -297,7 +297,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
     """The runs of every (lane, gait, scale, speed); ``lanes``: (terrain type, level) pairs, or
     [(None, None)] for the flat plane; ``student``: the student in the loop, with its ``student_info``."""
     import torch
-    from tqdm import tqdm
+    from apt_warp.eval.progress import RunProgress
 
     from apt_warp.eval.metrics import G_M_S2
     from apt_warp.eval.plots import plot_eval
@@ -329,10 +329,10 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
           + ("" if envelope is None else "; motor torque-speed envelope off"))
 
     loaded, runs = None, []
-    bar = tqdm(cases, desc="eval", unit="run", disable=getattr(args, "no_progress", False), dynamic_ncols=True)
+    bar = RunProgress(cases, "eval", bar=not getattr(args, "no_progress", False))
     for case in bar:
-        bar.set_description(f"eval vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}"
-                            + ("" if case.terrain is None else f" {case.terrain_label}"))
+        bar.start(f"vx {case.vx_m_s:g} tau_dec x{case.tau_dec_scale:g} {case.gait}"
+                  + ("" if case.terrain is None else f" {case.terrain_label}"))
         run, loaded = run_case(case, decoders, ckpt, num_envs=num_envs, duration_s=duration, device=device,
                                seed=args.seed, loaded=loaded, student=student, camera=camera,
                                motor_speed_envelope=envelope, env_changes=env_changes)
@@ -341,7 +341,7 @@ def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, spe
 
             write_resolved_config(out, {"env": loaded[1]["first_env_cfg"]}, getattr(args, "set", []), "eval")
         runs.append(run)
-        bar.set_postfix(success=_fmt(run["success_rate"], ".2f"), track=_fmt(run["tracking_score"], ".2f"))
+        bar.done(success=run["success_rate"], tracking=run["tracking_score"])
     bar.close()
     _, info, meta = loaded
 

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="the 2-core CPU card: 8 envs x 5 s, obstacle levels 2/6/10, no 0.5 m/s case, gait "
                              "modes at 1 and 5 m/s (default: the full card, 300 envs x 10 s per case, for the GPU)")
-    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar: one line per finished run instead")
 
 
 def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress: bool = False,
@@ -35,22 +35,22 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     """Run every distinct case of ``cfg`` (a :class:`~apt_warp.eval.scorecard.ScorecardConfig`) with the
     policy of ``ckpt`` and return the card (the JSON dict, plain data); ``env_changes``: ``--set env.*``
     ({dotted EnvConfig field: value}), recorded in the card."""
-    from tqdm import tqdm
-
     from apt_warp.usage import UsageError
+    from apt_warp.eval.progress import RunProgress
     from apt_warp.eval.scorecard import distinct_runs, score_case, summarize
     from apt_warp.tasks.eval import _plain, run_case
 
     cases = cfg.cases()
     runs, loaded, started = {}, None, time.perf_counter()
-    bar = tqdm(distinct_runs(cases), desc="scorecard", unit="run", disable=not progress, dynamic_ncols=True)
+    bar = RunProgress(distinct_runs(cases), "scorecard", bar=progress)
     for case in bar:
-        bar.set_description(f"scorecard {case.terrain_label} vx {case.vx_m_s:g} {case.gait}")
+        bar.start(f"{case.terrain_label} vx {case.vx_m_s:g} {case.gait}")
         runs[case], loaded = run_case(case, decoders, ckpt, num_envs=cfg.num_envs, duration_s=cfg.duration_s,
                                       device=device, seed=seed, loaded=loaded, env_changes=env_changes)
         if abs(loaded[2]["friction"] - cfg.friction) > 1e-6:  # after the first run, not after the whole card
             raise UsageError(f"the eval env's friction is {loaded[2]['friction']}, the card's {cfg.friction}: "
                              f"EnvConfig.eval_friction changed; fix the card or the env")
+        bar.done(success=runs[case]["success_rate"])
     bar.close()
     _, info, meta = loaded
     scored = [score_case(c, runs[c.case], cfg.success_distance_share, meta["policy_dt_s"]) for c in cases]
