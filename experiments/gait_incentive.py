@@ -11,7 +11,9 @@ positive reward. This probe measures, in the env's own reward code, what PPO wou
 teacher's own gait choice (``auto``) against a fair coin at every 2 Hz switch (``random``, what a policy
 that samples both gaits does) on flat ground and on the hurdle, high-step and gap lanes, 2 m/s, each
 under ``--weights``. The dynamics of a (lane, mode) pair are the same under every weight (same seed;
-the weight changes only the reward), which the table shows in its alive and speed columns. Per run:
+the weight changes only the reward), which the table shows in its alive and speed columns. Both
+readings of psi_bar are run (``--means``: ``filled``, the 10-entry history that the first choice fills,
+under which the shipped lineage trained; ``episode``, the mean of the episode's choices so far). Per run:
 share alive, speed, bound fraction, the return per robot over the run (reward of every step it lived,
 the termination penalty included), that return per second alive and the gait-diversity term per
 second (weighted, before composition). Where ``random`` returns more than ``auto`` under a
@@ -31,7 +33,8 @@ from experiments import RESULTS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None), ("hurdle", 4), ("high_step", 4), ("gap", 4))
-COLUMNS = [("lane", "lane", "s"), ("gait", "gait", "s"), ("gait_diversity_weight", "w_gd", "g"),
+COLUMNS = [("lane", "lane", "s"), ("gait", "gait", "s"), ("gait_diversity_mean", "psi_bar", "s"),
+           ("gait_diversity_weight", "w_gd", "g"),
            ("survived", "alive", ".2f"), ("forward_speed_m_s", "v [m/s]", ".2f"), ("bound_fraction", "bound", ".2f"),
            ("return_per_robot", "return", ".2f"), ("reward_per_s", "reward/s", ".3f"),
            ("gait_diversity_per_s", "gd/s", ".3f")]
@@ -66,7 +69,7 @@ class ReturnTally:
         return obs, rew, done, extras
 
 
-def run(lane, gait: str, weight: float, decoders, ckpt: Path, args) -> dict:
+def run(lane, gait: str, mean: str, weight: float, decoders, ckpt: Path, args) -> dict:
     from apt_warp.eval.rollout import EvalCase, rollout
     from apt_warp.rl.checkpoint import read_checkpoint
     from apt_warp.tasks.eval import case_env
@@ -76,7 +79,8 @@ def run(lane, gait: str, weight: float, decoders, ckpt: Path, args) -> dict:
     case = EvalCase(vx_m_s=args.speed, tau_dec_scale=1.0, gait=gait, terrain=terrain, level=level)
     env, (policy, info, meta) = case_env(case, decoders, ckpt, num_envs=args.num_envs, duration_s=args.duration_s,
                                          device="cpu", seed=args.seed, tag="gait_incentive",
-                                         env_changes={"rewards.weights.gait_diversity": weight})
+                                         env_changes={"rewards.weights.gait_diversity": weight,
+                                                      "rewards.gait_diversity_mean": mean})
     iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
     env.set_training_iteration(iteration)
     c_gd, _ = env.gait_coefficients()
@@ -85,7 +89,7 @@ def run(lane, gait: str, weight: float, decoders, ckpt: Path, args) -> dict:
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     lived = np.maximum(out["alive_steps"], 1)
     return {"lane": "flat" if terrain is None else f"{terrain} L{level}", "terrain": terrain, "level": level,
-            "gait": gait, "gait_diversity_weight": weight, "c_gd": float(c_gd), "iteration": iteration,
+            "gait": gait, "gait_diversity_mean": mean, "gait_diversity_weight": weight, "c_gd": float(c_gd), "iteration": iteration,
             "survived": float(out["survived"].mean()), "time_survived_s": float(out["time_survived_s"].mean()),
             "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
             "bound_fraction": float(out["bound_steps"].sum() / lived.sum()),
@@ -99,6 +103,8 @@ def main() -> int:
     p.add_argument("--checkpoint", default="pretrained/teacher_gpu/teacher_policy.pt")
     p.add_argument("--weights", type=float, nargs="+", default=[-15.0, -75.0],
                    help="gait-diversity weights to compare (S3: -15)")
+    p.add_argument("--means", nargs="+", default=["filled", "episode"], choices=["filled", "episode"],
+                   help="what psi_bar averages (RewardConfig.gait_diversity_mean)")
     p.add_argument("--speed", type=float, default=2.0, help="commanded vx [m/s]")
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--duration-s", type=float, default=10.0)
@@ -129,9 +135,10 @@ def main() -> int:
     rows = []
     for lane in LANES:
         for gait in ("auto", "random"):
-            for weight in args.weights:
-                rows.append(run(lane, gait, weight, decoders, ckpt, args))
-                print_table(rows[-1:], COLUMNS, flush=True)
+            for mean in args.means:
+                for weight in args.weights:
+                    rows.append(run(lane, gait, mean, weight, decoders, ckpt, args))
+                    print_table(rows[-1:], COLUMNS, flush=True)
     print(f"device: {device_name('cpu')}")
     print_table(rows, COLUMNS)
     out = Path(args.out) if args.out else RESULTS_DIR / f"gait_incentive_{card_tag('cpu')}.json"

@@ -98,13 +98,17 @@ def smoothness(a: wp.array3d(dtype=wp.float32), w: int, second_order_weight: flo
 
 
 @wp.func
-def gait_diversity(psi_hist: wp.array2d(dtype=wp.float32), w: int) -> float:
-    """(mean of psi over the long buffer T_psi^l - 0.5)^2."""
+def gait_diversity(psi_hist: wp.array2d(dtype=wp.float32), count: float, w: int) -> float:
+    """(psi_bar - 0.5)^2, psi_bar the mean of the newest ``count`` entries of the long buffer T_psi^l
+    (all of them where count is 0 or beyond the buffer)."""
     n = psi_hist.shape[1]
+    used = int(count)
+    if used < 1 or used > n:
+        used = n
     m = float(0.0)
-    for k in range(n):
+    for k in range(n - used, n):
         m += psi_hist[w, k]
-    m = m / float(n)
+    m = m / float(used)
     return (m - 0.5) * (m - 0.5)
 
 
@@ -132,6 +136,7 @@ def reward_terms_kernel(
     q_rel: wp.array2d(dtype=wp.float32),  # [N, 12] q - q_default [rad]
     terminated: wp.array(dtype=wp.float32),  # [N] 1 if terminated (not timed out)
     psi_hist: wp.array2d(dtype=wp.float32),  # [N, 10] selected gait at the switch instants, newest last
+    gait_mean_count: wp.array(dtype=wp.float32),  # [N] newest psi_hist entries psi_bar averages (0: all)
     contact: wp.array2d(dtype=wp.float32),  # [N, 4] 0/1
     foot_height: wp.array2d(dtype=wp.float32),  # [N, 4] [m]
     foot_vel: wp.array2d(dtype=wp.vec3),  # [N, 4] world [m/s]
@@ -167,7 +172,7 @@ def reward_terms_kernel(
     terms[w, _JOINT_TORQUE] = torque_coef * tau2
     terms[w, _JOINT_ACCELERATION] = acc2
     terms[w, _TERMINATION] = terminated[w]
-    terms[w, _GAIT_DIVERSITY] = gait_diversity(psi_hist, w)
+    terms[w, _GAIT_DIVERSITY] = gait_diversity(psi_hist, gait_mean_count[w], w)
     terms[w, _GAIT_CHANGE] = gait_change(psi_hist, w)
 
     clearance = float(0.0)

@@ -65,3 +65,17 @@ def test_export_and_student_take_the_recorded_env_on_their_own_scene():
     assert cfg.sim.kp_Nm_per_rad == 60.0 and cfg.terminations.max_roll_rad == 0.9 and cfg.gait_switch_period_steps == 40
     assert cfg.num_envs == 4 and cfg.sim.num_worlds == 4 and cfg.evaluation and cfg.terrain == base.terrain
     assert cfg.depth_camera == DepthCameraConfig() and with_scene(None, base) is base
+
+
+def test_a_record_from_before_the_gait_mean_field_keeps_the_old_rule():
+    """A checkpoint's env record without rewards.gait_diversity_mean trained under the filled history:
+    it reads back as 'filled' (today's default is 'episode'), with a note saying so."""
+    from apt_warp.env import EnvConfig
+
+    data = EnvConfig().to_dict()
+    assert EnvConfig().rewards.gait_diversity_mean == "episode"
+    del data["rewards"]["gait_diversity_mean"]
+    notes = []
+    back = EnvConfig.from_dict(data, notes)
+    assert back.rewards.gait_diversity_mean == "filled"
+    assert notes == ["rewards.gait_diversity_mean: not in the file (the code before the field: 'filled')"]

@@ -21,6 +21,7 @@ def _inputs(rng):
         cmd=cmd, v_avg=cmd + f(N, 3) * 0.5, lin_vel_b=f(N, 3), ang_vel_b=f(N, 3),
         latent_hist=f(N, 3, 16), aux_hist=f(N, 3, 12), torque=f(N, 12) * 50, qdd=f(N, 12) * 30, q_rel=f(N, 12) * 0.3,
         terminated=(rng.random(N) < 0.2).astype(np.float32), psi_hist=(rng.random((N, 10)) < 0.5).astype(np.float32),
+        gait_mean_count=rng.integers(0, 11, N).astype(np.float32),
         contact=contact, foot_height=np.abs(f(N, 4)) * 0.1, foot_vel=f(N, 4, 3), foot_force=np.abs(f(N, 4)) * 3,
         air_time=np.abs(f(N, 4)) * 0.3, stance_time=np.abs(f(N, 4)) * 0.3,
         first_contact=contact * (rng.random((N, 4)) < 0.5), roll_rad=f(N) * 0.8, standing=standing,
@@ -45,7 +46,10 @@ def _numpy_terms(x):
     out["joint_acceleration"] = np.sum(x["qdd"] ** 2, 1)
     out["termination"] = x["terminated"]
     psi = x["psi_hist"]
-    out["gait_diversity"] = (psi.mean(1) - 0.5) ** 2
+    # psi_bar: the mean of the newest `count` entries (all ten for a count of 0)
+    count = np.where(x["gait_mean_count"] < 1, 10, x["gait_mean_count"]).astype(int)
+    psi_bar = np.array([psi[i, 10 - count[i]:].mean() for i in range(len(psi))])
+    out["gait_diversity"] = (psi_bar - 0.5) ** 2
     out["gait_change"] = np.sum(np.diff(psi[:, -6:], axis=1) ** 2, 1)
     stand = x["standing"] > 0.5
     cf, h = x["contact"], x["foot_height"]
@@ -137,3 +141,73 @@ def test_gait_schedule(it, c_gd, c_gc):
     stub.training_iteration = it
     got = AptEnv.gait_coefficients(stub)
     assert got == pytest.approx((c_gd, c_gc))
+
+
+@pytest.mark.parametrize("mean", ["episode", "filled"])
+def test_gait_diversity_in_the_env_against_a_numpy_replay(mean):
+    """psi_bar in the env, through its gait switches and a reset, against a numpy replay of the choices:
+    'episode' averages the episode's choices so far (at most 10), 'filled' the 10-entry history that
+    the first choice fills."""
+    import torch
+
+    from apt_warp.env import AptEnv, EnvConfig
+    from apt_warp.env.config import RewardConfig
+    from apt_warp.eval.rollout import ScaledDecoders
+    from apt_warp.layouts import ACTION
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    init_warp()
+    cfg = EnvConfig(num_envs=2, device="cpu", gait_switch_period_steps=2,
+                    rewards=RewardConfig(gait_diversity_mean=mean))
+    # decoder torque off: the PD law holds the stance, so no robot falls and resets on its own
+    env = AptEnv(cfg, decoders=ScaledDecoders(FrozenDecoders.random_init(device="cpu", seed=0), 0.0))
+    period = cfg.gait_switch_period_steps
+    # env 0 alternates bound, trot, ...; env 1 bounds, then trots from its third choice on
+    choices = [[1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0], [1, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0]]
+    got, want = [], []
+    for k in range(len(choices[0])):
+        if k == 7:  # env 1 starts a new episode: its replay starts again
+            env._reset(torch.tensor([False, True]))
+        for step in range(period):
+            act = torch.zeros(2, env.num_actions)
+            for i in range(2):
+                act[i, ACTION["gait_logit"]] = 5.0 if choices[i][k] else -5.0
+            _, _, done, _ = env.step(act)
+            assert not done.any()
+            if step == 0:
+                got.append(env.b.terms[:, TERM_INDEX["gait_diversity"]].clone().numpy())
+        want_k = []
+        for i in range(2):
+            start = 7 if (i == 1 and k >= 7) else 0
+            seen = choices[i][start:k + 1]
+            hist = ([seen[0]] * 10 + seen[1:])[-10:]  # the first choice fills, the rest roll in
+            psi_bar = np.mean(seen[-10:]) if mean == "episode" else np.mean(hist)
+            want_k.append((psi_bar - 0.5) ** 2)
+        want.append(want_k)
+    np.testing.assert_allclose(np.array(got), np.array(want), atol=1e-6)
+    if mean == "episode":
+        assert np.array(got)[1, 0] == 0.0  # alternating: psi_bar = 0.5 from the second choice on
+    else:
+        assert np.array(got)[1, 0] > 0.1  # alternating still pays: 9 of the 10 entries are the first choice
+
+
+def test_a_checkpoint_without_the_count_averages_the_whole_history():
+    """Env state saved before the count existed resumes as the 'filled' rule read it: all 10 entries."""
+    import torch
+
+    from apt_warp.env import AptEnv, EnvConfig
+    from apt_warp.eval.rollout import ScaledDecoders
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    init_warp()
+    make = lambda: AptEnv(EnvConfig(num_envs=2, device="cpu"),  # noqa: E731
+                          decoders=ScaledDecoders(FrozenDecoders.random_init(device="cpu", seed=0), 0.0))
+    env = make()
+    for _ in range(3):
+        env.step(torch.zeros(2, env.num_actions))
+    assert env.b.gait_mean_count.tolist() == [1.0, 1.0]  # one choice so far
+    state = env.state_dict()
+    del state["buffers"]["gait_mean_count"]
+    other = make()
+    other.load_state_dict(state)
+    assert other.b.gait_mean_count.tolist() == [10.0, 10.0]

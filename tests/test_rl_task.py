@@ -368,6 +368,10 @@ def test_paper_literal_preset_has_the_tables_values_and_paper_lists_its_departur
     # a --set that sets the paper's value removes its row
     names = [d["setting"] for d in paper_departures(teacher_config("paper"), env_of("paper", "env.rewards.composition=sum"))]
     assert "env.rewards.composition" not in names
+    # an S3 weight other than the table's is a departure too
+    rows = paper_departures(teacher_config("paper"), env_of("paper", "env.rewards.weights.gait_diversity=-75"))
+    assert {"setting": "env.rewards.weights.gait_diversity", "ours": -75.0, "paper": -15.0,
+            "why": "set by this command (--set)"} in rows
 
     # every run prints them at its start
     assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--max-iterations", "1", "--num-envs", "4",

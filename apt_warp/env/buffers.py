@@ -45,6 +45,8 @@ class EnvBuffers:
         self.gait_out = z(n)  # a_gait = sigmoid(logit) of the latest action; 0 after a reset
         self.psi = z(n)  # selected gait: 0 trot, 1 bound
         self.psi_hist, self.gait_out_hist = z(n, GAIT_HISTORY), z(n, GAIT_HISTORY)  # oldest first, newest last
+        # how many of psi_hist's newest entries psi_bar averages (RewardConfig.gait_diversity_mean)
+        self.gait_mean_count = z(n)
         # the next step reads the gait output (a 2 Hz switch instant); set by the env before each step
         # and when it packs the observation, so the policy sees 1 on the step whose logit is read
         self.is_switch = torch.zeros(n, dtype=torch.bool, device=device)
@@ -68,8 +70,10 @@ class EnvBuffers:
         hist[:, 1] = hist[:, 0]
         hist[:, 0] = value
 
-    def apply_gait_switch(self) -> None:
-        """At switch instants psi takes the gait output's choice; the 2 Hz histories advance."""
+    def apply_gait_switch(self, mean_of_episode: bool = True) -> None:
+        """At switch instants psi takes the gait output's choice; the 2 Hz histories advance.
+        ``mean_of_episode``: psi_bar averages this episode's choices so far (at most all 10 entries);
+        False: all 10 entries from the first choice on, which fills them."""
         sw = self.is_switch
         new = (self.gait_out >= 0.5).float()
         self.psi.copy_(torch.where(sw, new, self.psi))
@@ -77,6 +81,9 @@ class EnvBuffers:
             rolled = torch.cat([hist[:, 1:], value.view(-1, 1)], dim=1)
             filled = value.view(-1, 1).expand_as(hist)  # first choice of an episode fills the history
             hist.copy_(_where(sw & self.fresh, filled, _where(sw, rolled, hist)))
+        count = (self.gait_mean_count + 1.0).clamp(max=GAIT_HISTORY) if mean_of_episode \
+            else torch.full_like(self.gait_mean_count, GAIT_HISTORY)
+        self.gait_mean_count.copy_(torch.where(sw, count, self.gait_mean_count))
         self.fresh &= ~sw
 
     def push_actions(self, latent: torch.Tensor, aux: torch.Tensor) -> None:
@@ -105,7 +112,8 @@ class EnvBuffers:
         self.q_hist.copy_(_where(m, q.unsqueeze(1).expand_as(self.q_hist), self.q_hist))
         for buf in (self.qd_hist, self.torque_hist, self.qdd, self.v_avg, self.latent_hist, self.aux_hist,
                     self.psi, self.psi_hist, self.air_time, self.stance_time, self.first_contact, self.foot_vel,
-                    self.episode_sums, self.commanded_distance, self.gait_out_hist, self.gait_out, self.is_switch):
+                    self.episode_sums, self.commanded_distance, self.gait_out_hist, self.gait_out, self.is_switch,
+                    self.gait_mean_count):
             buf.masked_fill_(m.view(-1, *([1] * (buf.dim() - 1))), 0)  # one kernel per buffer
         self.contact.masked_fill_(m.view(-1, *([1] * (self.contact.dim() - 1))), 1)  # spawned standing
         self.foot_pos_prev.copy_(_where(m, foot_pos, self.foot_pos_prev))

@@ -70,6 +70,12 @@ class RewardConfig:
     # N of S3's schedules, c_gd = 1 - it/N, c_gc = (1 - it/N) + it/(3N), both held at their end values past N;
     # S3's literal 50,000 here, the teacher's own N from TeacherConfig.schedule_iterations (--schedule-iterations)
     gait_schedule_iterations: float = 50000.0
+    gait_diversity_mean: Literal["episode", "filled"] = "episode"
+    """What psi_bar of the gait-diversity term averages. 'episode': this episode's gait choices so far,
+    at most the newest T_psi^l = 10 (S2: 'its mean over time steps 1 to t'), so a robot that alternates
+    from its first choice on is at 0.5 from its second. 'filled': all 10 entries of the history, which
+    the episode's first choice fills, so that robot pays for 5 s (the code before 2026-12-23, under
+    which the shipped lineage trained). The observed gait history is filled either way."""
     motor_phase_resistance_ohm: float = 0.57  # S2
     motor_torque_constant_Nm_A: float = 0.72  # S2
     velocity_average_s: float = 0.1  # time constant of the averaged body velocity v-bar (S2)
@@ -102,6 +108,8 @@ class RewardConfig:
     def __post_init__(self) -> None:
         if self.composition not in REWARD_COMPOSITIONS:
             raise ValueError(f"composition must be one of {REWARD_COMPOSITIONS}, got {self.composition!r}")
+        if self.gait_diversity_mean not in ("episode", "filled"):
+            raise ValueError(f"gait_diversity_mean must be 'episode' or 'filled', got {self.gait_diversity_mean!r}")
         if not self.exp_temperature_per_s > 0:
             raise ValueError(f"exp_temperature_per_s must be > 0, got {self.exp_temperature_per_s}")
         if not 0.0 < self.penalty_curriculum_init <= 1.0:
@@ -265,12 +273,22 @@ def _tuples(v):
     return v
 
 
+# Fields whose behaviour older code had without the field: a record that lacks one trained under this
+# value, not under today's default ((config class, field) -> value)
+BEFORE_THE_FIELD = {(RewardConfig, "gait_diversity_mean"): "filled"}
+
+
 def _from_plain(cls: type, data: dict, notes: list[str], prefix: str):
     nested = _nested_types()
     names = {f.name for f in dataclasses.fields(cls)}
     notes += [f"{prefix}{k}: not a field of today's {cls.__name__} (ignored)" for k in data if k not in names]
-    notes += [f"{prefix}{k}: not in the file (today's default)" for k in sorted(names - set(data))]
     values = {}
+    for k in sorted(names - set(data)):
+        if (cls, k) in BEFORE_THE_FIELD:
+            values[k] = BEFORE_THE_FIELD[(cls, k)]
+            notes.append(f"{prefix}{k}: not in the file (the code before the field: {values[k]!r})")
+        else:
+            notes.append(f"{prefix}{k}: not in the file (today's default)")
     for k in names & set(data):
         v, sub = data[k], nested.get((cls, k))
         values[k] = _from_plain(sub, v, notes, f"{prefix}{k}.") if sub is not None and isinstance(v, dict) else _tuples(v)

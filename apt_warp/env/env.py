@@ -205,7 +205,7 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         latent, aux, logit = actions[:, ACTION["latent"]], actions[:, ACTION["aux"]], actions[:, ACTION["gait_logit"]]
         b.gait_out.copy_(torch.sigmoid(logit).view(-1))
         b.is_switch.copy_(self.gait_switch_due())
-        b.apply_gait_switch()
+        b.apply_gait_switch(self.cfg.rewards.gait_diversity_mean == "episode")
         b.push_actions(latent, aux)
         with torch.no_grad():
             self.sim.tau_dec.copy_(self.decoders(latent, b.psi.long()))
@@ -326,7 +326,7 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         wp.launch(
             reward_terms_kernel, dim=self.num_envs,
             inputs=[w["cmd"], w["v_avg"], w["lin_vel_b"], w["ang_vel_b"], w["latent_hist"], w["aux_hist"], w["torque"],
-                    w["qdd"], w["q_rel"], w["terminated"], w["psi_hist"], w["contact"], w["foot_height"],
+                    w["qdd"], w["q_rel"], w["terminated"], w["psi_hist"], w["gait_mean_count"], w["contact"], w["foot_height"],
                     w["foot_vel"], w["foot_force"], w["air"], w["stance"], w["first"], w["roll"], w["standing"],
                     float(torque_coef)],
             outputs=[w["terms"]], device=self.sim.device,

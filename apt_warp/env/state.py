@@ -64,6 +64,8 @@ class StateMixin:
                                  "checkpoint of older code cannot resume exactly: carry the run on with "
                                  "--warm-start from its policy file")
             buf.copy_(v)
+        if "gait_mean_count" not in state["buffers"]:  # checkpoints from before the count: every entry
+            self.b.gait_mean_count.copy_(torch.where(self.b.fresh, 0.0, float(self.b.psi_hist.shape[1])))
         self.commands.load_state_dict(state["commands"])
         self._policy_steps = int(state.get("policy_steps", 0))
         self.episode_length_buf.copy_(state["episode_length_buf"])

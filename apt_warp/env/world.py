@@ -78,6 +78,7 @@ class WorldMixin:
             "v_avg": f(b.v_avg, dtype=wp.vec3), "lin_vel_b": self.sim._lin_vel_b, "ang_vel_b": self.sim._ang_vel_b,
             "latent_hist": f(b.latent_hist), "aux_hist": f(b.aux_hist), "torque": f(b.torque_hist[:, 0]),
             "qdd": f(b.qdd), "q_rel": f(b.q_rel), "terminated": f(b.terminated_f), "psi_hist": f(b.psi_hist),
+            "gait_mean_count": f(b.gait_mean_count),
             "contact": f(b.contact), "foot_vel": f(b.foot_vel, dtype=wp.vec3), "foot_force": f(b.foot_force),
             "air": f(b.air_time), "stance": f(b.stance_time), "first": f(b.first_contact), "roll": f(b.roll),
             "pitch": f(b.pitch), "yaw": f(b.yaw),

@@ -197,9 +197,15 @@ def setting_of(cfg: "TeacherConfig", env_cfg, name: str):
 
 def paper_departures(cfg: "TeacherConfig", env_cfg) -> list[dict]:
     """The settings of ``cfg`` and its env's ``env_cfg`` that differ from the paper's literal values, each
-    with both values and why."""
-    return [{"setting": k, "ours": setting_of(cfg, env_cfg, k), "paper": paper, "why": why}
+    with both values and why; an S3 weight other than the table's is one (set by the command)."""
+    from kernels.rewards import REWARD_TERMS
+
+    rows = [{"setting": k, "ours": setting_of(cfg, env_cfg, k), "paper": paper, "why": why}
             for k, (paper, why) in PAPER_LITERAL.items() if setting_of(cfg, env_cfg, k) != paper]
+    weights = env_cfg.rewards.weights
+    return rows + [{"setting": f"env.rewards.weights.{name}", "ours": weights.get(name), "paper": paper,
+                    "why": "set by this command (--set)"}
+                   for name, paper in REWARD_TERMS if weights.get(name) != paper]
 
 
 def teacher_env_changes(preset: str) -> dict[str, object]:
