@@ -9,7 +9,9 @@ the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtra
     python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high
 
 ``--matmul-precision`` times each row under torch's float32 matmul precisions ('high' lets CUDA use
-TF32, as the teacher's ``--matmul-precision high`` does).
+TF32, as the teacher's ``--matmul-precision high`` does). ``--loops rsl-rl sync-free`` times rsl-rl's
+PPO loop (four host syncs per mini-batch) and AptPPO's on-device one (``--set
+teacher.sync_free_update=true``, one sync per update) side by side.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: str = "highest") -> dict:
+def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: str = "highest",
+            loop: str = "rsl-rl") -> dict:
     import torch
 
     torch.set_float32_matmul_precision(precision)
@@ -37,7 +40,7 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
     from apt_warp.rl.fake_env import FakeAptEnv, FakeEnvConfig
     from apt_warp.rl.ppo import AptPPO
 
-    cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon)
+    cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=loop == "sync-free")
     env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
@@ -67,6 +70,7 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
                 "update_s": min(best["update_s"], update)}
     samples = num_envs * horizon
     return {"num_envs": num_envs, "horizon": horizon, "samples": samples, "matmul_precision": precision,
+            "update_loop": loop,
             "policy_rollout_s": best["rollout_s"], "fake_env_s": best["env_s"], "update_s": best["update_s"],
             "update_samples_per_s": samples / best["update_s"],
             "policy_steps_per_s": samples / best["rollout_s"]}
@@ -79,16 +83,18 @@ def main() -> int:
     p.add_argument("--horizon", type=int, default=50)  # S4
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--matmul-precision", nargs="+", default=["highest"], choices=["highest", "high", "medium"])
+    p.add_argument("--loops", nargs="+", default=["rsl-rl"], choices=["rsl-rl", "sync-free"],
+                   help="PPO update loops to time (AptPPO's sync_free_update)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     import torch
 
     if args.device == "cpu":
         torch.set_num_threads(max(1, torch.get_num_threads()))
-    rows = [measure(args.device, n, args.horizon, args.repeats, prec) for prec in args.matmul_precision
-            for n in args.num_envs]
+    rows = [measure(args.device, n, args.horizon, args.repeats, prec, loop) for loop in args.loops
+            for prec in args.matmul_precision for n in args.num_envs]
     print(f"teacher learning side on {device_name(args.device)} (paper networks, S4: 5 epochs x 5 mini-batches)")
-    print_table(rows, [("matmul_precision", "fp32 matmul", "s"), ("num_envs", "envs", "d"), ("samples", "samples/it", "d"),
+    print_table(rows, [("update_loop", "update loop", "s"), ("matmul_precision", "fp32 matmul", "s"), ("num_envs", "envs", "d"), ("samples", "samples/it", "d"),
                        ("policy_rollout_s", "policy rollout [s]", ".3f"), ("update_s", "update [s]", ".3f"),
                        ("update_samples_per_s", "update samples/s", ".0f"),
                        ("policy_steps_per_s", "act steps/s", ".0f")])

@@ -180,3 +180,42 @@ def test_rollout_stores_the_observation_each_action_was_computed_from():
     for t, o in enumerate(seen):
         for k in o.keys():
             assert torch.equal(alg.storage.observations[k][t], o[k]), (t, k)
+
+
+# the lr falls at every mini-batch / rises at every one to the 1e-2 cap (large steps: the clips bind)
+@pytest.mark.parametrize("desired_kl, learning_rate", [(1e-9, 3e-4), (10.0, 3e-3)])
+def test_sync_free_update_is_rsl_rls_update(desired_kl, learning_rate):
+    """The on-device PPO epochs give rsl-rl's update: the same parameters, losses, terms and learning
+    rate after an update of 4 epochs x 2 mini-batches whose adaptive lr moves at every mini-batch
+    (both optimisers fused Adam, so only the loops differ)."""
+    from rsl_rl.algorithms import PPO
+
+    results = []
+    for sync_free in (False, True):
+        cfg = tiny_teacher_config(num_learning_epochs=4, desired_kl=desired_kl, learning_rate=learning_rate,
+                                  sync_free_update=sync_free)
+        env, alg = _alg(cfg, seed=3)
+        if not sync_free:  # the reference loop with the same optimiser
+            alg.optimizer = torch.optim.Adam([p for g in alg.optimizer.param_groups for p in g["params"]],
+                                             lr=alg.learning_rate, fused=True)
+        _rollout(env, alg, cfg.num_steps_per_env)
+        out = alg.update()
+        params = torch.cat([p.detach().flatten() for p in [*alg.actor.parameters(), *alg.critic.parameters()]])
+        results.append((out, params, alg.learning_rate, alg.optimizer.param_groups[0]["lr"]))
+    (ref, p_ref, lr_ref, _), (got, p_got, lr_got, group_lr) = results
+    assert AptPPO.update is not PPO.update
+    assert lr_ref == pytest.approx(lr_got, rel=1e-6) and lr_ref != pytest.approx(learning_rate)  # it moved
+    assert isinstance(group_lr, float)  # the optimiser state stays rsl-rl's format for checkpoints
+    torch.testing.assert_close(p_got, p_ref, rtol=1e-5, atol=1e-6)
+    assert ref.keys() == got.keys()
+    for k in ref:
+        assert got[k] == pytest.approx(ref[k], rel=1e-5, abs=1e-7), k
+
+
+def test_sync_free_update_refuses_what_it_does_not_implement():
+    cfg = tiny_teacher_config(sync_free_update=True)
+    env = FakeAptEnv(FakeEnvConfig(num_envs=cfg.num_envs))
+    d = cfg.train_cfg()
+    d["algorithm"]["optimizer"] = "sgd"
+    with pytest.raises(ValueError, match="fused Adam"):
+        AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")

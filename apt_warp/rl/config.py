@@ -36,6 +36,10 @@ class TeacherConfig:
     value_loss_coef: float = 1.0  # rsl-rl default
     max_grad_norm: float = 1.0  # rsl-rl default
     use_clipped_value_loss: bool = True  # rsl-rl default
+    # PPO epochs with the losses and the adaptive lr on the device (fused Adam): one host sync per update
+    # instead of four per mini-batch; the same numbers as rsl-rl's loop (apt_warp/rl/ppo.py). Off until a
+    # GPU has measured it (bench/teacher_update.py --sync-free)
+    sync_free_update: bool = False
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
     entropy_coef_aux: float = 1e-3  # S4 entropy coef, aux
@@ -130,6 +134,7 @@ class TeacherConfig:
                 "max_grad_norm": self.max_grad_norm,
                 "use_clipped_value_loss": self.use_clipped_value_loss,
                 "estimator_learning_rate": self.estimator_learning_rate,
+                "sync_free_update": self.sync_free_update,
             },
             "actor": {
                 "class_name": "apt_warp.rl.models:AptActor",
