@@ -9,7 +9,8 @@ the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtra
     python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high
 
 ``--matmul-precision`` times each row under torch's float32 matmul precisions ('high' lets CUDA use
-TF32, as the teacher's ``--matmul-precision high`` does). ``--loops rsl-rl sync-free`` times rsl-rl's
+TF32, as the teacher's ``--matmul-precision high`` does); each row records the losses of its first
+update, from the same seed and rollout in every row, so a row shows whether a precision keeps them. ``--loops rsl-rl sync-free`` times rsl-rl's
 PPO loop (four host syncs per mini-batch) and AptPPO's on-device one (``--set
 teacher.sync_free_update=true``, one sync per update) side by side.
 """
@@ -45,6 +46,7 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
     best = {"rollout_s": float("inf"), "env_s": float("inf"), "update_s": float("inf")}
+    first_losses = None  # of the first update: the same seed and rollout in every row, so rows compare
     for _ in range(repeats):
         obs = env.get_observations()
         _sync(device)
@@ -63,14 +65,16 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
         _sync(device)
         rollout = time.perf_counter() - t0
         t1 = time.perf_counter()
-        alg.update()
+        losses = alg.update()
         _sync(device)
+        if first_losses is None:
+            first_losses = {k: losses[k] for k in ("value", "surrogate", "apt_objective", "estimator")}
         update = time.perf_counter() - t1
         best = {"rollout_s": min(best["rollout_s"], rollout - env_s), "env_s": min(best["env_s"], env_s),
                 "update_s": min(best["update_s"], update)}
     samples = num_envs * horizon
     return {"num_envs": num_envs, "horizon": horizon, "samples": samples, "matmul_precision": precision,
-            "update_loop": loop,
+            "update_loop": loop, "first_update_losses": first_losses,
             "policy_rollout_s": best["rollout_s"], "fake_env_s": best["env_s"], "update_s": best["update_s"],
             "update_samples_per_s": samples / best["update_s"],
             "policy_steps_per_s": samples / best["rollout_s"]}
