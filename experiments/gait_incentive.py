@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import card_tag, device_name, print_table, write_json
-from experiments import RESULTS_DIR
+from experiments import RESULTS_DIR, require_positive
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None), ("hurdle", 4), ("high_step", 4), ("gap", 4))
@@ -40,36 +40,8 @@ COLUMNS = [("lane", "lane", "s"), ("gait", "gait", "s"), ("gait_diversity_mean",
            ("gait_diversity_per_s", "gd/s", ".3f")]
 
 
-class ReturnTally:
-    """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each robot's reward over the steps
-    it lived, the terminating step (and its penalty) included, and its weighted S3 terms before that step
-    (the env resets a robot's sums inside the terminating step)."""
-
-    def __init__(self, env):
-        import torch
-
-        from kernels.rewards import NUM_REWARD_TERMS
-
-        self._env = env
-        self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
-        self.ret = torch.zeros(env.num_envs, device=env.device)
-        self.terms = torch.zeros(env.num_envs, NUM_REWARD_TERMS, device=env.device)
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-    def step(self, actions):
-        env = self._env
-        before = env.b.episode_sums.clone()
-        obs, rew, done, extras = env.step(actions)
-        lived = (self.alive & ~done).float()
-        self.terms += (env.b.episode_sums - before) * lived.view(-1, 1)
-        self.ret += rew * self.alive.float()
-        self.alive &= ~done
-        return obs, rew, done, extras
-
-
 def run(lane, gait: str, mean: str, weight: float, decoders, ckpt: Path, args) -> dict:
+    from apt_warp.eval.replay import RewardTally
     from apt_warp.eval.rollout import EvalCase, rollout
     from apt_warp.rl.checkpoint import read_checkpoint
     from apt_warp.tasks.eval import case_env
@@ -84,7 +56,7 @@ def run(lane, gait: str, mean: str, weight: float, decoders, ckpt: Path, args) -
     iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
     env.set_training_iteration(iteration)
     c_gd, _ = env.gait_coefficients()
-    tally = ReturnTally(env)
+    tally = RewardTally(env)
     out = rollout(tally, policy, case, int(round(args.duration_s / env.cfg.policy_dt_s)), seed=args.seed)
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     lived = np.maximum(out["alive_steps"], 1)
@@ -113,9 +85,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    for name, value in (("--num-envs", args.num_envs), ("--duration-s", args.duration_s)):
-        if not value > 0:
-            p.error(f"{name} must be > 0, got {value}")
+    require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
     if any(w > 0 for w in args.weights):
         p.error(f"--weights are penalties (<= 0), got {args.weights}")
 

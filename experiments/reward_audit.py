@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import card_tag, device_name, print_table, write_json
-from experiments import RESULTS_DIR
+from experiments import RESULTS_DIR, require_positive
 from experiments.decoder_probe import RewardTally, rollout_row
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,9 +72,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    for name, value in (("--num-envs", args.num_envs), ("--duration-s", args.duration_s)):
-        if not value > 0:
-            p.error(f"{name} must be > 0, got {value}")
+    require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
 
     from apt_warp.warp_init import init_warp
 

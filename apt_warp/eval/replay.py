@@ -15,7 +15,8 @@ import numpy as np
 class RewardTally:
     """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each world's reward and
     weighted S3 terms (``terms`` [N, K], order of ``REWARD_TERMS``, per policy step as the env adds
-    them) while it is alive (the rollout freezes a world at its first done)."""
+    them) while it is alive (the rollout freezes a world at its first done); ``ret`` is its return:
+    the reward of every step it lived, the terminating step and its penalty included."""
 
     def __init__(self, env):
         import torch
@@ -25,6 +26,7 @@ class RewardTally:
         self._env = env
         self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
         self.reward = torch.zeros(env.num_envs, device=env.device)
+        self.ret = torch.zeros(env.num_envs, device=env.device)
         self.terms = torch.zeros(env.num_envs, NUM_REWARD_TERMS, device=env.device)
 
     def __getattr__(self, name):
@@ -44,6 +46,7 @@ class RewardTally:
         ok = (self.alive & ~done).float()
         self.terms += (env.b.episode_sums - before) * ok.view(-1, 1)
         self.reward += rew * ok
+        self.ret += rew * self.alive.float()
         self.alive &= ~done
         return obs, rew, done, extras
 
