@@ -10,7 +10,8 @@ torch parts of the step replayed as graphs); 'bare sim, plane' = QuadrupedSim.st
 --env-contacts warp mujoco adds an env row with MuJoCo's collider. Each
 bare-sim row also runs with MuJoCo-Warp's own ground contacts (SimConfig.ground_contacts "mujoco")
 beside ours ("warp", kernels/foot_contacts.py, the default); 'of bare plane' divides by the faster plane.
---depth-camera adds an env row with the student's depth images (EnvConfig.depth_camera).
+--depth-camera adds an env row with the student's depth images (EnvConfig.depth_camera);
+--solver-caps N ... adds env rows with MuJoCo-Warp's Newton iterations capped at N (SimConfig.solver_iterations).
 'solver its' is MuJoCo-Warp's Newton iterations on the last substep, mean over worlds, and 'max over
 worlds' the largest in any world, averaged over 8 untimed steps after the timed ones: in a CUDA graph
 every substep runs the largest count (bench.common.solver_iterations), so flailing robots with random
@@ -43,9 +44,12 @@ class Rows(list):
         self.save(self)
 
 
-def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False, bare="all"):
+def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",), depth_camera=False, bare="all",
+            solver_caps=()):
     """Add the rows of one world count to ``rows``; their 'of bare plane' is filled in at the end. ``bare``:
-    which bare-simulation rows follow ('all'; 'plane': the plane with our contacts only; 'none')."""
+    which bare-simulation rows follow ('all'; 'plane': the plane with our contacts only; 'none');
+    ``solver_caps``: extra env rows (plain and, on a GPU, graphed) with ``SimConfig.solver_iterations``
+    capped at each count."""
     import torch
 
     from apt_warp.env import AptEnv, EnvConfig
@@ -55,11 +59,13 @@ def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",)
 
     sync = device_sync(device)
 
-    def timed_env(contacts, depth=False):
-        """An env with that ground-contact path (and the student's depth camera), its random actions,
-        and a row of its plain step."""
+    def timed_env(contacts, depth=False, solver_cap=None):
+        """An env with that ground-contact path (and the student's depth camera, or the solver's iterations
+        capped), its random actions, and a row of its plain step."""
         cfg = EnvConfig.preset(preset, num_envs=n, device=device)
         cfg.sim = dataclasses.replace(cfg.sim, ground_contacts=contacts)
+        if solver_cap is not None:
+            cfg.sim = dataclasses.replace(cfg.sim, solver_iterations=solver_cap)
         if depth:
             from kernels.sensor_layout import DepthCameraConfig
 
@@ -76,28 +82,38 @@ def run_row(rows: Rows, n, device, preset, steps, warmup, env_contacts=("warp",)
                               "ground_contacts": contacts,
                               **solver_iterations(lambda: env.step(actions), env.sim.solver)}
 
-    first = len(rows)
-    for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
-        rows.add({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
-    if depth_camera:  # the student's env: depth images rendered and stacked at every step
-        rows.add({"variant": f"env ({preset} course), depth camera", **timed_env(env_contacts[0], True)[2]})
-    env, actions, row = timed_env(env_contacts[0])
-    rows.add({"variant": f"env ({preset} course)", **row})
-    if env.device.type == "cuda":  # the same worlds, continuing, with the step's torch parts graphed
+    def graphed_row(env, actions, label):
+        """The same worlds, continuing, with the step's torch parts graphed (CUDA only)."""
         from apt_warp.graphs import StepGraphs
 
         env.graphs = StepGraphs(True, env.device)
         before = int(env.b.nonfinite_count)
         try:
             wall = time_loop(lambda: env.step(actions), sync, steps, warmup)
-            rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n,
-                      "policy_steps_per_s": n * steps / wall,
+            rows.add({"variant": f"{label}, CUDA graphs", "worlds": n, "policy_steps_per_s": n * steps / wall,
                       "nonfinite_resets": int(env.b.nonfinite_count) - before, "graphs": env.graphs.captured,
                       "capture_failure": env.graphs.failure})
-        except Exception as exc:  # report and go on with the bare-sim rows
+        except Exception as exc:  # report and go on with the other rows
             print(f"CUDA-graph row failed: {type(exc).__name__}: {exc}")
-            rows.add({"variant": f"env ({preset} course), CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
+            rows.add({"variant": f"{label}, CUDA graphs", "worlds": n, "policy_steps_per_s": 0.0,
                       "nonfinite_resets": -1, "error": f"{type(exc).__name__}: {exc}"[:500]})
+
+    first = len(rows)
+    for cap in solver_caps:  # built and freed before the main env
+        label = f"env ({preset} course), solver <= {cap} its"
+        capped, capped_actions, row = timed_env(env_contacts[0], solver_cap=cap)
+        rows.add({"variant": label, "solver_iterations_cap": cap, **row})
+        if capped.device.type == "cuda":
+            graphed_row(capped, capped_actions, label)
+        capped = None
+    for contacts in env_contacts[1:]:  # extra env rows with another ground-contact path, built and freed first
+        rows.add({"variant": f"env ({preset} course), {contacts} contacts", **timed_env(contacts)[2]})
+    if depth_camera:  # the student's env: depth images rendered and stacked at every step
+        rows.add({"variant": f"env ({preset} course), depth camera", **timed_env(env_contacts[0], True)[2]})
+    env, actions, row = timed_env(env_contacts[0])
+    rows.add({"variant": f"env ({preset} course)", **row})
+    if env.device.type == "cuda":
+        graphed_row(env, actions, f"env ({preset} course)")
     terrain, grid = env.terrain, env.grid
     sim_cfg = env.cfg.sim
     env = None  # free the worlds before the bare-sim rows
@@ -151,7 +167,12 @@ def main() -> int:
     p.add_argument("--bare", choices=("all", "plane", "none"), default="all",
                    help="bare-simulation rows: all four, the plane with our contacts only, or none (then no "
                         "'of bare plane'); the quick GPU stage trims them")
+    p.add_argument("--solver-caps", type=int, nargs="+", default=[], metavar="N",
+                   help="extra env rows with MuJoCo-Warp's Newton iterations capped at N (SimConfig.solver_iterations; "
+                        "the default is 20, and inside a CUDA graph every world pays the slowest world's count)")
     args = p.parse_args()
+    if any(c < 1 for c in args.solver_caps):
+        p.error(f"--solver-caps must be >= 1, got {args.solver_caps}")
     gpu = init_bench(args.device)
     worlds = args.worlds or ([1024, 4096, 8192] if gpu else [16])
     preset = args.preset or ("paper" if gpu else "obstacles")
@@ -163,7 +184,7 @@ def main() -> int:
     rows = Rows(save)
     for n in worlds:
         run_row(rows, n, args.device, preset, steps, args.warmup, tuple(args.env_contacts), args.depth_camera,
-                args.bare)
+                args.bare, tuple(args.solver_caps))
         print_table([r for r in rows if r["worlds"] == n], COLUMNS)
         save(rows)
     print(f"device: {name}; {steps} timed policy steps per row, random actions")

@@ -5,6 +5,19 @@ from pathlib import Path
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
 
+def write_cpu_rows(name: str, args, rows: list, columns, **meta) -> Path:
+    """Print the CPU's name and the table of ``rows``, and write them with ``args`` (but ``out``) and
+    ``meta`` to ``args.out`` or ``RESULTS_DIR/<name>_cpu.json``; returns the path."""
+    from bench.common import card_tag, device_name, print_table, write_json
+
+    print(f"device: {device_name('cpu')}")
+    print_table(rows, columns)
+    out = Path(args.out) if args.out else RESULTS_DIR / f"{name}_{card_tag('cpu')}.json"
+    write_json(out, {"device": device_name("cpu"), **meta,
+                     "args": {k: v for k, v in vars(args).items() if k != "out"}, "rows": rows})
+    return out
+
+
 def require_positive(parser, **values) -> None:
     """``parser.error`` for the first of ``values`` (flag name with '_' for '-': value) that is not > 0."""
     for name, value in values.items():

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import card_tag, device_name, print_table, write_json
-from experiments import RESULTS_DIR, require_positive
+from bench.common import print_table
+from experiments import require_positive, write_cpu_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None), ("hurdle", 4), ("high_step", 4), ("gap", 4))
@@ -109,11 +109,7 @@ def main() -> int:
                 for weight in args.weights:
                     rows.append(run(lane, gait, mean, weight, decoders, ckpt, args))
                     print_table(rows[-1:], COLUMNS, flush=True)
-    print(f"device: {device_name('cpu')}")
-    print_table(rows, COLUMNS)
-    out = Path(args.out) if args.out else RESULTS_DIR / f"gait_incentive_{card_tag('cpu')}.json"
-    write_json(out, {"device": device_name("cpu"), "checkpoint": args.checkpoint,
-                     "args": {k: v for k, v in vars(args).items() if k != "out"}, "rows": rows})
+    write_cpu_rows("gait_incentive", args, rows, COLUMNS, checkpoint=args.checkpoint)
     return 0
 
 

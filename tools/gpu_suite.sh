@@ -7,6 +7,7 @@
 #   sim env perception tvae-bench     the benches (PERCEPTION_ARGS: extra flags, e.g. "--no-mesh --blocks" to skip variants)
 #   quick                             the short bench to ride along in a training call (4.6 min with the
 #                                     first call's compilation): the env against the bare plane at 8192 worlds
+#                                     (and with the solver capped at 3 Newton iterations)
 #                                     and perception at 4096 (40 Hz, 0.5 deg fan), the student's depth env at 1024
 #                                     beside the teacher env at 1024, the PPO update at 4096 envs in
 #                                     fp32 and TF32, rsl-rl's loop and the sync-free one (bench/teacher_update.py),
@@ -55,7 +56,7 @@ for stage in "$@"; do
   case "$stage" in
     quick) tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
              "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)")
-           timeout 150 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 --bare plane \
+           timeout 200 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 --bare plane --solver-caps 3 \
              --out "bench/results/env_throughput_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_env.log"
            timeout 90 python -m bench.perception_throughput --device cuda --no-mesh --blocks --chunks \
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
