@@ -10,9 +10,9 @@ the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtra
 
 ``--matmul-precision`` times each row under torch's float32 matmul precisions ('high' lets CUDA use
 TF32, as the teacher's ``--matmul-precision high`` does); each row records the losses of its first
-update, from the same seed and rollout in every row, so a row shows whether a precision keeps them. ``--loops rsl-rl sync-free`` times rsl-rl's
-PPO loop (four host syncs per mini-batch) and AptPPO's on-device one (``--set
-teacher.sync_free_update=true``, one sync per update) side by side.
+update, from the same seed and rollout in every row, so a row shows whether a precision keeps them.
+``--loops rsl-rl sync-free`` times rsl-rl's PPO loop (four host syncs per mini-batch) and AptPPO's
+on-device one (``--set teacher.sync_free_update=true``, one sync per update) side by side.
 """
 
 from __future__ import annotations

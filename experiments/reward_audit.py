@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import card_tag, device_name, print_table, write_json
-from experiments import RESULTS_DIR, require_positive
+from bench.common import print_table
+from experiments import require_positive, write_cpu_rows
 from experiments.decoder_probe import RewardTally, rollout_row
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,13 +91,9 @@ def main() -> int:
         for label, path, tau_scale in DRIVERS:
             rows.append(run(label, path, tau_scale, vx, decoders, args))
             print_table(rows[-1:], COLUMNS, flush=True)
-    print(f"device: {device_name('cpu')}")
-    print_table(rows, COLUMNS)
     rew = EnvConfig().rewards
-    out = Path(args.out) if args.out else RESULTS_DIR / f"reward_audit_{card_tag('cpu')}.json"
-    write_json(out, {"device": device_name("cpu"), "decoders": str(artefact),
-                     "reward": {"composition": rew.composition, "exp_temperature_per_s": rew.exp_temperature_per_s},
-                     "args": {k: v for k, v in vars(args).items() if k != "out"}, "rows": rows})
+    write_cpu_rows("reward_audit", args, rows, COLUMNS, decoders=str(artefact),
+                   reward={"composition": rew.composition, "exp_temperature_per_s": rew.exp_temperature_per_s})
     return 0
 
 

@@ -81,8 +81,7 @@ class EnvBuffers:
             rolled = torch.cat([hist[:, 1:], value.view(-1, 1)], dim=1)
             filled = value.view(-1, 1).expand_as(hist)  # first choice of an episode fills the history
             hist.copy_(_where(sw & self.fresh, filled, _where(sw, rolled, hist)))
-        count = (self.gait_mean_count + 1.0).clamp(max=GAIT_HISTORY) if mean_of_episode \
-            else torch.full_like(self.gait_mean_count, GAIT_HISTORY)
+        count = (self.gait_mean_count + 1.0).clamp(max=GAIT_HISTORY) if mean_of_episode else float(GAIT_HISTORY)
         self.gait_mean_count.copy_(torch.where(sw, count, self.gait_mean_count))
         self.fresh &= ~sw
 

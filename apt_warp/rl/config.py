@@ -38,7 +38,7 @@ class TeacherConfig:
     use_clipped_value_loss: bool = True  # rsl-rl default
     # PPO epochs with the losses and the adaptive lr on the device (fused Adam): one host sync per update
     # instead of four per mini-batch; the same numbers as rsl-rl's loop (apt_warp/rl/ppo.py). Off until a
-    # GPU has measured it (bench/teacher_update.py --sync-free)
+    # GPU has measured it (bench/teacher_update.py --loops rsl-rl sync-free)
     sync_free_update: bool = False
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
@@ -203,14 +203,12 @@ def setting_of(cfg: "TeacherConfig", env_cfg, name: str):
 def paper_departures(cfg: "TeacherConfig", env_cfg) -> list[dict]:
     """The settings of ``cfg`` and its env's ``env_cfg`` that differ from the paper's literal values, each
     with both values and why; an S3 weight other than the table's is one (set by the command)."""
-    from kernels.rewards import REWARD_TERMS
-
     rows = [{"setting": k, "ours": setting_of(cfg, env_cfg, k), "paper": paper, "why": why}
             for k, (paper, why) in PAPER_LITERAL.items() if setting_of(cfg, env_cfg, k) != paper]
     weights = env_cfg.rewards.weights
     return rows + [{"setting": f"env.rewards.weights.{name}", "ours": weights.get(name), "paper": paper,
                     "why": "set by this command (--set)"}
-                   for name, paper in REWARD_TERMS if weights.get(name) != paper]
+                   for name, paper in RewardConfig().weights.items() if weights.get(name) != paper]
 
 
 def teacher_env_changes(preset: str) -> dict[str, object]:

@@ -150,8 +150,8 @@ class AptPPO(PPO):
         obs = self.storage.observations.flatten(0, 1)
         self.actor.update_normalization(obs)  # type: ignore[operator]
         self.critic.update_normalization(obs)  # type: ignore[operator]
-        means = (sums / (self.num_learning_epochs * self.num_mini_batches)).tolist()  # the one host sync
-        self.learning_rate = float(lr)
+        steps = self.num_learning_epochs * self.num_mini_batches
+        *means, self.learning_rate = torch.cat([sums / steps, lr.view(1)]).tolist()  # the one host sync
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate  # a float again: checkpoints keep rsl-rl's format
         self.storage.clear()
