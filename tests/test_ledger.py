@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from apt_warp.rl.ledger import (LedgerError, append_line, line_from_summary, line_without_summary, main,
-                                read_ledger)
+from apt_warp.rl.ledger import (LedgerError, append_line, line_from_summary, line_without_summary, lineage_chain,
+                                main, read_ledger)
 
 SPI = 4096 * 50  # samples per iteration of --preset paper
 
@@ -138,3 +138,30 @@ def test_a_branch_continues_its_parents_count_from_the_fork_and_is_refused_witho
     assert "ending at 119; its chunks end at 99, 199" in capsys.readouterr().err
     assert run("--summary", str(files["e"]), "--branch-of", "L") == 2  # a branch needs its own name
     assert len(read_ledger(ledger)) == 4
+
+
+def test_a_branchs_chain_holds_its_parent_up_to_the_branch_point_and_no_sibling(tmp_path):
+    """L: 0-9, 10-19, 20-29; B forks from L after 19 (20-29, 30-39); C forks from B after 29 (30-39)."""
+    ledger = tmp_path / "l.jsonl"
+    for k, (first, last) in enumerate([(0, 9), (10, 19), (20, 29)]):
+        assert main(["append", "--ledger", str(ledger), "--summary", _write(tmp_path, f"l{k}", summary(first, last)),
+                     "--lineage", "L"]) == 0
+    assert main(["append", "--ledger", str(ledger), "--summary", _write(tmp_path, "b0", summary(20, 29, terrain_mean_level=2.0)),
+                 "--lineage", "B", "--branch-of", "L"]) == 0
+    assert main(["append", "--ledger", str(ledger), "--summary", _write(tmp_path, "b1", summary(30, 39)),
+                 "--lineage", "B"]) == 0
+    assert main(["append", "--ledger", str(ledger), "--summary", _write(tmp_path, "c0", summary(30, 39, terrain_mean_level=3.0)),
+                 "--lineage", "C", "--branch-of", "B"]) == 0
+    lines = read_ledger(ledger)
+    chain = lambda name: [(ln.lineage, ln.first_iteration) for ln in lineage_chain(lines, name)]  # noqa: E731
+    assert chain("L") == [("L", 0), ("L", 10), ("L", 20)]
+    assert chain("B") == [("L", 0), ("L", 10), ("B", 20), ("B", 30)]
+    assert chain("C") == [("L", 0), ("L", 10), ("B", 20), ("C", 30)]
+    assert [ln.cumulative_samples for ln in lineage_chain(lines, "C")] == [10 * SPI, 20 * SPI, 30 * SPI, 40 * SPI]
+    assert lineage_chain(lines, "nobody") == []
+
+
+def _write(tmp_path, name, data) -> str:
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(data))
+    return str(path)

@@ -219,3 +219,69 @@ def test_sync_free_update_refuses_what_it_does_not_implement():
     d["algorithm"]["optimizer"] = "sgd"
     with pytest.raises(ValueError, match="fused Adam"):
         AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
+
+
+def _tensors(alg):
+    params = [p for g in alg.optimizer.param_groups for p in g["params"]]
+    state = [t for p in params for t in alg.optimizer.state.get(p, {}).values() if torch.is_tensor(t)]
+    return [p.detach().clone() for p in params], [t.clone() for t in state]
+
+
+@pytest.mark.parametrize("updates_before", [0, 1])
+def test_capture_warm_up_leaves_parameters_and_optimiser_as_they_were(updates_before):
+    """The eager steps before a CUDA-graph capture train on real data; they must leave no trace: the
+    parameters, the Adam moments and step (made fresh when there were none) and the lr as before, and
+    the next update the same as without them."""
+    results = []
+    for warm in (False, True):
+        cfg = tiny_teacher_config(num_learning_epochs=2, desired_kl=1e-9, sync_free_update=True)
+        env, alg = _alg(cfg, seed=5)
+        for _ in range(updates_before):
+            _rollout(env, alg, cfg.num_steps_per_env)
+            alg.update()
+        _rollout(env, alg, cfg.num_steps_per_env)
+        step = alg.minibatch_step
+        if warm:
+            step._load()
+            params, state = _tensors(alg)
+            lr = alg.learning_rate
+            step.warm_up()
+            p_after, s_after = _tensors(alg)
+            for a, b in zip(params, p_after):
+                assert torch.equal(a, b)
+            if updates_before:
+                assert len(state) == len(s_after) and all(torch.equal(a, b) for a, b in zip(state, s_after))
+            else:  # Adam's lazy state: zero moments and step, which its first step treats as fresh
+                assert state == [] and s_after and all(not t.any() for t in s_after)
+            assert float(step.lr) == pytest.approx(lr) and all(p.grad is None for p in alg.actor.parameters())
+        alg.update()
+        results.append(torch.cat([p.detach().flatten() for p in alg.actor.parameters()]))
+    torch.testing.assert_close(results[1], results[0], rtol=1e-6, atol=1e-7)
+
+
+def test_normaliser_std_stays_the_tensor_a_graph_reads():
+    """rsl-rl assigns a new ``_std`` at every normaliser update; the step copies it back into the first."""
+    from rsl_rl.modules import EmpiricalNormalization
+
+    cfg = tiny_teacher_config(sync_free_update=True)
+    env, alg = _alg(cfg)
+    norms = [m for m in (*alg.actor.modules(), *alg.critic.modules()) if isinstance(m, EmpiricalNormalization)]
+    assert len(norms) == 3  # actor (policy + extero), estimator, critic
+    first = [m._std for m in norms]
+    for _ in range(2):
+        _rollout(env, alg, cfg.num_steps_per_env)
+        alg.update()
+    alg.minibatch_step._pin_normalisers()
+    for m, t in zip(norms, first):
+        assert m._std is t
+        torch.testing.assert_close(t, torch.sqrt(m._var))
+        assert not torch.equal(t, torch.ones_like(t))  # it did learn
+
+
+def test_graphed_update_needs_cuda_and_the_sync_free_loop():
+    env = FakeAptEnv(FakeEnvConfig(num_envs=4))
+    for flags, match in (({"sync_free_update": True, "graphed_update": True}, "needs a CUDA device"),
+                         ({"graphed_update": True}, "set sync_free_update too")):
+        d = tiny_teacher_config(**flags).train_cfg()
+        with pytest.raises(ValueError, match=match):
+            AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")

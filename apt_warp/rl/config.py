@@ -40,6 +40,9 @@ class TeacherConfig:
     # instead of four per mini-batch; the same numbers as rsl-rl's loop (apt_warp/rl/ppo.py). Off until a
     # GPU has measured it (bench/teacher_update.py --loops rsl-rl sync-free)
     sync_free_update: bool = False
+    # with sync_free_update: the mini-batch step captured once as a CUDA graph and replayed (CUDA only;
+    # apt_warp/rl/minibatch_step.py). Off until a GPU has measured it (bench/teacher_update.py --loops graphed)
+    graphed_update: bool = False
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
     entropy_coef_aux: float = 1e-3  # S4 entropy coef, aux
@@ -135,6 +138,7 @@ class TeacherConfig:
                 "use_clipped_value_loss": self.use_clipped_value_loss,
                 "estimator_learning_rate": self.estimator_learning_rate,
                 "sync_free_update": self.sync_free_update,
+                "graphed_update": self.graphed_update,
             },
             "actor": {
                 "class_name": "apt_warp.rl.models:AptActor",

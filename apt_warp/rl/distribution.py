@@ -112,6 +112,10 @@ class AptGaussianDistribution(GaussianDistribution):
             for k, v in t.items():
                 self._record[k] = self._record.get(k, 0.0) + v.detach().mean()
             self._record_n += 1
+        return self.objective(t)
+
+    def objective(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """B of the module doc from :meth:`terms` (not recorded)."""
         c, m = self.entropy_coefs, self.mean_reg_coefs
         bonus = c["latent"] * t["entropy_latent"] + c["aux"] * t["entropy_aux"] + c["gait"] * t["entropy_gait"]
         penalty = m["aux"] * t["mean_reg_aux"] + m["gait"] * t["mean_reg_gait"] + self.latent_kl_coef * t["latent_kl"]

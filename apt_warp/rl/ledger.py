@@ -113,6 +113,17 @@ def last_of_lineage(lines: list[LedgerLine], lineage: str) -> LedgerLine | None:
     return max(same, key=lambda ln: ln.last_iteration) if same else None
 
 
+def lineage_chain(lines: list[LedgerLine], lineage: str) -> list[LedgerLine]:
+    """The chunks a lineage's last policy was trained through, by iteration: its own lines and, for a
+    branch, its parent's up to the branch point (recursively); a sibling branch's lines are not in it."""
+    own = sorted((ln for ln in lines if ln.lineage == lineage), key=lambda ln: ln.first_iteration)
+    if not own or not own[0].branch_of:
+        return own
+    first = own[0].first_iteration
+    parent = [ln for ln in lineage_chain(lines, own[0].branch_of) if ln.last_iteration < first]
+    return parent + own
+
+
 def branch_point(lines: list[LedgerLine], parent: str, first_iteration: int) -> LedgerLine:
     """The line of lineage ``parent`` that a branch starting at ``first_iteration`` forks from: the one
     ending at ``first_iteration - 1`` (a branch warm-starts from that chunk's last policy)."""
@@ -251,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--wall-time-s", type=float, default=None)
     q = sub.add_parser("plot", help="plot the lineage against cumulative samples")
     q.add_argument("--ledger", default=str(DEFAULT_LEDGER))
-    q.add_argument("--lineage", default=None, help="only this lineage (default: every line)")
+    q.add_argument("--lineage", default=None, help="this lineage and, for a branch, its parent up to the branch point (default: the last line's)")
     q.add_argument("--out", default="teacher_lineage.png")
     args = p.parse_args(argv)
     try:

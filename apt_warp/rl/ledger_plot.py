@@ -1,5 +1,5 @@
-"""``teacher_lineage.png``: a lineage's chunks from the ledger against cumulative samples (one point per
-chunk, at its end): tracking, terrain level and vx top, bound and decoder shares, throughput, why
+"""``teacher_lineage.png``: a lineage's chunks from the ledger (with a branch's parent chunks up to the
+branch point) against cumulative samples (one point per chunk, at its end): tracking, terrain level and vx top, bound and decoder shares, throughput, why
 episodes end, and the scorecard's headline numbers where a chunk has one."""
 
 from __future__ import annotations
@@ -38,19 +38,20 @@ def _series(lines, key: str, scorecard: bool = False):
 
 
 def plot_ledger(ledger: str | Path, path: str | Path, lineage: str | None = None) -> Path:
-    """Write ``path`` from the ledger file; ``lineage``: only its lines. Raises ``ValueError`` for an
-    empty ledger."""
+    """Write ``path`` from the ledger file: the chunks of ``lineage`` (default: that of the ledger's last
+    line) with, for a branch, its parent's up to the branch point. Raises ``ValueError`` for an empty
+    ledger or an unknown lineage."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from apt_warp.rl.ledger import read_ledger
+    from apt_warp.rl.ledger import lineage_chain, read_ledger
 
-    lines = [ln for ln in read_ledger(ledger) if lineage is None or ln.lineage == lineage]
+    every = read_ledger(ledger)
+    lines = lineage_chain(every, lineage or every[-1].lineage) if every else []
     if not lines:
         raise ValueError(f"{ledger}: no ledger lines" + (f" of lineage {lineage!r}" if lineage else ""))
-    lines.sort(key=lambda ln: ln.cumulative_samples)
     fig, axes = plt.subplots(2, 3, figsize=(16, 8.5), sharex=True)
     for ax, (title, series) in zip(axes.flat, PANELS):
         if series is None:

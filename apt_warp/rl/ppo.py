@@ -18,7 +18,8 @@ With ``sync_free_update`` the PPO epochs are this module's own loop instead of r
 mini-batches, losses, clipping and adaptive learning rate, but the losses are summed and the learning
 rate is adapted on the device (a tensor learning rate in a fused Adam), so the update syncs the host
 once, at its end, instead of four times per mini-batch (three ``.item()`` and the KL comparison).
-``tests/test_rl_ppo.py`` pins it to rsl-rl's loop.
+``tests/test_rl_ppo.py`` pins it to rsl-rl's loop. With ``graphed_update`` as well, that loop's
+mini-batch step is captured once as a CUDA graph and replayed (:mod:`apt_warp.rl.minibatch_step`).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ import torch.nn as nn
 from rsl_rl.algorithms import PPO
 from rsl_rl.utils import reduce_gradients_in_buckets, resolve_optimizer
 
-from apt_warp.rl.distribution import AptGaussianDistribution
+from apt_warp.rl.distribution import TERM_NAMES, AptGaussianDistribution
+from apt_warp.rl.minibatch_step import PPOMiniBatchStep
 from apt_warp.rl.models import AptActor
 
 
@@ -50,6 +52,7 @@ class AptPPO(PPO):
         estimator_learning_rate: float = 1e-3,
         estimator_max_grad_norm: float | None = 1.0,
         sync_free_update: bool = False,
+        graphed_update: bool = False,
         **kwargs,
     ) -> None:
         if not isinstance(actor, AptActor):
@@ -64,6 +67,8 @@ class AptPPO(PPO):
         est = {id(p) for p in actor.estimator_parameters()}
         ppo_params = [p for p in chain(self.actor.parameters(), self.critic.parameters()) if id(p) not in est]
         self.sync_free_update = bool(sync_free_update)
+        if graphed_update and not self.sync_free_update:
+            raise ValueError("graphed_update graphs the sync-free update's step: set sync_free_update too")
         if self.sync_free_update:
             if optimizer not in ("adam", "adamw"):
                 raise ValueError(f"sync_free_update needs the fused Adam or AdamW (a tensor learning rate), "
@@ -75,7 +80,9 @@ class AptPPO(PPO):
             on = [k for k, v in unsupported.items() if v]
             if on:
                 raise ValueError(f"sync_free_update does not implement {', '.join(on)}; turn it off")
-            self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate, fused=True)  # type: ignore[call-arg]
+            self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate, fused=True,  # type: ignore[call-arg]
+                                                          capturable=bool(graphed_update))
+            self.minibatch_step = PPOMiniBatchStep(self, graphed=bool(graphed_update))
         else:
             self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate)  # type: ignore[call-arg]
         self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate)
@@ -97,11 +104,16 @@ class AptPPO(PPO):
     def update(self) -> dict[str, float]:
         dist = self.distribution
         self.estimator_optimizer.zero_grad(set_to_none=True)
-        dist.start_recording()
-        try:  # both end with storage.clear(): it resets the cursor and keeps the data
-            loss_dict = self._update_on_device() if self.sync_free_update else super().update()
-        finally:
-            terms = dist.stop_recording()
+        # both end with storage.clear(): it resets the cursor and keeps the data
+        if self.sync_free_update:
+            loss_dict = self.minibatch_step.run()
+            terms = {k: loss_dict.pop(k) for k in (*TERM_NAMES, "policy_kl", "policy_kl_last") if k in loss_dict}
+        else:
+            dist.start_recording()
+            try:
+                loss_dict = super().update()
+            finally:
+                terms = dist.stop_recording()
         loss_dict["apt_objective"] = loss_dict.pop("entropy")  # mean of the distribution's "entropy"
         loss_dict["entropy"] = terms["entropy_latent"] + terms["entropy_aux"] + terms["entropy_gait"]
         loss_dict.update(terms)
@@ -109,53 +121,6 @@ class AptPPO(PPO):
         for hook in self.post_update_hooks:
             hook(loss_dict)
         return loss_dict
-
-    def _update_on_device(self) -> dict[str, float]:
-        """The PPO epochs of rsl-rl's ``PPO.update`` (feed-forward models, one GPU, no RND or symmetry),
-        with the loss sums and the adaptive learning rate kept on the device; one host sync at the end."""
-        adaptive = self.desired_kl is not None and self.schedule == "adaptive"
-        lr = torch.tensor(float(self.learning_rate), device=self.device)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr  # the fused step reads the tensor, so a change below applies to this step
-        sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy
-        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
-            self.actor(batch.observations, stochastic_output=True)
-            log_prob = self.actor.get_output_log_prob(batch.actions)
-            values = self.critic(batch.observations)
-            params = self.actor.output_distribution_params
-            entropy = self.actor.output_entropy  # read once: the distribution records each read
-            if adaptive:
-                with torch.no_grad():
-                    kl = self.actor.get_kl_divergence(batch.old_distribution_params, params).mean()
-                    lower = torch.clamp(lr / 1.5, min=1e-5)
-                    higher = torch.clamp(lr * 1.5, max=1e-2)
-                    lr.copy_(torch.where(kl > 2.0 * self.desired_kl, lower,
-                                         torch.where((kl < self.desired_kl / 2.0) & (kl > 0.0), higher, lr)))
-            ratio = torch.exp(log_prob - torch.squeeze(batch.old_actions_log_prob))
-            advantages = torch.squeeze(batch.advantages)
-            clipped_ratio = torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
-            surrogate_loss = torch.max(-advantages * ratio, -advantages * clipped_ratio).mean()
-            if self.use_clipped_value_loss:
-                clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
-                value_loss = torch.max((values - batch.returns).pow(2), (clipped - batch.returns).pow(2)).mean()
-            else:
-                value_loss = (batch.returns - values).pow(2).mean()
-            loss = surrogate_loss + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean()
-            self.optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-            nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-            self.optimizer.step()
-            sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.mean().detach()])
-        obs = self.storage.observations.flatten(0, 1)
-        self.actor.update_normalization(obs)  # type: ignore[operator]
-        self.critic.update_normalization(obs)  # type: ignore[operator]
-        steps = self.num_learning_epochs * self.num_mini_batches
-        *means, self.learning_rate = torch.cat([sums / steps, lr.view(1)]).tolist()  # the one host sync
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate  # a float again: checkpoints keep rsl-rl's format
-        self.storage.clear()
-        return {"value": means[0], "surrogate": means[1], "entropy": means[2]}
 
     def update_estimator(self) -> dict[str, float]:
         """Supervised estimator epochs on the last rollout; returns the mean of every loss part."""

@@ -1,0 +1,201 @@
+"""The PPO epochs of AptPPO's sync-free update: one mini-batch step on static buffers, run eagerly or
+replayed as one CUDA graph.
+
+A teacher update dispatches about 15,000 kernels (``experiments/update_ops.py``: 461 per PPO
+mini-batch), so on a GPU it is bound by the host's dispatch, not by the arithmetic. With
+``graphed=True`` the first update captures one mini-batch step (gather, forward, losses, backward,
+gradient clipping, fused Adam with a tensor learning rate, the adaptive learning rate and the loss
+sums) and every mini-batch after that is one graph replay. The rollout is copied into buffers of its
+own at every update (rsl-rl reassigns ``storage.advantages``), the mini-batch indices go through one
+static index tensor, and the normalisers' ``_std`` (which rsl-rl reassigns on every update) is copied
+back into the tensor the graph reads. Eager and graphed steps are the same code; the eager one is
+pinned to rsl-rl's loop in ``tests/test_rl_ppo.py``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+from rsl_rl.modules import EmpiricalNormalization
+from tensordict import TensorDict
+
+from apt_warp.rl.distribution import TERM_NAMES
+
+_WARMUP_STEPS = 3  # eager steps on a side stream before the capture (cuBLAS and autograd set-up)
+
+
+class PPOMiniBatchStep:
+    """The PPO epochs of one update for :class:`apt_warp.rl.ppo.AptPPO` (feed-forward models, one GPU)."""
+
+    def __init__(self, alg, graphed: bool = False) -> None:
+        if graphed and not str(alg.device).startswith("cuda"):
+            raise ValueError(f"graphed_update needs a CUDA device (CUDA graphs), got {alg.device!r}")
+        self.alg, self.graphed = alg, graphed
+        dev = alg.device
+        self.lr = torch.tensor(float(alg.learning_rate), device=dev)
+        self.sums = torch.zeros(3, device=dev)  # value, surrogate, objective
+        self.term_sums = torch.zeros(len(TERM_NAMES), device=dev)
+        self.kl = torch.zeros(2, device=dev)  # sum over the mini-batches, the last one
+        self.graph: torch.cuda.CUDAGraph | None = None
+        self.buffers: dict[str, torch.Tensor] | None = None
+        self.obs_buffers: dict[str, torch.Tensor] | None = None
+        self.idx: torch.Tensor | None = None
+        self._std: dict[int, torch.Tensor] = {}  # normaliser -> the _std tensor the graph reads
+
+    # ------------------------------------------------------------------ one update
+    def run(self) -> dict[str, float]:
+        """Run the PPO epochs on ``alg.storage``; returns the mean losses and APT terms, updates
+        ``alg.learning_rate``. One host sync."""
+        alg = self.alg
+        steps = alg.num_learning_epochs * alg.num_mini_batches
+        self._load()
+        self._pin_normalisers()
+        for group in alg.optimizer.param_groups:
+            group["lr"] = self.lr  # the fused step reads the tensor, so a change in a step applies to that step
+        if self.graphed and self.graph is None:
+            self._capture()
+        self.lr.fill_(float(alg.learning_rate))
+        for t in (self.sums, self.term_sums, self.kl):
+            t.zero_()
+        mb = self.idx.shape[0]
+        # rsl-rl's mini_batch_generator: one permutation for all epochs
+        indices = torch.randperm(alg.num_mini_batches * mb, device=alg.device)
+        for _ in range(alg.num_learning_epochs):
+            for i in range(alg.num_mini_batches):
+                self.idx.copy_(indices[i * mb : (i + 1) * mb])
+                if self.graph is not None:
+                    self.graph.replay()
+                else:
+                    self._step(zero_grad=True)
+        obs = alg.storage.observations.flatten(0, 1)
+        alg.actor.update_normalization(obs)
+        alg.critic.update_normalization(obs)
+        adaptive = self._adaptive()
+        out = torch.cat([self.sums / steps, self.term_sums / steps, self.kl[:1] / steps, self.kl[1:], self.lr.view(1)])
+        vals = out.tolist()  # the one host sync
+        alg.learning_rate = vals[-1]
+        for group in alg.optimizer.param_groups:
+            group["lr"] = alg.learning_rate  # a float again: checkpoints keep rsl-rl's format
+        alg.storage.clear()
+        result = {"value": vals[0], "surrogate": vals[1], "entropy": vals[2]}
+        result.update(zip(TERM_NAMES, vals[3 : 3 + len(TERM_NAMES)]))
+        if adaptive:
+            result.update(policy_kl=vals[3 + len(TERM_NAMES)], policy_kl_last=vals[4 + len(TERM_NAMES)])
+        return result
+
+    # ------------------------------------------------------------------ the step
+    def _adaptive(self) -> bool:
+        return self.alg.desired_kl is not None and self.alg.schedule == "adaptive"
+
+    def _step(self, zero_grad: bool) -> None:
+        """One mini-batch at ``self.idx``: in-place on the parameters, optimiser state, lr and sums only."""
+        alg, idx = self.alg, self.idx
+        b = {k: v[idx] for k, v in self.buffers.items()}
+        obs = TensorDict({k: v[idx] for k, v in self.obs_buffers.items()}, batch_size=[idx.shape[0]])
+        alg.actor(obs, stochastic_output=True)
+        log_prob = alg.actor.get_output_log_prob(b["actions"])
+        values = alg.critic(obs)
+        params = alg.actor.output_distribution_params
+        dist = alg.distribution
+        terms = dist.terms()
+        objective = dist.objective(terms)
+        lr = self.lr
+        if self._adaptive():
+            with torch.no_grad():
+                kl = alg.actor.get_kl_divergence((b["old_mu"], b["old_sigma"]), params).mean()
+                lower = torch.clamp(lr / 1.5, min=1e-5)
+                higher = torch.clamp(lr * 1.5, max=1e-2)
+                lr.copy_(torch.where(kl > 2.0 * alg.desired_kl, lower,
+                                     torch.where((kl < alg.desired_kl / 2.0) & (kl > 0.0), higher, lr)))
+                self.kl[0].add_(kl)
+                self.kl[1].copy_(kl)
+        ratio = torch.exp(log_prob - torch.squeeze(b["old_log_prob"]))
+        advantages = torch.squeeze(b["advantages"])
+        clipped_ratio = torch.clamp(ratio, 1.0 - alg.clip_param, 1.0 + alg.clip_param)
+        surrogate_loss = torch.max(-advantages * ratio, -advantages * clipped_ratio).mean()
+        if alg.use_clipped_value_loss:
+            clipped = b["values"] + (values - b["values"]).clamp(-alg.clip_param, alg.clip_param)
+            value_loss = torch.max((values - b["returns"]).pow(2), (clipped - b["returns"]).pow(2)).mean()
+        else:
+            value_loss = (b["returns"] - values).pow(2).mean()
+        objective_mean = objective.mean()
+        loss = surrogate_loss + alg.value_loss_coef * value_loss - alg.entropy_coef * objective_mean
+        if zero_grad:
+            alg.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(alg.actor.parameters(), alg.max_grad_norm)
+        nn.utils.clip_grad_norm_(alg.critic.parameters(), alg.max_grad_norm)
+        alg.optimizer.step()
+        with torch.no_grad():
+            self.sums.add_(torch.stack([value_loss, surrogate_loss, objective_mean]))
+            self.term_sums.add_(torch.stack([terms[k].mean() for k in TERM_NAMES]))
+
+    # ------------------------------------------------------------------ static buffers
+    def _load(self) -> None:
+        """Copy the rollout into this step's buffers (allocated on the first update)."""
+        alg, st = self.alg, self.alg.storage
+        mu, sigma = (p.flatten(0, 1) for p in st.distribution_params)
+        src = {"actions": st.actions.flatten(0, 1), "values": st.values.flatten(0, 1),
+               "returns": st.returns.flatten(0, 1), "old_log_prob": st.actions_log_prob.flatten(0, 1),
+               "advantages": st.advantages.flatten(0, 1), "old_mu": mu, "old_sigma": sigma}
+        obs = st.observations.flatten(0, 1)
+        obs_src = {k: obs[k] for k in sorted(set(alg.actor.obs_groups) | set(alg.critic.obs_groups))}
+        if self.buffers is None:
+            self.buffers = {k: torch.empty_like(v) for k, v in src.items()}
+            self.obs_buffers = {k: torch.empty_like(v) for k, v in obs_src.items()}
+            n = src["actions"].shape[0]
+            self.idx = torch.zeros(n // alg.num_mini_batches, dtype=torch.long, device=alg.device)
+        for k, v in src.items():
+            self.buffers[k].copy_(v)
+        for k, v in obs_src.items():
+            self.obs_buffers[k].copy_(v)
+
+    def _pin_normalisers(self) -> None:
+        """rsl-rl's ``EmpiricalNormalization.update`` assigns a new ``_std``; give it back the first one."""
+        for m in (*self.alg.actor.modules(), *self.alg.critic.modules()):
+            if isinstance(m, EmpiricalNormalization):
+                pinned = self._std.setdefault(id(m), m._std)
+                if m._std is not pinned:
+                    pinned.copy_(m._std)
+                    m._std = pinned
+
+    # ------------------------------------------------------------------ capture
+    def _state(self) -> list[torch.Tensor]:
+        """Every tensor a step changes in place: parameters, optimiser state, lr and sums."""
+        alg = self.alg
+        params = [p for g in alg.optimizer.param_groups for p in g["params"]]
+        state = [t for p in params for t in alg.optimizer.state.get(p, {}).values() if torch.is_tensor(t)]
+        return [p.data for p in params] + state + [self.lr, self.sums, self.term_sums, self.kl]
+
+    def warm_up(self, steps: int = _WARMUP_STEPS) -> None:
+        """Eager steps that leave every tensor as it was (what a capture needs run once beforehand)."""
+        alg = self.alg
+        params = [p for g in alg.optimizer.param_groups for p in g["params"]]
+        fresh = [p for p in params if not alg.optimizer.state.get(p)]
+        saved = [(t, t.clone()) for t in self._state()]
+        cuda = str(alg.device).startswith("cuda")
+        rng = torch.get_rng_state(), torch.cuda.get_rng_state(alg.device) if cuda else None
+        for _ in range(steps):
+            self._step(zero_grad=True)
+        torch.set_rng_state(rng[0])  # the steps sample actions; the update's permutation stays the same
+        if cuda:
+            torch.cuda.set_rng_state(rng[1], alg.device)
+        with torch.no_grad():
+            for t, s in saved:
+                t.copy_(s)
+            for p in fresh:  # state the optimiser made in the warm-up: a fresh start (zero moments, step 0)
+                for t in alg.optimizer.state[p].values():
+                    if torch.is_tensor(t):
+                        t.zero_()
+        alg.optimizer.zero_grad(set_to_none=True)
+
+    def _capture(self) -> None:
+        stream = torch.cuda.Stream()
+        stream.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(stream):
+            self.warm_up()
+        torch.cuda.current_stream().wait_stream(stream)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):  # recorded, not run: nothing changes here
+            self._step(zero_grad=False)  # backward writes the gradients the graph owns
+        self.graph = graph
