@@ -10,38 +10,13 @@ training iteration and a change of the terrain-level cap.
 
 import pytest
 import torch
-import torch.utils._python_dispatch as dispatch
 import warp as wp
-from torch.utils._pytree import tree_flatten
 
 from apt_warp.env import AptEnv, EnvConfig
 from apt_warp.graphs import StepGraphs
 from apt_warp.layouts import ACTION
 from apt_warp.tvae.frozen import FrozenDecoders
-
-HOST_SYNC_OPS = ("_local_scalar_dense", "nonzero", "item")
-RNG_OPS = ("rand", "normal", "uniform", "bernoulli", "multinomial", "randperm", "exponential")
-
-
-class _Recorder(dispatch.TorchDispatchMode):
-    def __init__(self, tape: list):
-        super().__init__()
-        self.tape = tape
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        kwargs = kwargs or {}
-        op = func.__name__.split(".")[0]
-        if op in HOST_SYNC_OPS:
-            raise AssertionError(f"host sync ({op}) cannot be captured")
-        if any(r in op for r in RNG_OPS):
-            raise AssertionError(f"RNG op {op} would replay the same numbers")
-        out = func(*args, **kwargs)
-        returns = func._schema.returns
-        aliases = [r.alias_info for r in returns]
-        is_view = any(a is not None and not a.is_write for a in aliases)
-        if not is_view and not op.startswith(("empty", "lift_fresh")):
-            self.tape.append(("torch", func, args, kwargs, out))
-        return out
+from graph_emulation import Recorder, replay
 
 
 class _Tape(list):
@@ -69,7 +44,7 @@ class EmulatedGraphs(StepGraphs):
 
         wp.launch = recording_launch
         try:
-            with _Recorder(tape):
+            with Recorder(tape):
                 fn()
         finally:
             wp.launch = launch
@@ -80,12 +55,7 @@ class EmulatedGraphs(StepGraphs):
         if tape.ran:  # the replay that follows a capture: the recording call did the work
             tape.ran = False
             return
-        for kind, func, args, kwargs, out in tape:
-            res = func(*args, **kwargs)
-            if kind == "torch":
-                for r, o in zip(tree_flatten(res)[0], tree_flatten(out)[0]):
-                    if isinstance(o, torch.Tensor) and r is not o:
-                        o.copy_(r)
+        replay(tape)
 
 
 def _reference_frames():

@@ -285,3 +285,63 @@ def test_graphed_update_needs_cuda_and_the_sync_free_loop():
         d = tiny_teacher_config(**flags).train_cfg()
         with pytest.raises(ValueError, match=match):
             AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
+
+
+class _EmulatedGraph:
+    """What ``torch.cuda.graph`` makes of one mini-batch step, emulated on the CPU (tests/graph_emulation.py):
+    the step's ops recorded once and replayed on the recorded tensors; the recording's own effects are
+    undone, as a real capture has none."""
+
+    def __init__(self, step):
+        from graph_emulation import Recorder
+
+        self.tape = []
+        saved = [(t, t.clone()) for t in step._state()]
+        rng = torch.get_rng_state()
+        with Recorder(self.tape, allow_rng=True):
+            step._step(zero_grad=False)
+        torch.set_rng_state(rng)
+        with torch.no_grad():
+            for t, s in saved:
+                t.copy_(s)
+
+    def replay(self):
+        from graph_emulation import replay
+
+        with torch.no_grad():  # a graph replays kernels; autograd is not there
+            replay(self.tape)
+
+
+def test_a_replayed_mini_batch_step_is_the_eager_step():
+    """The graphed update, its capture emulated on the CPU: two updates of 3 epochs x 2 mini-batches with
+    an lr that moves at every mini-batch give rsl-rl's parameters, losses and lr. The second
+    update replays the first one's recording, so the rollout copies, the index tensor, the tensor lr
+    and the normalisers' pinned ``_std`` (which changes between the updates) all have to be the tensors
+    the recording read."""
+    results = []
+    for graphed in (False, True):
+        cfg = tiny_teacher_config(num_learning_epochs=3, desired_kl=1e-9, sync_free_update=graphed)
+        env, alg = _alg(cfg, seed=7)
+        if not graphed:  # the reference: rsl-rl's loop with the same optimiser
+            alg.optimizer = torch.optim.Adam([p for g in alg.optimizer.param_groups for p in g["params"]],
+                                             lr=alg.learning_rate, fused=True)
+        else:
+            step = alg.minibatch_step
+            captures = []
+            step.graphed = True
+            step._capture = lambda: (step.warm_up(), captures.append(1), setattr(step, "graph", _EmulatedGraph(step)))
+        outs = []
+        for _ in range(2):
+            _rollout(env, alg, cfg.num_steps_per_env)
+            outs.append(alg.update())
+        if graphed:
+            assert captures == [1] and step.graph.tape  # captured once, replayed in both updates
+        params = torch.cat([p.detach().flatten() for p in [*alg.actor.parameters(), *alg.critic.parameters()]])
+        results.append((outs, params, alg.learning_rate))
+    (ref, p_ref, lr_ref), (got, p_got, lr_got) = results
+    assert lr_got == pytest.approx(lr_ref, rel=1e-6) and lr_ref < 1e-3 * 0.5  # it fell at every mini-batch
+    torch.testing.assert_close(p_got, p_ref, rtol=1e-5, atol=1e-6)
+    for r, g in zip(ref, got):
+        assert r.keys() == g.keys()
+        for k in r:
+            assert g[k] == pytest.approx(r[k], rel=1e-5, abs=1e-7), k
