@@ -260,7 +260,7 @@ def test_capture_warm_up_leaves_parameters_and_optimiser_as_they_were(updates_be
 
 
 def test_normaliser_std_stays_the_tensor_a_graph_reads():
-    """rsl-rl assigns a new ``_std`` at every normaliser update; the step copies it back into the first."""
+    """rsl-rl assigns a new ``_std`` at every normaliser update; the PPO step copies it back into the first."""
     from rsl_rl.modules import EmpiricalNormalization
 
     cfg = tiny_teacher_config(sync_free_update=True)
@@ -271,8 +271,7 @@ def test_normaliser_std_stays_the_tensor_a_graph_reads():
     for _ in range(2):
         _rollout(env, alg, cfg.num_steps_per_env)
         alg.update()
-    alg.minibatch_step._pin_normalisers()
-    for m, t in zip(norms, first):
+    for m, t in zip(norms, first):  # also after the update's own normaliser step, which the estimator reads
         assert m._std is t
         torch.testing.assert_close(t, torch.sqrt(m._var))
         assert not torch.equal(t, torch.ones_like(t))  # it did learn
@@ -313,8 +312,9 @@ class _EmulatedGraph:
 
 
 def test_a_replayed_mini_batch_step_is_the_eager_step():
-    """The graphed update, its capture emulated on the CPU: two updates of 3 epochs x 2 mini-batches with
-    an lr that moves at every mini-batch give rsl-rl's parameters, losses and lr. The second
+    """The graphed update, its captures (PPO and estimator steps) emulated on the CPU: two updates of 3
+    epochs x 2 mini-batches with an lr that moves at every mini-batch give rsl-rl's parameters (the
+    estimator's included), losses and lr. The second
     update replays the first one's recording, so the rollout copies, the index tensor, the tensor lr
     and the normalisers' pinned ``_std`` (which changes between the updates) all have to be the tensors
     the recording read."""
@@ -322,21 +322,26 @@ def test_a_replayed_mini_batch_step_is_the_eager_step():
     for graphed in (False, True):
         cfg = tiny_teacher_config(num_learning_epochs=3, desired_kl=1e-9, sync_free_update=graphed)
         env, alg = _alg(cfg, seed=7)
-        if not graphed:  # the reference: rsl-rl's loop with the same optimiser
+        if not graphed:  # the reference: rsl-rl's loop with the same optimisers
             alg.optimizer = torch.optim.Adam([p for g in alg.optimizer.param_groups for p in g["params"]],
                                              lr=alg.learning_rate, fused=True)
+            alg.estimator_optimizer = torch.optim.Adam(alg.actor.estimator_parameters(),
+                                                       lr=cfg.estimator_learning_rate, fused=True)
         else:
-            step = alg.minibatch_step
             captures = []
-            step.graphed = True
-            step._capture = lambda: (step.warm_up(), captures.append(1), setattr(step, "graph", _EmulatedGraph(step)))
+            for step in (alg.minibatch_step, alg.estimator_step):
+                step.graphed = True
+                step._capture = lambda step=step: (step.warm_up(), captures.append(type(step).__name__),
+                                                   setattr(step, "graph", _EmulatedGraph(step)))
         outs = []
         for _ in range(2):
             _rollout(env, alg, cfg.num_steps_per_env)
             outs.append(alg.update())
-        if graphed:
-            assert captures == [1] and step.graph.tape  # captured once, replayed in both updates
+        if graphed:  # each captured once, replayed in both updates
+            assert captures == ["PPOMiniBatchStep", "EstimatorMiniBatchStep"]
+            assert alg.minibatch_step.graph.tape and alg.estimator_step.graph.tape
         params = torch.cat([p.detach().flatten() for p in [*alg.actor.parameters(), *alg.critic.parameters()]])
+        assert all(p.grad is None for p in alg.actor.estimator_parameters())  # left no gradient behind
         results.append((outs, params, alg.learning_rate))
     (ref, p_ref, lr_ref), (got, p_got, lr_got) = results
     assert lr_got == pytest.approx(lr_ref, rel=1e-6) and lr_ref < 1e-3 * 0.5  # it fell at every mini-batch

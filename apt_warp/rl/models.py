@@ -74,6 +74,8 @@ class AptActor(MLPModel):
         contact = torch.zeros(ESTIMATOR_TARGET.dim, dtype=torch.bool)
         contact[ESTIMATOR_TARGET[CONTACT_FIELD]] = True
         self.register_buffer("contact_mask", contact, persistent=False)
+        # integer columns, not the mask: a boolean index syncs the host (no CUDA-graph capture)
+        self.register_buffer("noncontact_columns", torch.nonzero(~contact).flatten(), persistent=False)
         if aux_init_bias is not None:  # shift the initial mean aux action (TeacherConfig.aux_stance_init)
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
             with torch.no_grad():
@@ -142,7 +144,7 @@ class AptActor(MLPModel):
                 parts[f"estimator_{f}_bce"] = F.binary_cross_entropy_with_logits(out[..., sl], target[..., sl])
             else:
                 parts[f"estimator_{f}_mse"] = F.mse_loss(out[..., sl], target[..., sl])
-        cont = ~self.contact_mask
+        cont = self.noncontact_columns
         total = F.mse_loss(out[..., cont], target[..., cont]) + parts[f"estimator_{CONTACT_FIELD}_bce"]
         return {"estimator": total, **parts}
 

@@ -30,10 +30,10 @@ from itertools import chain
 import torch
 import torch.nn as nn
 from rsl_rl.algorithms import PPO
-from rsl_rl.utils import reduce_gradients_in_buckets, resolve_optimizer
+from rsl_rl.utils import resolve_optimizer
 
 from apt_warp.rl.distribution import TERM_NAMES, AptGaussianDistribution
-from apt_warp.rl.minibatch_step import PPOMiniBatchStep
+from apt_warp.rl.minibatch_step import EstimatorMiniBatchStep, PPOMiniBatchStep
 from apt_warp.rl.models import AptActor
 
 
@@ -85,8 +85,11 @@ class AptPPO(PPO):
             self.minibatch_step = PPOMiniBatchStep(self, graphed=bool(graphed_update))
         else:
             self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate)  # type: ignore[call-arg]
-        self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate)
+        # the sync-free loop's estimator Adam is fused too: the unfused one reads its step count on the host
+        extra = {"fused": True, "capturable": bool(graphed_update)} if self.sync_free_update else {}
+        self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate, **extra)
         self.estimator_max_grad_norm = estimator_max_grad_norm
+        self.estimator_step = EstimatorMiniBatchStep(self, estimator_max_grad_norm, graphed=bool(graphed_update))
         self.post_update_hooks: list[Callable[[dict[str, float]], None]] = []
 
     def act(self, obs):
@@ -124,34 +127,7 @@ class AptPPO(PPO):
 
     def update_estimator(self) -> dict[str, float]:
         """Supervised estimator epochs on the last rollout; returns the mean of every loss part."""
-        actor: AptActor = self._raw_actor  # type: ignore[assignment]
-        obs = self.storage.observations.flatten(0, 1)
-        policy, target = obs[actor.policy_group], obs[actor.estimator_target_group]
-        n = policy.shape[0]
-        size = n // self.num_mini_batches
-        if size == 0:
-            raise ValueError(f"{n} samples cannot make {self.num_mini_batches} mini-batches")
-        sums: dict[str, torch.Tensor] = {}
-        for _ in range(self.num_learning_epochs):
-            perm = torch.randperm(n, device=policy.device)
-            for i in range(self.num_mini_batches):
-                idx = perm[i * size : (i + 1) * size]
-                parts = actor.estimator_loss(policy[idx], target[idx])
-                self.estimator_optimizer.zero_grad()
-                parts["estimator"].backward()
-                if self.is_multi_gpu:  # average over ranks, as PPO does for the policy (untested: no multi-GPU here)
-                    reduce_gradients_in_buckets(actor.estimator_parameters(), self.gpu_world_size,
-                                                self.grad_reduce_bucket_mb)
-                if self.estimator_max_grad_norm is not None:
-                    nn.utils.clip_grad_norm_(actor.estimator_parameters(), self.estimator_max_grad_norm)
-                self.estimator_optimizer.step()
-                for k, v in parts.items():
-                    sums[k] = sums[k] + v.detach() if k in sums else v.detach()
-        # Leave no gradient behind: rsl-rl clips the norm over all actor parameters, and a stale
-        # estimator gradient would change the PPO step (and make resumed runs differ).
-        self.estimator_optimizer.zero_grad(set_to_none=True)
-        steps = self.num_learning_epochs * self.num_mini_batches
-        return {k: v.item() / steps for k, v in sums.items()}  # one host sync per term
+        return self.estimator_step.run()
 
     def save(self) -> dict:
         saved = super().save()
