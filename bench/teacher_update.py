@@ -99,8 +99,16 @@ def main() -> int:
 
     if args.device == "cpu":
         torch.set_num_threads(max(1, torch.get_num_threads()))
-    rows = [measure(args.device, n, args.horizon, args.repeats, prec, loop) for loop in args.loops
-            for prec in args.matmul_precision for n in args.num_envs]
+    rows = []
+    for loop in args.loops:
+        for prec in args.matmul_precision:
+            for n in args.num_envs:
+                try:
+                    rows.append(measure(args.device, n, args.horizon, args.repeats, prec, loop))
+                except (RuntimeError, ValueError) as e:  # e.g. a capture that fails: keep the other rows
+                    print(f"{loop} / {prec} / {n} envs failed: {e}", file=sys.stderr)
+                    rows.append({"num_envs": n, "horizon": args.horizon, "matmul_precision": prec,
+                                 "update_loop": loop, "error": str(e)})
     print(f"teacher learning side on {device_name(args.device)} (paper networks, S4: 5 epochs x 5 mini-batches)")
     print_table(rows, [("update_loop", "update loop", "s"), ("matmul_precision", "fp32 matmul", "s"), ("num_envs", "envs", "d"), ("samples", "samples/it", "d"),
                        ("policy_rollout_s", "policy rollout [s]", ".3f"), ("update_s", "update [s]", ".3f"),
@@ -108,7 +116,7 @@ def main() -> int:
                        ("policy_steps_per_s", "act steps/s", ".0f")])
     out = Path(args.out) if args.out else RESULTS_DIR / f"teacher_update_{card_tag(args.device)}.json"
     write_json(out, {"device": device_name(args.device), "rows": rows})
-    return 0
+    return 1 if any("error" in r for r in rows) else 0
 
 
 if __name__ == "__main__":

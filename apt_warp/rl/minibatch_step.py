@@ -92,8 +92,12 @@ class CapturedStep:
             self.warm_up()
         torch.cuda.current_stream().wait_stream(stream)
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):  # recorded, not run: nothing changes here
-            self._step(zero_grad=False)  # backward writes the gradients the graph owns
+        try:
+            with torch.cuda.graph(graph):  # recorded, not run: nothing changes here
+                self._step(zero_grad=False)  # backward writes the gradients the graph owns
+        except Exception as e:  # the parameters are as they were; a half capture is not used
+            raise RuntimeError(f"graphed_update: capturing {type(self).__name__} as a CUDA graph failed ({e}); "
+                               "train without --set teacher.graphed_update=true") from e
         self.graph = graph
 
 
