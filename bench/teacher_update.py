@@ -13,7 +13,8 @@ TF32, as the teacher's ``--matmul-precision high`` does); each row records the l
 update, from the same seed and rollout in every row, so a row shows whether a precision keeps them.
 ``--loops rsl-rl sync-free graphed`` times rsl-rl's PPO loop (four host syncs per mini-batch), AptPPO's
 on-device one (``--set teacher.sync_free_update=true``, one sync per update) and that loop's step
-replayed as a CUDA graph (``teacher.graphed_update=true`` as well; CUDA only) side by side; the graphed
+replayed as a CUDA graph, with the rollout's policy side graphed too (``teacher.graphed_update=true
+teacher.graphed_rollout=true`` as well; CUDA only) side by side; the graphed
 row's first-update losses should agree closely with the sync-free row's (the same rollout; float
 rounding, and the mini-batch order if the capture moves the random stream, may differ).
 """
@@ -45,7 +46,7 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
     from apt_warp.rl.ppo import AptPPO
 
     cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=loop != "rsl-rl",
-                         graphed_update=loop == "graphed")
+                         graphed_update=loop == "graphed", graphed_rollout=loop == "graphed")
     env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)

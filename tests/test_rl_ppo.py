@@ -277,10 +277,11 @@ def test_normaliser_std_stays_the_tensor_a_graph_reads():
         assert not torch.equal(t, torch.ones_like(t))  # it did learn
 
 
-def test_graphed_update_needs_cuda_and_the_sync_free_loop():
+def test_graphed_update_and_rollout_need_cuda_and_the_update_the_sync_free_loop():
     env = FakeAptEnv(FakeEnvConfig(num_envs=4))
     for flags, match in (({"sync_free_update": True, "graphed_update": True}, "needs a CUDA device"),
-                         ({"graphed_update": True}, "set sync_free_update too")):
+                         ({"graphed_update": True}, "set sync_free_update too"),
+                         ({"graphed_rollout": True}, "graphed_rollout needs a CUDA device")):
         d = tiny_teacher_config(**flags).train_cfg()
         with pytest.raises(ValueError, match=match):
             AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
@@ -350,3 +351,61 @@ def test_a_replayed_mini_batch_step_is_the_eager_step():
         assert r.keys() == g.keys()
         for k in r:
             assert g[k] == pytest.approx(r[k], rel=1e-5, abs=1e-7), k
+
+
+class _EmulatedRolloutGraph:
+    """A rollout half's capture, emulated on the CPU: record the body's ops, undo its effect on the random
+    state (a capture runs nothing), replay the ops at each call."""
+
+    def __init__(self, body):
+        from graph_emulation import Recorder
+
+        self.tape = []
+        rng = torch.get_rng_state()
+        with Recorder(self.tape, allow_rng=True):
+            body()
+        torch.set_rng_state(rng)
+
+    def replay(self):
+        from graph_emulation import replay
+
+        replay(self.tape)
+
+
+@pytest.mark.parametrize("emulated", [False, True], ids=["eager", "emulated-graph"])
+def test_the_rollout_step_stores_what_rsl_rls_act_and_process_store(emulated):
+    """Two rollouts with time-outs through the rollout step (its bodies eager, or recorded once and replayed)
+    leave the storage, the returns and the next update exactly as rsl-rl's act / process_env_step do."""
+    from apt_warp.rl.rollout_step import RolloutStep
+
+    runs = []
+    for graphed in (False, True):
+        cfg = tiny_teacher_config(num_learning_epochs=2)
+        env, alg = _alg(cfg, seed=11)
+        if graphed:
+            alg.rollout_step = step = RolloutStep(alg)
+            if emulated:
+                step.graphed = True
+                step._capture = _EmulatedRolloutGraph
+        stored = []
+        for _ in range(2):
+            obs = env.get_observations()
+            with torch.inference_mode():
+                for k in range(cfg.num_steps_per_env):
+                    obs, rew, done, extras = env.step(alg.act(obs))
+                    extras = {**extras, "time_outs": (torch.arange(cfg.num_envs) + k) % 3 == 0}  # some bootstraps
+                    alg.process_env_step(obs, rew, done, extras)
+                alg.compute_returns(obs)
+            st = alg.storage
+            stored.append([t.clone() for t in (*st.observations.values(), st.actions, st.values, st.actions_log_prob,
+                                               *st.distribution_params, st.rewards, st.dones, st.returns)])
+            assert st.step == cfg.num_steps_per_env
+            alg.update()
+        if graphed and emulated:
+            assert sorted(step.graphs) == ["act", "process"] and all(g.tape for g in step.graphs.values())
+        runs.append((stored, torch.cat([p.detach().flatten() for p in alg.actor.parameters()])))
+    (ref, p_ref), (got, p_got) = runs
+    for r_roll, g_roll in zip(ref, got):
+        for r, g in zip(r_roll, g_roll):
+            assert r.dtype == g.dtype and torch.equal(r, g)
+    torch.testing.assert_close(p_got, p_ref, rtol=0, atol=0)

@@ -43,6 +43,9 @@ class TeacherConfig:
     # with sync_free_update: the mini-batch step captured once as a CUDA graph and replayed (CUDA only;
     # apt_warp/rl/minibatch_step.py). Off until a GPU has measured it (bench/teacher_update.py --loops graphed)
     graphed_update: bool = False
+    # the policy side of each rollout step (act, time-out bootstrap, storage writes) as two CUDA graphs
+    # (CUDA only; apt_warp/rl/rollout_step.py). Off until a GPU has measured it
+    graphed_rollout: bool = False
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
     entropy_coef_aux: float = 1e-3  # S4 entropy coef, aux
@@ -139,6 +142,7 @@ class TeacherConfig:
                 "estimator_learning_rate": self.estimator_learning_rate,
                 "sync_free_update": self.sync_free_update,
                 "graphed_update": self.graphed_update,
+                "graphed_rollout": self.graphed_rollout,
             },
             "actor": {
                 "class_name": "apt_warp.rl.models:AptActor",

@@ -24,7 +24,7 @@ from tensordict import TensorDict
 
 from apt_warp.rl.distribution import TERM_NAMES
 
-_WARMUP_STEPS = 3  # eager steps on a side stream before a capture (cuBLAS and autograd set-up)
+WARMUP_STEPS = 3  # eager steps on a side stream before a capture (cuBLAS and autograd set-up)
 
 
 class CapturedStep:
@@ -64,7 +64,7 @@ class CapturedStep:
         else:
             self._step(zero_grad=True)
 
-    def warm_up(self, steps: int = _WARMUP_STEPS) -> None:
+    def warm_up(self, steps: int = WARMUP_STEPS) -> None:
         """Eager steps that leave every tensor as it was (what a capture needs run once beforehand)."""
         params = [p for g in self.optimizer.param_groups for p in g["params"]]
         fresh = [p for p in params if not self.optimizer.state.get(p)]

@@ -19,7 +19,8 @@ mini-batches, losses, clipping and adaptive learning rate, but the losses are su
 rate is adapted on the device (a tensor learning rate in a fused Adam), so the update syncs the host
 once, at its end, instead of four times per mini-batch (three ``.item()`` and the KL comparison).
 ``tests/test_rl_ppo.py`` pins it to rsl-rl's loop. With ``graphed_update`` as well, that loop's
-mini-batch step is captured once as a CUDA graph and replayed (:mod:`apt_warp.rl.minibatch_step`).
+mini-batch step is captured once as a CUDA graph and replayed (:mod:`apt_warp.rl.minibatch_step`);
+with ``graphed_rollout`` the policy side of each rollout step is (:mod:`apt_warp.rl.rollout_step`).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from rsl_rl.utils import resolve_optimizer
 from apt_warp.rl.distribution import TERM_NAMES, AptGaussianDistribution
 from apt_warp.rl.minibatch_step import EstimatorMiniBatchStep, PPOMiniBatchStep
 from apt_warp.rl.models import AptActor
+from apt_warp.rl.rollout_step import RolloutStep
 
 
 class AptPPO(PPO):
@@ -53,6 +55,7 @@ class AptPPO(PPO):
         estimator_max_grad_norm: float | None = 1.0,
         sync_free_update: bool = False,
         graphed_update: bool = False,
+        graphed_rollout: bool = False,
         **kwargs,
     ) -> None:
         if not isinstance(actor, AptActor):
@@ -91,14 +94,23 @@ class AptPPO(PPO):
         self.estimator_max_grad_norm = estimator_max_grad_norm
         self.estimator_step = EstimatorMiniBatchStep(self, estimator_max_grad_norm, graphed=bool(graphed_update))
         self.post_update_hooks: list[Callable[[dict[str, float]], None]] = []
+        self.rollout_step = RolloutStep(self, graphed=True) if graphed_rollout else None
 
     def act(self, obs):
         """rsl-rl's ``act`` keeps a *reference* to ``obs`` until ``process_env_step``; an env that packs its
         observation groups into persistent buffers (``AptEnv`` does) overwrites them in ``step()``, and
         the rollout would store s_{t+1} in place of s_t. Keep a copy instead."""
+        if self.rollout_step is not None:  # graphed: the transition goes straight to the storage
+            return self.rollout_step.act(obs)
         actions = super().act(obs)
         self.transition.observations = obs.clone()
         return actions
+
+    def process_env_step(self, obs, rewards, dones, extras) -> None:
+        if self.rollout_step is not None:
+            self.rollout_step.process(rewards, dones, extras)
+        else:
+            super().process_env_step(obs, rewards, dones, extras)
 
     @property
     def distribution(self) -> AptGaussianDistribution:
