@@ -11,12 +11,13 @@ the rollout (``AptPPO.act`` + ``process_env_step`` per step, env stepping subtra
 ``--matmul-precision`` times each row under torch's float32 matmul precisions ('high' lets CUDA use
 TF32, as the teacher's ``--matmul-precision high`` does); each row records the losses of its first
 update, from the same seed and rollout in every row, so a row shows whether a precision keeps them.
-``--loops rsl-rl sync-free graphed`` times rsl-rl's PPO loop (four host syncs per mini-batch), AptPPO's
-on-device one (``--set teacher.sync_free_update=true``, one sync per update) and that loop's step
-replayed as a CUDA graph, with the rollout's policy side graphed too (``teacher.graphed_update=true
-teacher.graphed_rollout=true`` as well; CUDA only) side by side; the graphed
-row's first-update losses should agree closely with the sync-free row's (the same rollout; float
-rounding, and the mini-batch order if the capture moves the random stream, may differ).
+``--loops rsl-rl sync-free graphed graphed-rollout`` times rsl-rl's PPO loop (four host syncs per
+mini-batch), AptPPO's on-device one (``--set teacher.sync_free_update=true``, one sync per update), that
+loop's steps replayed as CUDA graphs (``teacher.graphed_update=true`` as well) and, on top, the rollout's
+policy side graphed (``teacher.graphed_rollout=true``; both CUDA only) side by side. The graphed row's
+first-update losses should agree closely with the sync-free row's (the same rollout; float rounding, and
+the mini-batch order if the capture moves the random stream, may differ); the graphed-rollout row samples
+other actions (a graph draws its own random numbers), so only its times compare.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
     from apt_warp.rl.ppo import AptPPO
 
     cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=loop != "rsl-rl",
-                         graphed_update=loop == "graphed", graphed_rollout=loop == "graphed")
+                         graphed_update=loop.startswith("graphed"), graphed_rollout=loop == "graphed-rollout")
     env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
@@ -92,8 +93,8 @@ def main() -> int:
     p.add_argument("--horizon", type=int, default=50)  # S4
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--matmul-precision", nargs="+", default=["highest"], choices=["highest", "high", "medium"])
-    p.add_argument("--loops", nargs="+", default=["rsl-rl"], choices=["rsl-rl", "sync-free", "graphed"],
-                   help="PPO update loops to time (AptPPO's sync_free_update, graphed_update)")
+    p.add_argument("--loops", nargs="+", default=["rsl-rl"], choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
+                   help="PPO update loops to time (AptPPO's sync_free_update, graphed_update, graphed_rollout)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     import torch

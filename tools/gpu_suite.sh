@@ -10,7 +10,7 @@
 #                                     (and with the solver capped at 3 Newton iterations)
 #                                     and perception at 4096 (40 Hz, 0.5 deg fan), the student's depth env at 1024
 #                                     beside the teacher env at 1024, the PPO update at 4096 envs in
-#                                     fp32 and TF32, rsl-rl's loop, the sync-free one and its CUDA graph (bench/teacher_update.py),
+#                                     fp32 and TF32, rsl-rl's loop, the sync-free one, its CUDA graphs and the graphed rollout (bench/teacher_update.py),
 #                                     -> bench/results/*_quick_<card>.json
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
@@ -62,7 +62,7 @@ for stage in "$@"; do
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
            timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera --bare none \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
-           timeout 120 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed \
+           timeout 150 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed graphed-rollout \
              --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
     sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
