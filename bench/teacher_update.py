@@ -93,7 +93,8 @@ def main() -> int:
     p.add_argument("--horizon", type=int, default=50)  # S4
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--matmul-precision", nargs="+", default=["highest"], choices=["highest", "high", "medium"])
-    p.add_argument("--loops", nargs="+", default=["rsl-rl"], choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
+    p.add_argument("--loops", nargs="+", default=["rsl-rl"],
+                   choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
                    help="PPO update loops to time (AptPPO's sync_free_update, graphed_update, graphed_rollout)")
     p.add_argument("--out", default=None)
     args = p.parse_args()

@@ -262,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--wall-time-s", type=float, default=None)
     q = sub.add_parser("plot", help="plot the lineage against cumulative samples")
     q.add_argument("--ledger", default=str(DEFAULT_LEDGER))
-    q.add_argument("--lineage", default=None, help="this lineage and, for a branch, its parent up to the branch point (default: the last line's)")
+    q.add_argument("--lineage", default=None,
+                   help="this lineage and, for a branch, its parent up to the branch point (default: the last line's)")
     q.add_argument("--out", default="teacher_lineage.png")
     args = p.parse_args(argv)
     try:

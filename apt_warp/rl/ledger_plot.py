@@ -1,6 +1,7 @@
 """``teacher_lineage.png``: a lineage's chunks from the ledger (with a branch's parent chunks up to the
-branch point) against cumulative samples (one point per chunk, at its end): tracking, terrain level and vx top, bound and decoder shares, throughput, why
-episodes end, and the scorecard's headline numbers where a chunk has one."""
+branch point) against cumulative samples (one point per chunk, at its end): tracking, terrain level and
+vx top, bound and decoder shares, throughput, why episodes end, and the scorecard's headline numbers
+where a chunk has one."""
 
 from __future__ import annotations
 

@@ -83,8 +83,9 @@ class AptPPO(PPO):
             on = [k for k, v in unsupported.items() if v]
             if on:
                 raise ValueError(f"sync_free_update does not implement {', '.join(on)}; turn it off")
-            self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate, fused=True,  # type: ignore[call-arg]
-                                                          capturable=bool(graphed_update))
+            adam = resolve_optimizer(optimizer)
+            self.optimizer = adam(ppo_params, lr=learning_rate, fused=True,  # type: ignore[call-arg]
+                                  capturable=bool(graphed_update))
             self.minibatch_step = PPOMiniBatchStep(self, graphed=bool(graphed_update))
         else:
             self.optimizer = resolve_optimizer(optimizer)(ppo_params, lr=learning_rate)  # type: ignore[call-arg]

@@ -5,7 +5,8 @@ Per step rsl-rl dispatches about 93 kernels on the policy side (``experiments/up
 and critic, the log-probability, the time-out bootstrap and the storage writes, 0.118 s of a 0.75 s
 iteration on an NVIDIA H200. Here the observations, rewards, dones and time-outs are copied into
 buffers of this step's own, the storage row is a device index, the normalisers' ``_std`` is pinned as
-in :mod:`apt_warp.rl.minibatch_step`, and each half is one replay: 9 launches per step. The storage and its Python cursor stay rsl-rl's, so ``compute_returns`` and the update read
+in :mod:`apt_warp.rl.minibatch_step`, and each half is one replay: 10 launches per step with the
+copies. The storage and its Python cursor stay rsl-rl's, so ``compute_returns`` and the update read
 what they always read. With ``graphed=False`` the same bodies run eagerly; ``tests/test_rl_ppo.py`` pins
 them, and their emulated capture, to rsl-rl's ``act`` and ``process_env_step``.
 """
