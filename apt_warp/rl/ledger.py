@@ -159,7 +159,7 @@ def scorecard_entry(path: str | Path) -> dict:
 def line_from_summary(summary: dict, previous: LedgerLine | None, *, lineage: str, card: str | None = None,
                       start_policy: str | None = None, flags: str = "", date_utc: str | None = None,
                       summary_file: str | None = None, scorecard: dict | None = None,
-                      note: str | None = None) -> LedgerLine:
+                      note: str | None = None, summary_sha256: str | None = None) -> LedgerLine:
     """A line from a training summary dict (:meth:`apt_warp.rl.summary.TrainingSummary.to_dict`) that
     continues ``previous`` (the lineage's last line; ``None`` for a chunk that starts the lineage at
     iteration 0)."""
@@ -197,7 +197,8 @@ def line_from_summary(summary: dict, previous: LedgerLine | None, *, lineage: st
         command_vx_max_m_s=means.get("command_vx_max_m_s"), bound_fraction=means.get("bound_fraction"),
         decoder_torque_share=means.get("decoder_torque_share"), termination_shares=ends,
         mean_reward=means.get("mean_reward"), mean_episode_length=means.get("mean_episode_length"),
-        summary_file=summary_file, summary_sha256=sha256_file(summary_file) if summary_file else None,
+        summary_file=summary_file,
+        summary_sha256=summary_sha256 or (sha256_file(summary_file) if summary_file else None),
         scorecard=scorecard, note=note)
 
 
@@ -240,6 +241,38 @@ def append_line(path: str | Path, line: LedgerLine) -> LedgerLine:
     return line
 
 
+def _continued(lines: list[LedgerLine], lineage: str | None, branch_of: str | None,
+               first_iteration: int | None) -> tuple[str, LedgerLine | None]:
+    """(lineage, the line a chunk starting at ``first_iteration`` continues): the lineage's last line, or
+    for a branch's first chunk the parent's line it forks from. ``lineage`` defaults to the last line's."""
+    if branch_of and (lineage is None or lineage == branch_of):
+        raise LedgerError("--branch-of needs --lineage NAME, a new lineage apart from the parent")
+    lineage = lineage or (lines[-1].lineage if lines else "teacher")
+    previous = last_of_lineage(lines, lineage)
+    if branch_of and previous is None:  # the branch's first chunk
+        if first_iteration is None:
+            raise LedgerError("without --summary, give --first-iteration")
+        previous = branch_point(lines, branch_of, int(first_iteration))
+    return lineage, previous
+
+
+def append_chunk(path: str | Path, summary: dict, *, lineage: str | None = None, branch_of: str | None = None,
+                 card: str | None = None, start_policy: str | None = None, flags: str = "",
+                 date_utc: str | None = None, summary_file: str | None = None, scorecard: dict | None = None,
+                 note: str | None = None, summary_sha256: str | None = None) -> LedgerLine:
+    """Append the chunk of training summary ``summary`` to the ledger at ``path`` (``lineage``: default
+    that of the last line; ``branch_of``: the lineage a new one forks from); returns its line."""
+    lines = read_ledger(path)
+    lineage, previous = _continued(lines, lineage, branch_of, summary["first_iteration"])
+    refuse_overlap(lines, lineage, summary["first_iteration"], summary["last_iteration"], path)
+    line = line_from_summary(summary, previous, lineage=lineage, card=card, start_policy=start_policy, flags=flags,
+                             date_utc=date_utc, summary_file=summary_file, scorecard=scorecard, note=note,
+                             summary_sha256=summary_sha256)
+    if branch_of and previous.lineage != lineage:
+        line.branch_of = branch_of
+    return append_line(path, line)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m apt_warp.rl.ledger", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -272,38 +305,28 @@ def main(argv: list[str] | None = None) -> int:
 
             print(plot_ledger(args.ledger, args.out, lineage=args.lineage))
             return 0
-        lines = read_ledger(args.ledger)
-        lineage = args.lineage or (lines[-1].lineage if lines else "teacher")
-        previous = last_of_lineage(lines, lineage)
         card = scorecard_entry(args.scorecard) if args.scorecard else None
-        summary = json.loads(Path(args.summary).read_text()) if args.summary else None
-        if args.branch_of:
-            if args.lineage is None or args.lineage == args.branch_of:
-                raise LedgerError("--branch-of needs --lineage NAME, a new lineage apart from the parent")
-            if previous is None:  # the branch's first chunk
-                first = summary["first_iteration"] if summary else args.first_iteration
-                if first is None:
-                    raise LedgerError("without --summary, give --first-iteration")
-                previous = branch_point(lines, args.branch_of, int(first))
-        if summary is not None:
-            refuse_overlap(lines, lineage, summary["first_iteration"], summary["last_iteration"], args.ledger)
-            line = line_from_summary(summary, previous, lineage=lineage, card=args.card,
-                                     start_policy=args.start_policy, flags=args.flags, date_utc=args.date,
-                                     summary_file=args.summary, scorecard=card, note=args.note)
+        if args.summary:
+            line = append_chunk(args.ledger, json.loads(Path(args.summary).read_text()), lineage=args.lineage,
+                                branch_of=args.branch_of, card=args.card, start_policy=args.start_policy,
+                                flags=args.flags, date_utc=args.date, summary_file=args.summary, scorecard=card,
+                                note=args.note)
         else:
             need = ("first_iteration", "last_iteration", "samples_per_iteration", "card", "date", "note")
             missing = [f"--{n.replace('_', '-')}" for n in need if getattr(args, n) is None]
             if missing:
                 raise LedgerError(f"without --summary, give {', '.join(missing)}")
+            lines = read_ledger(args.ledger)
+            lineage, previous = _continued(lines, args.lineage, args.branch_of, args.first_iteration)
             line = line_without_summary(previous, lineage=lineage, first_iteration=args.first_iteration,
                                         last_iteration=args.last_iteration,
                                         samples_per_iteration=args.samples_per_iteration, card=args.card,
                                         start_policy=args.start_policy, flags=args.flags, date_utc=args.date,
                                         wall_time_s=args.wall_time_s, note=args.note)
             line.scorecard = card
-        if args.branch_of and previous.lineage != lineage:
-            line.branch_of = args.branch_of
-        append_line(args.ledger, line)
+            if args.branch_of and previous.lineage != lineage:
+                line.branch_of = args.branch_of
+            append_line(args.ledger, line)
     except (ValueError, FileNotFoundError, KeyError) as e:  # LedgerError, bad JSON, an empty ledger to plot
         print(f"error: {e}", file=sys.stderr)
         return 2
