@@ -31,12 +31,17 @@ def test_chunks_of_a_warm_machine_become_ledger_lines_and_a_pretrained_folder(tm
               "teacher_training_summary_1746.json": summary(15, 24, terrain_mean_level=2.0)}
     with tarfile.open(files_at / "res.tgz", "w:gz") as tf:
         for k, (name, data) in enumerate(chunks.items()):
-            data["per_iteration"] = [{"iteration": i} for i in range(data["first_iteration"], data["last_iteration"] + 1)]
+            first, last = data["first_iteration"], data["last_iteration"]
+            data["per_iteration"] = [{"iteration": i} for i in range(first, last + 1)]
             _add(tf, name, json.dumps(data).encode(), t0 + 480 * k)
         _add(tf, "teacher_curves_1746.png", b"\x89PNG curves", t0)
         _add(tf, "env_throughput_quick_h200.json", b"{}", t0)
     (files_at / "teacher_policy.pt").write_bytes(b"policy")
+    card = tmp_path / "scorecard.json"
+    card.write_text(json.dumps({"policy_sha256": "ab" * 32, "summary": {"line": "scorecard it=24", "m1_passed": 5},
+                                "m1": {"stand": {"pass": True}}}))
     argv = [str(files_at), "--results-dir", str(results), "--ledger", str(ledger), "--lineage", "B",
+            "--scorecard", str(card),
             "--branch-of", "L", "--start-policy", "pretrained/x/teacher_policy.pt", "--flags", "--warm-start x",
             "--pretrained-dir", str(pre), "--lineage-note", "L at 9 -> B"]
     assert main(argv) == 0
@@ -45,6 +50,7 @@ def test_chunks_of_a_warm_machine_become_ledger_lines_and_a_pretrained_folder(tm
     assert lines[0].branch_of == "L" and lines[0].start_policy == "pretrained/x/teacher_policy.pt"
     assert lines[0].flags == "--warm-start x" and lines[1].branch_of is None
     assert lines[1].start_policy.startswith("model_14.pt") and lines[1].flags.startswith("--resume")
+    assert lines[0].scorecard is None and lines[1].scorecard["summary"]["m1_passed"] == 5
     assert [ln.cumulative_samples for ln in lines] == [15 * SPI, 25 * SPI]  # the branch forks after 9
     assert [ln.date_utc for ln in lines] == ["2026-12-23T17:38Z", "2026-12-23T17:46Z"]
     assert all(ln.summary_sha256 and ln.summary_file.startswith("res.tgz:teacher_training_summary_") for ln in lines)

@@ -14,7 +14,8 @@ several chunks: its ``res.tgz`` holds every chunk's summary). Steps:
 * copy ``teacher_policy.pt`` (the slim policy file) to ``--policy-to`` when given;
 * with ``--lineage``: append a ledger line for every chunk summary not yet in the ledger, in iteration
   order, each dated by when the device wrote it. The first new chunk gets ``--start-policy``, ``--flags``
-  and ``--branch-of``; each later one was an exact resume of the one before on the same machine;
+  and ``--branch-of``; each later one was an exact resume of the one before on the same machine; the
+  last gets ``--scorecard`` (``train.py --task scorecard`` of ``FILES_AT/teacher_policy.pt``);
 * with ``--pretrained-dir``: the policy file, ``training_summary.json`` (``--lineage-note`` and the
   chunks' summaries without their per-iteration rows) and ``training_curves.png`` (the newest curves).
 Prints what it wrote. Nothing is invented: a missing file is reported and skipped.
@@ -59,21 +60,21 @@ def teacher_record(summary: dict, source: str) -> dict:
 def append_chunks(summaries: list[tuple[dict, str, float, str]], args) -> list:
     """Ledger lines for the chunks (summary, name, the device's write time [epoch s], sha256 of the file)
     the ledger lacks."""
-    from apt_warp.rl.ledger import append_chunk, read_ledger
+    from apt_warp.rl.ledger import append_chunk, read_ledger, scorecard_entry
 
     have = {(ln.first_iteration, ln.last_iteration) for ln in read_ledger(args.ledger) if ln.lineage == args.lineage}
     new = [c for c in sorted(summaries, key=lambda c: c[0]["first_iteration"])
            if (c[0]["first_iteration"], c[0]["last_iteration"]) not in have]
     lines = []
     for k, (summary, name, mtime, sha) in enumerate(new):
-        first = k == 0
+        first, last = k == 0, k == len(new) - 1
         resumed = f"model_{summary['first_iteration'] - 1}.pt (exact resume on the same machine; not kept)"
         lines.append(append_chunk(
             args.ledger, summary, lineage=args.lineage, branch_of=args.branch_of if first else None,
             start_policy=args.start_policy if first else resumed,
             flags=args.flags if first else "--resume (flags of the chunk before)",
             date_utc=time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime(mtime)), summary_file=f"res.tgz:{name}",
-            summary_sha256=sha))
+            summary_sha256=sha, scorecard=scorecard_entry(args.scorecard) if last and args.scorecard else None))
         ln = lines[-1]
         print(f"{args.ledger}: lineage {ln.lineage!r} iterations {ln.first_iteration}-{ln.last_iteration}, "
               f"cumulative {ln.cumulative_samples / 1e6:.1f} M samples")
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-policy", default=None, help="the policy file the first new chunk warm-started from")
     p.add_argument("--flags", default="", help="the first new chunk's --task teacher flags")
     p.add_argument("--ledger", default=None, help="default: bench/results/teacher_ledger.jsonl")
+    p.add_argument("--scorecard", default=None, help="the last chunk's scorecard.json (of FILES_AT/teacher_policy.pt)")
     p.add_argument("--pretrained-dir", type=Path, default=None)
     p.add_argument("--lineage-note", default=None, help="how the policy came to be (training_summary.json)")
     args = p.parse_args(argv)
