@@ -288,18 +288,18 @@ def test_graphed_update_and_rollout_need_cuda_and_the_update_the_sync_free_loop(
 
 
 class _EmulatedGraph:
-    """What ``torch.cuda.graph`` makes of one mini-batch step, emulated on the CPU (tests/graph_emulation.py):
-    the step's ops recorded once and replayed on the recorded tensors; the recording's own effects are
-    undone, as a real capture has none."""
+    """What ``torch.cuda.graph`` makes of ``body``, emulated on the CPU (tests/graph_emulation.py): its ops
+    recorded once and replayed on the recorded tensors. The recording's own effects (the random state, and
+    the tensors of ``state``) are undone, as a real capture has none."""
 
-    def __init__(self, step):
+    def __init__(self, body, state=()):
         from graph_emulation import Recorder
 
         self.tape = []
-        saved = [(t, t.clone()) for t in step._state()]
+        saved = [(t, t.clone()) for t in state]
         rng = torch.get_rng_state()
         with Recorder(self.tape, allow_rng=True):
-            step._step(zero_grad=False)
+            body()
         torch.set_rng_state(rng)
         with torch.no_grad():
             for t, s in saved:
@@ -332,8 +332,9 @@ def test_a_replayed_mini_batch_step_is_the_eager_step():
             captures = []
             for step in (alg.minibatch_step, alg.estimator_step):
                 step.graphed = True
-                step._capture = lambda step=step: (step.warm_up(), captures.append(type(step).__name__),
-                                                   setattr(step, "graph", _EmulatedGraph(step)))
+                step._capture = lambda step=step: (
+                    step.warm_up(), captures.append(type(step).__name__),
+                    setattr(step, "graph", _EmulatedGraph(lambda: step._step(zero_grad=False), step._state())))
         outs = []
         for _ in range(2):
             _rollout(env, alg, cfg.num_steps_per_env)
@@ -353,25 +354,6 @@ def test_a_replayed_mini_batch_step_is_the_eager_step():
             assert g[k] == pytest.approx(r[k], rel=1e-5, abs=1e-7), k
 
 
-class _EmulatedRolloutGraph:
-    """A rollout half's capture, emulated on the CPU: record the body's ops, undo its effect on the random
-    state (a capture runs nothing), replay the ops at each call."""
-
-    def __init__(self, body):
-        from graph_emulation import Recorder
-
-        self.tape = []
-        rng = torch.get_rng_state()
-        with Recorder(self.tape, allow_rng=True):
-            body()
-        torch.set_rng_state(rng)
-
-    def replay(self):
-        from graph_emulation import replay
-
-        replay(self.tape)
-
-
 @pytest.mark.parametrize("emulated", [False, True], ids=["eager", "emulated-graph"])
 def test_the_rollout_step_stores_what_rsl_rls_act_and_process_store(emulated):
     """Two rollouts with time-outs through the rollout step (its bodies eager, or recorded once and replayed)
@@ -386,7 +368,7 @@ def test_the_rollout_step_stores_what_rsl_rls_act_and_process_store(emulated):
             alg.rollout_step = step = RolloutStep(alg)
             if emulated:
                 step.graphed = True
-                step._capture = _EmulatedRolloutGraph
+                step._capture = _EmulatedGraph
         stored = []
         for _ in range(2):
             obs = env.get_observations()

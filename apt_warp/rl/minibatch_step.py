@@ -27,13 +27,35 @@ from apt_warp.rl.distribution import TERM_NAMES
 WARMUP_STEPS = 3  # eager steps on a side stream before a capture (cuBLAS and autograd set-up)
 
 
+def require_cuda(alg, flag: str) -> None:
+    if not str(alg.device).startswith("cuda"):
+        raise ValueError(f"{flag} needs a CUDA device (CUDA graphs), got {alg.device!r}")
+
+
+def capture_graph(body, warm_up, what: str, flag: str) -> torch.cuda.CUDAGraph:
+    """``warm_up()`` on a side stream, then ``body()`` captured (recorded, not run) as a CUDA graph."""
+    stream = torch.cuda.Stream()
+    stream.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(stream):
+        warm_up()
+    torch.cuda.current_stream().wait_stream(stream)
+    graph = torch.cuda.CUDAGraph()
+    try:
+        with torch.cuda.graph(graph):
+            body()
+    except Exception as e:  # nothing ran; a half capture is not used
+        raise RuntimeError(f"{flag}: capturing {what} as a CUDA graph failed ({e}); "
+                           f"train without --set teacher.{flag}=true") from e
+    return graph
+
+
 class CapturedStep:
     """One mini-batch step that reads and writes only tensors that live as long as it does, so that it
     can be captured as a CUDA graph once and replayed. Subclasses give ``_step`` and ``_state``."""
 
     def __init__(self, alg, graphed: bool) -> None:
-        if graphed and not str(alg.device).startswith("cuda"):
-            raise ValueError(f"graphed_update needs a CUDA device (CUDA graphs), got {alg.device!r}")
+        if graphed:
+            require_cuda(alg, "graphed_update")
         self.alg, self.graphed = alg, graphed
         self.graph: torch.cuda.CUDAGraph | None = None
         self.idx: torch.Tensor | None = None  # the mini-batch's sample indices
@@ -86,19 +108,9 @@ class CapturedStep:
         self.optimizer.zero_grad(set_to_none=True)
 
     def _capture(self) -> None:
-        stream = torch.cuda.Stream()
-        stream.wait_stream(torch.cuda.current_stream())
-        with torch.cuda.stream(stream):
-            self.warm_up()
-        torch.cuda.current_stream().wait_stream(stream)
-        graph = torch.cuda.CUDAGraph()
-        try:
-            with torch.cuda.graph(graph):  # recorded, not run: nothing changes here
-                self._step(zero_grad=False)  # backward writes the gradients the graph owns
-        except Exception as e:  # the parameters are as they were; a half capture is not used
-            raise RuntimeError(f"graphed_update: capturing {type(self).__name__} as a CUDA graph failed ({e}); "
-                               "train without --set teacher.graphed_update=true") from e
-        self.graph = graph
+        # backward in the capture writes the gradients the graph owns
+        self.graph = capture_graph(lambda: self._step(zero_grad=False), self.warm_up, type(self).__name__,
+                                   "graphed_update")
 
 
 def pin_normalisers(alg, pinned: dict[int, torch.Tensor]) -> None:
@@ -135,8 +147,6 @@ class PPOMiniBatchStep(CapturedStep):
         pin_normalisers(alg, self._std)
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr  # the fused step reads the tensor, so a change in a step applies to that step
-        if self.graphed and self.graph is None:
-            self._capture()
         self.lr.fill_(float(alg.learning_rate))
         for t in (self.sums, self.term_sums, self.kl):
             t.zero_()
@@ -218,7 +228,8 @@ class PPOMiniBatchStep(CapturedStep):
             self.term_sums.add_(torch.stack([terms[k].mean() for k in TERM_NAMES]))
 
     def _load(self) -> None:
-        """Copy the rollout into this step's buffers (allocated on the first update)."""
+        """Point the step at the rollout: eagerly the storage's own tensors; for a graph, copies in buffers
+        of its own (allocated on the first update), since rsl-rl reassigns ``storage.advantages``."""
         alg, st = self.alg, self.alg.storage
         mu, sigma = (p.flatten(0, 1) for p in st.distribution_params)
         src = {"actions": st.actions.flatten(0, 1), "values": st.values.flatten(0, 1),
@@ -226,11 +237,15 @@ class PPOMiniBatchStep(CapturedStep):
                "advantages": st.advantages.flatten(0, 1), "old_mu": mu, "old_sigma": sigma}
         obs = st.observations.flatten(0, 1)
         obs_src = {k: obs[k] for k in sorted(set(alg.actor.obs_groups) | set(alg.critic.obs_groups))}
+        if self.idx is None:
+            n = src["actions"].shape[0]
+            self.idx = torch.zeros(n // alg.num_mini_batches, dtype=torch.long, device=alg.device)
+        if not self.graphed:
+            self.buffers, self.obs_buffers = src, obs_src
+            return
         if self.buffers is None:
             self.buffers = {k: torch.empty_like(v) for k, v in src.items()}
             self.obs_buffers = {k: torch.empty_like(v) for k, v in obs_src.items()}
-            n = src["actions"].shape[0]
-            self.idx = torch.zeros(n // alg.num_mini_batches, dtype=torch.long, device=alg.device)
         for k, v in src.items():
             self.buffers[k].copy_(v)
         for k, v in obs_src.items():
@@ -241,9 +256,8 @@ class EstimatorMiniBatchStep(CapturedStep):
     """The estimator's supervised epochs on the last rollout (``storage.observations``: the "policy" and
     "estimator_target" groups), with the same number of epochs and mini-batches as PPO."""
 
-    def __init__(self, alg, max_grad_norm: float | None, graphed: bool = False) -> None:
+    def __init__(self, alg, graphed: bool = False) -> None:
         super().__init__(alg, graphed)
-        self.max_grad_norm = max_grad_norm
         self.policy: torch.Tensor | None = None
         self.target: torch.Tensor | None = None
         self.names: list[str] | None = None  # estimator_loss's parts, in its order
@@ -259,14 +273,18 @@ class EstimatorMiniBatchStep(CapturedStep):
         size = n // alg.num_mini_batches
         if size == 0:
             raise ValueError(f"{n} samples cannot make {alg.num_mini_batches} mini-batches")
-        if self.policy is None:
-            self.policy, self.target = torch.empty_like(policy), torch.empty_like(target)
+        if self.idx is None:
             self.idx = torch.zeros(size, dtype=torch.long, device=policy.device)
             with torch.no_grad():
                 self.names = list(actor.estimator_loss(policy[:1], target[:1]))
             self.sums = torch.zeros(len(self.names), device=policy.device)
-        self.policy.copy_(policy)
-        self.target.copy_(target)
+        if not self.graphed:  # eagerly the storage's tensors; a graph reads copies of its own
+            self.policy, self.target = policy, target
+        elif self.policy is None:
+            self.policy, self.target = policy.clone(), target.clone()
+        else:
+            self.policy.copy_(policy)
+            self.target.copy_(target)
         self.sums.zero_()
         for _ in range(alg.num_learning_epochs):
             perm = torch.randperm(n, device=policy.device)
@@ -295,8 +313,8 @@ class EstimatorMiniBatchStep(CapturedStep):
         parts["estimator"].backward()
         if alg.is_multi_gpu:  # average over ranks, as PPO does for the policy (untested: no multi-GPU here)
             reduce_gradients_in_buckets(actor.estimator_parameters(), alg.gpu_world_size, alg.grad_reduce_bucket_mb)
-        if self.max_grad_norm is not None:
-            nn.utils.clip_grad_norm_(actor.estimator_parameters(), self.max_grad_norm)
+        if alg.estimator_max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(actor.estimator_parameters(), alg.estimator_max_grad_norm)
         self.optimizer.step()
         with torch.no_grad():
             self.sums.add_(torch.stack([parts[k] for k in self.names]))

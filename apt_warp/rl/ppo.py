@@ -93,7 +93,7 @@ class AptPPO(PPO):
         extra = {"fused": True, "capturable": bool(graphed_update)} if self.sync_free_update else {}
         self.estimator_optimizer = torch.optim.Adam(actor.estimator_parameters(), lr=estimator_learning_rate, **extra)
         self.estimator_max_grad_norm = estimator_max_grad_norm
-        self.estimator_step = EstimatorMiniBatchStep(self, estimator_max_grad_norm, graphed=bool(graphed_update))
+        self.estimator_step = EstimatorMiniBatchStep(self, graphed=bool(graphed_update))
         self.post_update_hooks: list[Callable[[dict[str, float]], None]] = []
         self.rollout_step = RolloutStep(self, graphed=True) if graphed_rollout else None
 

@@ -16,15 +16,15 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from apt_warp.rl.minibatch_step import WARMUP_STEPS, pin_normalisers
+from apt_warp.rl.minibatch_step import WARMUP_STEPS, capture_graph, pin_normalisers, require_cuda
 
 
 class RolloutStep:
     """``act`` / ``process`` for :class:`apt_warp.rl.ppo.AptPPO` (feed-forward models, no RND)."""
 
     def __init__(self, alg, graphed: bool = False) -> None:
-        if graphed and not str(alg.device).startswith("cuda"):
-            raise ValueError(f"graphed_rollout needs a CUDA device (CUDA graphs), got {alg.device!r}")
+        if graphed:
+            require_cuda(alg, "graphed_rollout")
         if alg.rnd or alg.actor.is_recurrent or alg.critic.is_recurrent:
             raise ValueError("the rollout step does not implement RND or recurrent models; turn graphed_rollout off")
         self.alg, self.graphed = alg, graphed
@@ -107,22 +107,12 @@ class RolloutStep:
         self.graphs[name].replay()
 
     def _capture(self, body) -> torch.cuda.CUDAGraph:
-        """Warm-up calls on a side stream (they write the same storage row the replay then writes again;
-        the random state is put back), then the capture."""
-        dev = self.alg.device
-        rng = torch.cuda.get_rng_state(dev)
-        stream = torch.cuda.Stream()
-        stream.wait_stream(torch.cuda.current_stream())
-        with torch.cuda.stream(stream):
+        """Warm-up calls (they write the same storage row the replay then writes again; the random state
+        is put back), then the capture."""
+        def warm_up() -> None:
+            rng = torch.cuda.get_rng_state(self.alg.device)
             for _ in range(WARMUP_STEPS):
                 body()
-        torch.cuda.current_stream().wait_stream(stream)
-        torch.cuda.set_rng_state(rng, dev)
-        graph = torch.cuda.CUDAGraph()
-        try:
-            with torch.cuda.graph(graph):
-                body()
-        except Exception as e:
-            raise RuntimeError(f"graphed_rollout: capturing the rollout step as a CUDA graph failed ({e}); "
-                               "train without --set teacher.graphed_rollout=true") from e
-        return graph
+            torch.cuda.set_rng_state(rng, self.alg.device)
+
+        return capture_graph(body, warm_up, "the rollout step", "graphed_rollout")
