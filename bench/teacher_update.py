@@ -17,14 +17,20 @@ loop's steps replayed as CUDA graphs (``teacher.graphed_update=true`` as well) a
 policy side graphed (``teacher.graphed_rollout=true``; both CUDA only) side by side. The graphed row's
 first-update losses should agree closely with the sync-free row's (the same rollout; float rounding, and
 the mini-batch order if the capture moves the random stream, may differ); the graphed-rollout row samples
-other actions (a graph draws its own random numbers), so only its times compare.
+other actions (a graph draws its own random numbers), so only its times compare. On CUDA each graphed row
+runs in a process of its own (``--in-process`` turns that off); a failed capture prints its traceback, and
+``experiments/graph_capture_probe.py`` then finds the call that broke it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
+import tempfile
 import time
+import traceback
 from pathlib import Path
 
 from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json
@@ -86,6 +92,21 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
             "policy_steps_per_s": samples / best["rollout_s"]}
 
 
+def _row_in_own_process(args, loop: str, precision: str, num_envs: int) -> dict:
+    """One row in a child process. A capture that fails leaves the CUDA generator in capture mode, so in
+    one process every later row failed too ("Offset increment outside graph capture", H100, 2026-12-23)."""
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "row.json"
+        cmd = [sys.executable, "-m", "bench.teacher_update", "--device", args.device, "--num-envs", str(num_envs),
+               "--horizon", str(args.horizon), "--repeats", str(args.repeats), "--matmul-precision", precision,
+               "--loops", loop, "--in-process", "--out", str(out)]
+        rc = subprocess.run(cmd).returncode  # its table and any traceback go to this log
+        if out.exists():
+            return json.loads(out.read_text())["rows"][0]
+        return {"num_envs": num_envs, "horizon": args.horizon, "matmul_precision": precision, "update_loop": loop,
+                "error": f"the row's process ended with exit code {rc} and no result"}
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
@@ -96,6 +117,8 @@ def main() -> int:
     p.add_argument("--loops", nargs="+", default=["rsl-rl"],
                    choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
                    help="PPO update loops to time (AptPPO's sync_free_update, graphed_update, graphed_rollout)")
+    p.add_argument("--in-process", action="store_true",
+                   help="run the graphed rows in this process too (by default each has a process of its own on CUDA)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     import torch
@@ -106,9 +129,13 @@ def main() -> int:
     for loop in args.loops:
         for prec in args.matmul_precision:
             for n in args.num_envs:
+                if loop.startswith("graphed") and args.device.startswith("cuda") and not args.in_process:
+                    rows.append(_row_in_own_process(args, loop, prec, n))
+                    continue
                 try:
                     rows.append(measure(args.device, n, args.horizon, args.repeats, prec, loop))
                 except (RuntimeError, ValueError) as e:  # e.g. a capture that fails: keep the other rows
+                    traceback.print_exc()
                     print(f"{loop} / {prec} / {n} envs failed: {e}", file=sys.stderr)
                     rows.append({"num_envs": n, "horizon": args.horizon, "matmul_precision": prec,
                                  "update_loop": loop, "error": str(e)})

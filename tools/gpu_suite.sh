@@ -11,7 +11,9 @@
 #                                     and perception at 4096 (40 Hz, 0.5 deg fan), the student's depth env at 1024
 #                                     beside the teacher env at 1024, the PPO update at 4096 envs in
 #                                     fp32 and TF32, rsl-rl's loop, the sync-free one, its CUDA graphs and the graphed rollout (bench/teacher_update.py),
-#                                     -> bench/results/*_quick_<card>.json
+#                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
+#                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz
+#   graph-probe                       that probe alone
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
@@ -62,9 +64,15 @@ for stage in "$@"; do
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
            timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera --bare none \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
-           timeout 150 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed graphed-rollout \
+           timeout 240 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed graphed-rollout \
              --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
+           # a graphed row that failed: find the call that broke its capture (about a minute, cases in parallel)
+           if grep -q '"error"' "bench/results/teacher_update_quick_$tag.json" 2>/dev/null; then
+             timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
+             cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null; fi
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
+    graph-probe) timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
+           cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null ;;
     sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
     env) timeout 480 python -m bench.env_throughput --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
