@@ -44,7 +44,7 @@ def _sync(device: str) -> None:
 
 
 def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: str = "highest",
-            loop: str = "rsl-rl") -> dict:
+            loop: str = "rsl-rl", capture_mode: str = "global") -> dict:
     import torch
 
     torch.set_float32_matmul_precision(precision)
@@ -53,7 +53,8 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
     from apt_warp.rl.ppo import AptPPO
 
     cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=loop != "rsl-rl",
-                         graphed_update=loop.startswith("graphed"), graphed_rollout=loop == "graphed-rollout")
+                         graphed_update=loop.startswith("graphed"), graphed_rollout=loop == "graphed-rollout",
+                         graph_capture_mode=capture_mode)
     env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
@@ -86,7 +87,8 @@ def measure(device: str, num_envs: int, horizon: int, repeats: int, precision: s
                 "update_s": min(best["update_s"], update)}
     samples = num_envs * horizon
     return {"num_envs": num_envs, "horizon": horizon, "samples": samples, "matmul_precision": precision,
-            "update_loop": loop, "first_update_losses": first_losses,
+            "update_loop": loop, "graph_capture_mode": capture_mode if loop.startswith("graphed") else None,
+            "first_update_losses": first_losses,
             "policy_rollout_s": best["rollout_s"], "fake_env_s": best["env_s"], "update_s": best["update_s"],
             "update_samples_per_s": samples / best["update_s"],
             "policy_steps_per_s": samples / best["rollout_s"]}
@@ -99,7 +101,7 @@ def _row_in_own_process(args, loop: str, precision: str, num_envs: int) -> dict:
         out = Path(d) / "row.json"
         cmd = [sys.executable, "-m", "bench.teacher_update", "--device", args.device, "--num-envs", str(num_envs),
                "--horizon", str(args.horizon), "--repeats", str(args.repeats), "--matmul-precision", precision,
-               "--loops", loop, "--in-process", "--out", str(out)]
+               "--loops", loop, "--graph-capture-mode", args.graph_capture_mode, "--in-process", "--out", str(out)]
         rc = subprocess.run(cmd).returncode  # its table and any traceback go to this log
         if out.exists():
             return json.loads(out.read_text())["rows"][0]
@@ -117,6 +119,8 @@ def main() -> int:
     p.add_argument("--loops", nargs="+", default=["rsl-rl"],
                    choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
                    help="PPO update loops to time (AptPPO's sync_free_update, graphed_update, graphed_rollout)")
+    p.add_argument("--graph-capture-mode", default="global", choices=["global", "thread_local", "relaxed"],
+                   help="the graphed rows' torch.cuda.graph capture_error_mode (teacher.graph_capture_mode)")
     p.add_argument("--in-process", action="store_true",
                    help="run the graphed rows in this process too (by default each has a process of its own on CUDA)")
     p.add_argument("--out", default=None)
@@ -133,7 +137,7 @@ def main() -> int:
                     rows.append(_row_in_own_process(args, loop, prec, n))
                     continue
                 try:
-                    rows.append(measure(args.device, n, args.horizon, args.repeats, prec, loop))
+                    rows.append(measure(args.device, n, args.horizon, args.repeats, prec, loop, args.graph_capture_mode))
                 except (RuntimeError, ValueError) as e:  # e.g. a capture that fails: keep the other rows
                     traceback.print_exc()
                     print(f"{loop} / {prec} / {n} envs failed: {e}", file=sys.stderr)

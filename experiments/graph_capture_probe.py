@@ -10,10 +10,12 @@ networks), and bisects:
 
 * ``minimal``: a bare MLP + Normal sample + backward + clip + fused capturable Adam, no APT code;
 * ``actor_forward``: ``AptActor`` forward with a sampled action, no gradient;
+* ``ppo_eager``: the sync-free update without graphs, whose first-update losses the graphed cases should
+  give (the same rollout and mini-batch order);
 * ``ppo_no_clip_no_opt``, ``ppo_no_opt``, ``ppo``: the PPO mini-batch step up to backward, up to the
   gradient clipping, and whole;
-* ``ppo_thread_local``, ``ppo_relaxed``: the whole step under the other capture error modes (a culprit on
-  another thread only breaks the global mode);
+* ``ppo_thread_local``, ``ppo_relaxed``, ``rollout_thread_local``: under the other capture error modes
+  (``--set teacher.graph_capture_mode=...``; a culprit on another thread only breaks the global mode);
 * ``ppo_nogc``: the whole step with Python's garbage collector off during the capture;
 * ``estimator``: the estimator step graphed (PPO eager); ``rollout``: the graphed rollout (update eager).
 
@@ -41,9 +43,10 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-CASES = ("minimal", "actor_forward", "ppo_no_clip_no_opt", "ppo_no_opt", "ppo", "ppo_thread_local",
-         "ppo_relaxed", "ppo_nogc", "estimator", "rollout")
-MODES = {"ppo_thread_local": "thread_local", "ppo_relaxed": "relaxed"}  # the rest: torch's default, global
+CASES = ("minimal", "actor_forward", "ppo_eager", "ppo_no_clip_no_opt", "ppo_no_opt", "ppo", "ppo_thread_local",
+         "ppo_relaxed", "ppo_nogc", "estimator", "rollout", "rollout_thread_local")
+MODES = {"ppo_thread_local": "thread_local", "ppo_relaxed": "relaxed",  # TeacherConfig.graph_capture_mode;
+         "rollout_thread_local": "thread_local"}  # the rest: torch's default, global
 STATUS = {0: "none", 1: "active", 2: "invalidated"}  # CUstreamCaptureStatus
 TAG = "PROBE_RESULT "
 
@@ -61,9 +64,9 @@ def _capture_status_fn():
     return status
 
 
-def _install_probe(report: dict, mode: str, nogc: bool) -> None:
+def _install_probe(report: dict, nogc: bool) -> None:
     """Wrap ``torch.cuda.graph`` (which ``apt_warp.rl.minibatch_step.capture_graph`` calls) with the
-    invalidation tracer, the case's capture error mode and, for ``ppo_nogc``, the collector off."""
+    invalidation tracer and, for ``ppo_nogc``, the collector off."""
     import torch
     from torch.utils._python_dispatch import TorchDispatchMode
 
@@ -101,10 +104,8 @@ def _install_probe(report: dict, mode: str, nogc: bool) -> None:
 
     class ProbedGraph:
         def __init__(self, cuda_graph, **kw):
-            if mode != "global":
-                kw["capture_error_mode"] = mode
             self.inner = real_graph(cuda_graph, **kw)
-            self.record: dict = {"mode": mode, "gc_runs": 0}
+            self.record: dict = {"mode": kw.get("capture_error_mode", "global"), "gc_runs": 0}
             report.setdefault("captures", []).append(self.record)
 
         def _gc(self, phase, info):
@@ -133,7 +134,8 @@ def _install_probe(report: dict, mode: str, nogc: bool) -> None:
     torch.cuda.graph = ProbedGraph
 
 
-def _build(num_envs: int, horizon: int, graphed_update: bool, graphed_rollout: bool, sync_free: bool):
+def _build(num_envs: int, horizon: int, graphed_update: bool, graphed_rollout: bool, sync_free: bool,
+           mode: str = "global"):
     import torch
 
     from apt_warp.rl.config import teacher_config
@@ -141,7 +143,7 @@ def _build(num_envs: int, horizon: int, graphed_update: bool, graphed_rollout: b
     from apt_warp.rl.ppo import AptPPO
 
     cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=sync_free,
-                         graphed_update=graphed_update, graphed_rollout=graphed_rollout)
+                         graphed_update=graphed_update, graphed_rollout=graphed_rollout, graph_capture_mode=mode)
     env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device="cuda"))
     torch.manual_seed(0)
     alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, "cuda")
@@ -213,7 +215,7 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
     import torch.nn as nn
 
     report: dict = {"case": case, "torch": torch.__version__, "cuda": torch.version.cuda}
-    _install_probe(report, MODES.get(case, "global"), case == "ppo_nogc")
+    _install_probe(report, case == "ppo_nogc")
     t0 = time.perf_counter()
     try:
         if case == "minimal":
@@ -223,8 +225,9 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
         else:
             from apt_warp.rl.minibatch_step import EstimatorMiniBatchStep, PPOMiniBatchStep
 
-            rollout = case == "rollout"
-            alg, env = _build(num_envs, horizon, not rollout, rollout, True)
+            rollout = case.startswith("rollout")
+            alg, env = _build(num_envs, horizon, not rollout and case != "ppo_eager", rollout, True,
+                              MODES.get(case, "global"))
             if case.startswith("ppo"):  # the estimator's epochs eager: only the PPO step is captured
                 alg.estimator_step = EstimatorMiniBatchStep(alg, graphed=False)
             if case == "estimator":
@@ -233,10 +236,11 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
                 alg.optimizer.step = lambda *a, **k: None
             if case == "ppo_no_clip_no_opt":
                 nn.utils.clip_grad_norm_ = lambda *a, **k: torch.zeros((), device="cuda")
-            for _ in range(2):  # the second update replays what the first captured
+            report["losses"] = []  # per update: the first one's compare with ppo_eager's (same rollout and
+            for _ in range(2):  # permutation); the second update replays what the first captured
                 _rollout(alg, env, horizon)
                 losses = alg.update()
-            report["losses"] = {k: losses[k] for k in ("value", "surrogate", "estimator") if k in losses}
+                report["losses"].append({k: losses[k] for k in ("value", "surrogate", "estimator") if k in losses})
         torch.cuda.synchronize()
         report["ok"] = True
     except Exception as e:  # the point of the probe: report it
@@ -279,11 +283,16 @@ def main() -> int:
     with ThreadPoolExecutor(args.jobs) as pool:
         reports = list(pool.map(lambda c: _spawn(c, args), args.cases))
     print(f"CUDA-graph capture probe on {device_name('cuda')}, {args.num_envs} envs x {args.horizon} steps")
-    print(f"{'case':>20} | {'ok':>3} | first invalidating op (thread)                     | error")
+    ref = next((r["losses"][0] for r in reports if r["case"] == "ppo_eager" and r.get("ok")), None)
+    print(f"{'case':>20} | {'ok':>3} | 1st-update losses vs ppo_eager | first invalidating op (thread)"
+          f"                     | error")
     for r in reports:
         first = next((c["first_invalid"] for c in r.get("captures", []) if c.get("first_invalid")), None)
         where = f"{first['when']} {first['op']} ({first['thread']})" if first else "-"
-        print(f"{r['case']:>20} | {'yes' if r.get('ok') else 'no':>3} | {where[:50]:<50} | "
+        if ref and r.get("losses"):
+            r["first_update_rel_diff"] = max(abs(r["losses"][0][k] - v) / max(abs(v), 1e-12) for k, v in ref.items())
+        diff = f"{r['first_update_rel_diff']:.1e}" if "first_update_rel_diff" in r else "-"
+        print(f"{r['case']:>20} | {'yes' if r.get('ok') else 'no':>3} | {diff:>30} | {where[:50]:<50} | "
               f"{(r.get('error') or '')[:90]}")
     out = Path(args.out) if args.out else Path("experiments/results") / f"graph_capture_probe_{card_tag('cuda')}.json"
     out.parent.mkdir(parents=True, exist_ok=True)

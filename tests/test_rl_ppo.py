@@ -287,6 +287,18 @@ def test_graphed_update_and_rollout_need_cuda_and_the_update_the_sync_free_loop(
             AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
 
 
+def test_the_graph_capture_mode_reaches_the_captures_and_is_checked():
+    """``teacher.graph_capture_mode`` is what ``capture_graph`` hands torch.cuda.graph (read by both steps
+    from the algorithm); a mode torch does not know is refused by the config."""
+    env = FakeAptEnv(FakeEnvConfig(num_envs=4))
+    for mode in ("global", "thread_local", "relaxed"):
+        d = tiny_teacher_config(graph_capture_mode=mode).train_cfg()
+        alg = AptPPO.construct_algorithm(env.get_observations(), env, {**d, "multi_gpu": None}, "cpu")
+        assert alg.graph_capture_mode == mode
+    with pytest.raises(ValueError, match="graph_capture_mode must be one of"):
+        tiny_teacher_config(graph_capture_mode="local")
+
+
 class _EmulatedGraph:
     """What ``torch.cuda.graph`` makes of ``body``, emulated on the CPU (tests/graph_emulation.py): its ops
     recorded once and replayed on the recorded tensors. The recording's own effects (the random state, and

@@ -12,7 +12,8 @@
 #                                     beside the teacher env at 1024, the PPO update at 4096 envs in
 #                                     fp32 and TF32, rsl-rl's loop, the sync-free one, its CUDA graphs and the graphed rollout (bench/teacher_update.py),
 #                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
-#                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz
+#                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz;
+#                                     GRAPH_CAPTURE_MODE (default thread_local: global failed on the H100, 2026-12-23)
 #   graph-probe                       that probe alone
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
@@ -65,7 +66,7 @@ for stage in "$@"; do
            timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera --bare none \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
            timeout 240 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed graphed-rollout \
-             --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
+             --graph-capture-mode ${GRAPH_CAPTURE_MODE:-thread_local} --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
            # a graphed row that failed: find the call that broke its capture (about a minute, cases in parallel)
            if grep -q '"error"' "bench/results/teacher_update_quick_$tag.json" 2>/dev/null; then
              timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"

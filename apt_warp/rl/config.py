@@ -14,6 +14,7 @@ from apt_warp.env.config import RewardConfig
 PAPER_SCHEDULE_ITERATIONS = int(RewardConfig().gait_schedule_iterations)  # S3: epoch / 50000
 
 CURRICULA = ("staged", "full", "flat")
+GRAPH_CAPTURE_MODES = ("global", "thread_local", "relaxed")  # torch.cuda.graph's capture_error_mode
 """staged: the two flat levels only for ``flat_iterations``, then the full curriculum (one command);
 full: the env's curriculum from the start; flat: the two flat levels for the whole run."""
 
@@ -46,6 +47,11 @@ class TeacherConfig:
     # the policy side of each rollout step (act, time-out bootstrap, storage writes) as two CUDA graphs
     # (CUDA only; apt_warp/rl/rollout_step.py). Off until a GPU has measured it
     graphed_rollout: bool = False
+    # torch.cuda.graph's capture_error_mode for the update and rollout graphs: "global" refuses an unsafe
+    # CUDA call on any thread during a capture, "thread_local" only on the capturing one (the env's
+    # segments use it), "relaxed" none. The first GPU capture (global) failed unexplained:
+    # experiments/graph_capture_probe.py tells which mode works
+    graph_capture_mode: str = "global"
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent
     entropy_coef_aux: float = 1e-3  # S4 entropy coef, aux
@@ -111,6 +117,8 @@ class TeacherConfig:
             raise ValueError("init_policy and warm_start exclude each other: warm_start already brings the actor")
         if min(self.init_var_latent, self.init_var_aux, self.init_var_gait) <= 0:
             raise ValueError("init_var_latent, init_var_aux and init_var_gait must be > 0")
+        if self.graph_capture_mode not in GRAPH_CAPTURE_MODES:
+            raise ValueError(f"graph_capture_mode must be one of {GRAPH_CAPTURE_MODES}, got {self.graph_capture_mode!r}")
         if self.schedule_iterations < 1:
             raise ValueError(f"schedule_iterations must be >= 1, got {self.schedule_iterations}")
         if self.flat_iterations < 0 or self.num_flat_levels < 1:
@@ -143,6 +151,7 @@ class TeacherConfig:
                 "sync_free_update": self.sync_free_update,
                 "graphed_update": self.graphed_update,
                 "graphed_rollout": self.graphed_rollout,
+                "graph_capture_mode": self.graph_capture_mode,
             },
             "actor": {
                 "class_name": "apt_warp.rl.models:AptActor",

@@ -32,8 +32,9 @@ def require_cuda(alg, flag: str) -> None:
         raise ValueError(f"{flag} needs a CUDA device (CUDA graphs), got {alg.device!r}")
 
 
-def capture_graph(body, warm_up, what: str, flag: str) -> torch.cuda.CUDAGraph:
-    """``warm_up()`` on a side stream, then ``body()`` captured (recorded, not run) as a CUDA graph."""
+def capture_graph(body, warm_up, what: str, flag: str, mode: str = "global") -> torch.cuda.CUDAGraph:
+    """``warm_up()`` on a side stream, then ``body()`` captured (recorded, not run) as a CUDA graph;
+    ``mode``: torch.cuda.graph's ``capture_error_mode`` (``TeacherConfig.graph_capture_mode``)."""
     stream = torch.cuda.Stream()
     stream.wait_stream(torch.cuda.current_stream())
     with torch.cuda.stream(stream):
@@ -41,7 +42,7 @@ def capture_graph(body, warm_up, what: str, flag: str) -> torch.cuda.CUDAGraph:
     torch.cuda.current_stream().wait_stream(stream)
     graph = torch.cuda.CUDAGraph()
     try:
-        with torch.cuda.graph(graph):
+        with torch.cuda.graph(graph, capture_error_mode=mode):
             body()
     except Exception as e:  # nothing ran; a half capture is not used
         raise RuntimeError(f"{flag}: capturing {what} as a CUDA graph failed ({e}); "
@@ -110,7 +111,7 @@ class CapturedStep:
     def _capture(self) -> None:
         # backward in the capture writes the gradients the graph owns
         self.graph = capture_graph(lambda: self._step(zero_grad=False), self.warm_up, type(self).__name__,
-                                   "graphed_update")
+                                   "graphed_update", self.alg.graph_capture_mode)
 
 
 def pin_normalisers(alg, pinned: dict[int, torch.Tensor]) -> None:

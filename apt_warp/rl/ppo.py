@@ -56,6 +56,7 @@ class AptPPO(PPO):
         sync_free_update: bool = False,
         graphed_update: bool = False,
         graphed_rollout: bool = False,
+        graph_capture_mode: str = "global",
         **kwargs,
     ) -> None:
         if not isinstance(actor, AptActor):
@@ -70,6 +71,7 @@ class AptPPO(PPO):
         est = {id(p) for p in actor.estimator_parameters()}
         ppo_params = [p for p in chain(self.actor.parameters(), self.critic.parameters()) if id(p) not in est]
         self.sync_free_update = bool(sync_free_update)
+        self.graph_capture_mode = graph_capture_mode  # read by the captures of the update and rollout steps
         if graphed_update and not self.sync_free_update:
             raise ValueError("graphed_update graphs the sync-free update's step: set sync_free_update too")
         if self.sync_free_update:

@@ -115,4 +115,4 @@ class RolloutStep:
                 body()
             torch.cuda.set_rng_state(rng, self.alg.device)
 
-        return capture_graph(body, warm_up, "the rollout step", "graphed_rollout")
+        return capture_graph(body, warm_up, "the rollout step", "graphed_rollout", self.alg.graph_capture_mode)
