@@ -42,6 +42,11 @@ class CurriculumConfig:
     fixed_level: int | None = None
     """Evaluation: every env stays on this level index and the rule never moves it; the terrain may
     then be built with only this level (``TerrainConfig.levels``)."""
+    init_level_shares: tuple[tuple[float, ...], ...] | None = None
+    """Per terrain type (the course's type order) the share of its envs that start on each level, in
+    place of ``init_max_level``: a warm start continues the levels its run reached (``--warm-start``
+    reads them from the policy file). Each type's envs get the levels in these proportions (largest
+    remainders), shuffled by the curriculum's generator."""
 
     def promote_distance_for(self, tc) -> float:
         """The promotion distance [m] on the course ``tc`` (a ``TerrainConfig``)."""
@@ -60,6 +65,15 @@ class CurriculumConfig:
         if not 0 <= self.init_max_level < tc.num_levels:
             raise ValueError(f"init_max_level {self.init_max_level} outside the course's levels "
                              f"0..{tc.num_levels - 1}")
+        if self.init_level_shares is not None:
+            w = np.asarray(self.init_level_shares, dtype=np.float64)
+            if w.shape != (len(tc.types), tc.num_levels):
+                raise ValueError(f"init_level_shares needs {len(tc.types)} types x {tc.num_levels} levels, "
+                                 f"got shape {w.shape}")
+            if np.any(w < 0) or np.any(w.sum(axis=1) <= 0):
+                raise ValueError("init_level_shares must be >= 0 with a positive sum for every type")
+            if fixed is not None:
+                raise ValueError("init_level_shares and fixed_level exclude each other")
 
 
 def level_moves(displacement_m: torch.Tensor, commanded_distance_m: torch.Tensor, promote_distance_m: float,
@@ -107,7 +121,9 @@ class LaneCurriculum:
         self.demoted_share = torch.zeros((), device=self.device)
         self.env_type = self._deal_types().to(self.device)
         self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
-        if fixed is None:
+        if self.cfg.init_level_shares is not None:
+            self.env_level = self._dealt_levels(np.asarray(self.cfg.init_level_shares, dtype=np.float64))
+        elif fixed is None:
             self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
                                            generator=self.generator)
         else:
@@ -124,6 +140,21 @@ class LaneCurriculum:
         counts = np.floor(w / w.sum() * self.num_envs).astype(int)
         counts[np.argsort(-w)[: self.num_envs - counts.sum()]] += 1
         return torch.as_tensor(np.repeat(np.arange(self.num_types), counts), dtype=torch.long)
+
+    def _dealt_levels(self, shares: np.ndarray) -> torch.Tensor:
+        """Env -> level with each type's envs in the proportions of ``shares[type]`` (largest remainders),
+        in an order drawn from the generator."""
+        env_type = self.env_type.cpu().numpy()
+        level = torch.zeros(self.num_envs, dtype=torch.long)
+        for t in range(self.num_types):
+            envs = np.flatnonzero(env_type == t)
+            quota = shares[t] / shares[t].sum() * len(envs)
+            counts = np.floor(quota).astype(int)
+            counts[np.argsort(-(quota - counts), kind="stable")[: len(envs) - counts.sum()]] += 1
+            levels = torch.as_tensor(np.repeat(np.arange(self.num_levels), counts), dtype=torch.long)
+            order = torch.randperm(len(envs), generator=self.generator, device=self.device).cpu()
+            level[torch.as_tensor(envs)] = levels[order]
+        return level.to(self.device)
 
     # ------------------------------------------------------------------ queries
     @property

@@ -86,6 +86,47 @@ def test_init_terrain_level_spreads_new_envs_over_the_course(capsys):
     assert "no effect until then" in capsys.readouterr().out
 
 
+def test_a_warm_start_goes_on_from_the_terrain_levels_of_its_policy_file(tmp_path, capsys):
+    """The policy file keeps the checkpoint's envs per (type, level) (counted here with numpy), and a warm
+    start on the same course deals each type's envs onto those levels instead of the flat ones; with
+    --init-terrain-level, or on another course, the envs start as in a new run."""
+    import numpy as np
+
+    from apt_warp.rl.checkpoint import FORMAT, write_policy_file
+    from apt_warp.tasks.teacher import checkpoint_curriculum_levels, make_config, make_env, make_env_config
+
+    types = ("flat", "stairs", "stepping_stones", "rough", "hurdle", "discrete", "high_step", "gap")
+    n = 32
+    rng = np.random.default_rng(0)
+    env_type, env_level = np.arange(n) % len(types), rng.integers(0, 12, n)
+    ck = {"format": FORMAT, "iteration": 7, "actor_state_dict": {},
+          "teacher_cfg": {"env_cfg": {"terrain": {"types": types}}},
+          "env_state": {"curriculum": {"env_type": torch.as_tensor(env_type), "env_level": torch.as_tensor(env_level),
+                                       "env_replica": torch.zeros(n, dtype=torch.long), "num_types": len(types),
+                                       "num_levels": 12, "replicas": 1}}}
+    torch.save(ck, tmp_path / "model_7.pt")
+    policy = write_policy_file(tmp_path / "model_7.pt", tmp_path / "policy.pt")
+    want = [np.bincount(env_level[env_type == t], minlength=12).tolist() for t in range(len(types))]
+    levels = checkpoint_curriculum_levels(policy)
+    assert levels == {"types": list(types), "counts": want} and "env_state" not in read_checkpoint(policy)
+
+    args = argparse.Namespace(preset="default", num_envs=n, max_iterations=1, curriculum="full", seed=0,
+                              env_preset="obstacles", fake_env=False)
+    cfg = make_config(args)
+    env_cfg = make_env_config(args, cfg, "cpu", warm_levels=levels)
+    assert "terrain levels go on from the policy file" in capsys.readouterr().out
+    env = make_env(args, cfg, FrozenDecoders.random_init(seed=0), "cpu", env_cfg=env_cfg)
+    got_type, got_level = env.curriculum.env_type.numpy(), env.curriculum.env_level.numpy()
+    assert [np.bincount(got_level[got_type == t], minlength=12).tolist() for t in range(len(types))] == want
+    args.init_terrain_level = 2
+    assert make_env_config(args, cfg, "cpu", warm_levels=levels).curriculum.init_level_shares is None  # init_max_level
+    assert "levels are not used" in capsys.readouterr().out
+    args.init_terrain_level = None
+    other = {"types": ["flat", "gap"], "counts": [[1] * 12, [1] * 12]}
+    assert make_env_config(args, cfg, "cpu", warm_levels=other).curriculum is None  # the preset's default
+    assert "for another course" in capsys.readouterr().out
+
+
 def test_bad_init_terrain_level_is_a_usage_error(capsys):
     base = ["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--curriculum", "full"]
     assert main([*base, "--init-terrain-level", "3"]) == 2  # the default env preset is a flat plane

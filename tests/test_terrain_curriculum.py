@@ -224,3 +224,36 @@ def test_a_fixed_level_holds_every_env_on_it_even_on_a_one_level_course():
     lanes = cur.env_lane
     assert (lanes >= 0).all() and set(torch.as_tensor(course.lanes.level)[lanes].tolist()) == {7}
     assert set(cur.env_replica.tolist()) == {0, 1}
+
+
+def test_init_level_shares_deal_each_types_envs_in_proportion(terrain):
+    """A warm start's levels: per type, the envs get the levels in the given proportions (largest
+    remainders, counted here in numpy), a level of share 0 gets none, and the order is the generator's."""
+    shares = [[0.0] * terrain.config.num_levels for _ in range(3)]
+    shares[0][0], shares[0][1] = 1.0, 1.0  # flat: half on 0, half on 1
+    shares[1][5], shares[1][7], shares[1][9] = 0.5, 0.3, 0.2  # gap: 5 / 7 / 9
+    shares[2][11] = 4.0  # hurdle: all on the top level (shares need not sum to 1)
+    cfg = CurriculumConfig(init_level_shares=tuple(map(tuple, shares)))
+    cur = LaneCurriculum(terrain, 61, cfg=cfg, seed=3)
+    types, levels = cur.env_type.numpy(), cur.env_level.numpy()
+    for t in range(3):
+        n = int((types == t).sum())
+        w = np.asarray(shares[t]) / sum(shares[t]) * n
+        want = np.floor(w).astype(int)
+        want[np.argsort(-(w - want), kind="stable")[: n - want.sum()]] += 1
+        assert np.bincount(levels[types == t], minlength=terrain.config.num_levels).tolist() == want.tolist(), t
+    again = LaneCurriculum(terrain, 61, cfg=cfg, seed=3)
+    other = LaneCurriculum(terrain, 61, cfg=cfg, seed=4)
+    assert torch.equal(again.env_level, cur.env_level) and not torch.equal(other.env_level, cur.env_level)
+    # lanes follow the levels
+    assert torch.equal(torch.as_tensor(terrain.lanes.level)[cur.env_lane], cur.env_level)
+
+
+def test_bad_init_level_shares_are_refused(terrain):
+    n = terrain.config.num_levels
+    for shares, match in ((((1.0,) * n,) * 2, "3 types x"), (((1.0,) * (n - 1),) * 3, "3 types x"),
+                          (((-1.0,) + (1.0,) * (n - 1),) * 3, ">= 0"), (((0.0,) * n,) * 3, "positive sum")):
+        with pytest.raises(ValueError, match=match):
+            LaneCurriculum(terrain, 4, cfg=CurriculumConfig(init_level_shares=shares))
+    with pytest.raises(ValueError, match="exclude each other"):
+        LaneCurriculum(terrain, 4, cfg=CurriculumConfig(init_level_shares=((1.0,) * n,) * 3, fixed_level=2))

@@ -66,17 +66,36 @@ POLICY_KEYS = ("format", "iteration", "actor_state_dict", "critic_state_dict", "
                "train_cfg", "teacher_cfg", "infos")
 
 
+def curriculum_levels(payload: dict) -> dict | None:
+    """How many envs stood on each terrain level, per type, when the checkpoint was written:
+    ``{"types": [type names], "counts": [[envs per level] per type]}``; None without a terrain curriculum
+    (or without the recorded course to name its types)."""
+    cur = (payload.get("env_state") or {}).get("curriculum")
+    terrain = ((payload.get("teacher_cfg") or {}).get("env_cfg") or {}).get("terrain") or {}
+    types = terrain.get("types")
+    if cur is None or not types or len(types) != int(cur["num_types"]):
+        return None
+    counts = torch.zeros(int(cur["num_types"]), int(cur["num_levels"]), dtype=torch.long)
+    env_type, env_level = cur["env_type"].cpu().long(), cur["env_level"].cpu().long()
+    counts.index_put_((env_type, env_level), torch.ones_like(env_level), accumulate=True)
+    return {"types": list(types), "counts": counts.tolist()}
+
+
 def write_policy_file(src: str | Path, dst: str | Path) -> Path:
     """Write the evaluation/export part of checkpoint ``src`` (file or run directory) to ``dst``.
 
     Drops the optimiser moments, the env state and the RNG (about 6 kB per env): the file is small
     enough to ship with the repository, and ``--task eval`` / ``--task export`` read it like a
-    checkpoint; ``--resume`` refuses it (it lacks what an exact resume needs).
+    checkpoint; ``--resume`` refuses it (it lacks what an exact resume needs). Of the env state it keeps
+    the terrain levels per type (:func:`curriculum_levels`), which a ``--warm-start`` continues.
     """
     from apt_warp.files import save_atomic
 
     payload = read_checkpoint(src, map_location="cpu")
     slim = {k: payload[k] for k in POLICY_KEYS if k in payload}
+    levels = curriculum_levels(payload)
+    if levels is not None:
+        slim["curriculum_levels"] = levels
     slim["infos"] = {**(payload.get("infos") or {}), "policy_file_of": str(resolve_checkpoint_path(src).name)}
     save_atomic(slim, dst)
     return Path(dst)
