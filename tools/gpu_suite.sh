@@ -14,6 +14,9 @@
 #                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
 #                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz;
 #                                     GRAPH_CAPTURE_MODE (default thread_local: global failed on the H100, 2026-12-23)
+#   update-graphs                     only the update rows that matter while the graphed update is unproven: sync-free,
+#                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above
+#                                     -> bench/results/teacher_update_graphs_<card>.json
 #   graph-probe                       that probe alone
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
@@ -54,26 +57,32 @@ export PYTHONPATH="${PYTHONPATH:+$PYTHONPATH:}$(pwd)" PYTHONUNBUFFERED=1
 out="${OUT:-/tmp/out}"; res="${RES:-/tmp/res}"; art="${ART:-/tmp/art}"
 mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
+card_tag() { python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
+  "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; }
+graph_probe() { timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
+  cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null; }
+# the PPO update at 4096 envs: update_bench OUT "PRECISIONS" LOOP... (OUT: bench/results/OUT_<card>.json); where a
+# graphed row fails, the probe finds the call that broke its capture (about a minute, five cases at a time)
+update_bench() { local out="bench/results/$1_$(card_tag).json" prec=$2; shift 2
+  timeout 240 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision $prec --loops "$@" \
+    --graph-capture-mode "${GRAPH_CAPTURE_MODE:-thread_local}" --out "$out" > "$res/$(basename "$out" .json).log" 2>&1
+  grep -E 'update loop|^ *(rsl-rl|sync-free|graphed)|failed|wrote' "$res/$(basename "$out" .json).log"
+  grep -q '"error"' "$out" 2>/dev/null && graph_probe
+  cp "$out" "$res/" 2>/dev/null; }
 for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case "$stage" in
-    quick) tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
-             "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)")
+    quick) tag=$(card_tag)
            timeout 200 python -m bench.env_throughput --device cuda --worlds 8192 --steps 100 --bare plane --solver-caps 3 \
              --out "bench/results/env_throughput_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_env.log"
            timeout 90 python -m bench.perception_throughput --device cuda --no-mesh --blocks --chunks \
              --angle-steps 0.5 --out "bench/results/perception_quick_$tag.json" 2>&1 | tee "$res/quick_perception.log"
            timeout 100 python -m bench.env_throughput --device cuda --worlds 1024 --steps 50 --depth-camera --bare none \
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
-           timeout 240 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision highest high --loops rsl-rl sync-free graphed graphed-rollout \
-             --graph-capture-mode ${GRAPH_CAPTURE_MODE:-thread_local} --out "bench/results/teacher_update_quick_$tag.json" 2>&1 | tee "$res/quick_update.log"
-           # a graphed row that failed: find the call that broke its capture (about a minute, cases in parallel)
-           if grep -q '"error"' "bench/results/teacher_update_quick_$tag.json" 2>/dev/null; then
-             timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
-             cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null; fi
+           update_bench teacher_update_quick "highest high" rsl-rl sync-free graphed graphed-rollout
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
-    graph-probe) timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
-           cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null ;;
+    update-graphs) update_bench teacher_update_graphs highest sync-free graphed graphed-rollout ;;
+    graph-probe) graph_probe ;;
     sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
     env) timeout 480 python -m bench.env_throughput --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
