@@ -40,7 +40,7 @@ import threading
 import time
 import traceback
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 CASES = ("minimal", "actor_forward", "ppo_eager", "ppo_no_clip_no_opt", "ppo_no_opt", "ppo", "ppo_thread_local",
@@ -266,7 +266,7 @@ def main() -> int:
     p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--horizon", type=int, default=50)
-    p.add_argument("--jobs", type=int, default=5, help="cases at once (each its own process on the one GPU)")
+    p.add_argument("--jobs", type=int, default=6, help="cases at once (each its own process on the one GPU)")
     p.add_argument("--case-timeout", type=int, default=240)
     p.add_argument("--out", default=None)
     args = p.parse_args()
@@ -280,8 +280,18 @@ def main() -> int:
         return 0
     from bench.common import card_tag, device_name
 
-    with ThreadPoolExecutor(args.jobs) as pool:
-        reports = list(pool.map(lambda c: _spawn(c, args), args.cases))
+    out = Path(args.out) if args.out else Path("experiments/results") / f"graph_capture_probe_{card_tag('cuda')}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    head = {"device": device_name("cuda"), "date": time.strftime("%Y-%m-%d"), "num_envs": args.num_envs,
+            "horizon": args.horizon}
+    done: dict[str, dict] = {}
+    with ThreadPoolExecutor(args.jobs) as pool:  # the file is rewritten as each case ends (a timeout keeps those)
+        for future in as_completed([pool.submit(_spawn, c, args) for c in args.cases]):
+            r = future.result()
+            done[r["case"]] = r
+            out.write_text(json.dumps({**head, "cases": [done[c] for c in args.cases if c in done]}, indent=1))
+            print(f"[probe] {r['case']}: {'ok' if r.get('ok') else r.get('error', '')[:120]}", flush=True)
+    reports = [done[c] for c in args.cases]
     print(f"CUDA-graph capture probe on {device_name('cuda')}, {args.num_envs} envs x {args.horizon} steps")
     ref = next((r["losses"][0] for r in reports if r["case"] == "ppo_eager" and r.get("ok")), None)
     print(f"{'case':>20} | {'ok':>3} | 1st-update losses vs ppo_eager | first invalidating op (thread)"
@@ -294,10 +304,7 @@ def main() -> int:
         diff = f"{r['first_update_rel_diff']:.1e}" if "first_update_rel_diff" in r else "-"
         print(f"{r['case']:>20} | {'yes' if r.get('ok') else 'no':>3} | {diff:>30} | {where[:50]:<50} | "
               f"{(r.get('error') or '')[:90]}")
-    out = Path(args.out) if args.out else Path("experiments/results") / f"graph_capture_probe_{card_tag('cuda')}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"device": device_name("cuda"), "date": time.strftime("%Y-%m-%d"),
-                               "num_envs": args.num_envs, "horizon": args.horizon, "cases": reports}, indent=1))
+    out.write_text(json.dumps({**head, "cases": reports}, indent=1))  # with the loss comparisons
     print(f"wrote {out}")
     return 0
 

@@ -59,10 +59,10 @@ mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
 card_tag() { python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
   "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; }
-graph_probe() { timeout 240 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
+graph_probe() { timeout 300 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
   cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null; }
 # the PPO update at 4096 envs: update_bench OUT "PRECISIONS" LOOP... (OUT: bench/results/OUT_<card>.json); where a
-# graphed row fails, the probe finds the call that broke its capture (about a minute, five cases at a time)
+# graphed row fails, the probe finds the call that broke its capture (about two minutes, six cases at a time)
 update_bench() { local out="bench/results/$1_$(card_tag).json" prec=$2; shift 2
   timeout 240 python -m bench.teacher_update --device cuda --num-envs 4096 --matmul-precision $prec --loops "$@" \
     --graph-capture-mode "${GRAPH_CAPTURE_MODE:-thread_local}" --out "$out" > "$res/$(basename "$out" .json).log" 2>&1
