@@ -18,6 +18,8 @@
 #                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above
 #                                     -> bench/results/teacher_update_graphs_<card>.json
 #   graph-probe                       that probe alone
+#   scorecard                         the full scorecard (300 envs x 10 s per case, 53 cases; not yet run on a GPU, time
+#                                     unknown) of SCORECARD_POLICY (default: the last teacher call's $OUT/teacher_policy.pt)
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
@@ -83,6 +85,9 @@ for stage in "$@"; do
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
     update-graphs) update_bench teacher_update_graphs highest sync-free graphed graphed-rollout ;;
     graph-probe) graph_probe ;;
+    scorecard) timeout 590 python train.py --task scorecard --checkpoint "${SCORECARD_POLICY:-$out/teacher_policy.pt}" \
+           --device cuda --out "$art/scorecard" --no-progress 2>&1 | grep -v '^Module' | tee "$res/scorecard.log"
+           cp "$art"/scorecard/scorecard.* "$res/" 2>/dev/null ;;
     sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
     env) timeout 480 python -m bench.env_throughput --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
