@@ -19,7 +19,7 @@
 #                                     -> bench/results/teacher_update_graphs_<card>.json
 #   graph-probe                       that probe alone
 #   scorecard                         the full scorecard (300 envs x 10 s per case, 53 cases; not yet run on a GPU, time
-#                                     unknown) of SCORECARD_POLICY (default: the last teacher call's $OUT/teacher_policy.pt)
+#                                     unknown) of SCORECARD_POLICY (default: $OUT/teacher_policy.pt, which a teacher stage earlier in the call writes)
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
