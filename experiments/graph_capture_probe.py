@@ -135,7 +135,7 @@ def _install_probe(report: dict, nogc: bool) -> None:
 
 
 def _build(num_envs: int, horizon: int, graphed_update: bool, graphed_rollout: bool, sync_free: bool,
-           mode: str = "global"):
+           mode: str = "global", device: str = "cuda"):
     import torch
 
     from apt_warp.rl.config import teacher_config
@@ -144,9 +144,9 @@ def _build(num_envs: int, horizon: int, graphed_update: bool, graphed_rollout: b
 
     cfg = teacher_config("paper", num_envs=num_envs, num_steps_per_env=horizon, sync_free_update=sync_free,
                          graphed_update=graphed_update, graphed_rollout=graphed_rollout, graph_capture_mode=mode)
-    env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device="cuda"))
+    env = FakeAptEnv(FakeEnvConfig(num_envs=num_envs, device=device))
     torch.manual_seed(0)
-    alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, "cuda")
+    alg = AptPPO.construct_algorithm(env.get_observations(), env, {**cfg.train_cfg(), "multi_gpu": None}, device)
     return alg, env
 
 
@@ -210,12 +210,17 @@ def _actor_forward(num_envs: int, horizon: int) -> None:
     torch.cuda.synchronize()
 
 
-def run_case(case: str, num_envs: int, horizon: int) -> dict:
+def run_case(case: str, num_envs: int, horizon: int, device: str = "cuda") -> dict:
+    """One case; on ``device="cpu"`` (the probe's own test) the same steps without any capture."""
     import torch
     import torch.nn as nn
 
     report: dict = {"case": case, "torch": torch.__version__, "cuda": torch.version.cuda}
-    _install_probe(report, case == "ppo_nogc")
+    cuda = device != "cpu"
+    if cuda:
+        _install_probe(report, case == "ppo_nogc")
+    elif case in ("minimal", "actor_forward"):
+        return {**report, "ok": None, "skipped": "captures only"}
     t0 = time.perf_counter()
     try:
         if case == "minimal":
@@ -226,8 +231,8 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
             from apt_warp.rl.minibatch_step import EstimatorMiniBatchStep, PPOMiniBatchStep
 
             rollout = case.startswith("rollout")
-            alg, env = _build(num_envs, horizon, not rollout and case != "ppo_eager", rollout, True,
-                              MODES.get(case, "global"))
+            alg, env = _build(num_envs, horizon, cuda and not rollout and case != "ppo_eager", cuda and rollout, True,
+                              MODES.get(case, "global"), device)
             if case.startswith("ppo"):  # the estimator's epochs eager: only the PPO step is captured
                 alg.estimator_step = EstimatorMiniBatchStep(alg, graphed=False)
             if case == "estimator":
@@ -235,13 +240,14 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
             if case in ("ppo_no_opt", "ppo_no_clip_no_opt"):
                 alg.optimizer.step = lambda *a, **k: None
             if case == "ppo_no_clip_no_opt":
-                nn.utils.clip_grad_norm_ = lambda *a, **k: torch.zeros((), device="cuda")
+                nn.utils.clip_grad_norm_ = lambda *a, **k: torch.zeros((), device=device)
             report["losses"] = []  # per update: the first one's compare with ppo_eager's (same rollout and
             for _ in range(2):  # permutation); the second update replays what the first captured
                 _rollout(alg, env, horizon)
                 losses = alg.update()
                 report["losses"].append({k: losses[k] for k in ("value", "surrogate", "estimator") if k in losses})
-        torch.cuda.synchronize()
+        if cuda:
+            torch.cuda.synchronize()
         report["ok"] = True
     except Exception as e:  # the point of the probe: report it
         report.update(ok=False, error=f"{type(e).__name__}: {e}"[:1500],
@@ -252,7 +258,7 @@ def run_case(case: str, num_envs: int, horizon: int) -> dict:
 
 def _spawn(case: str, args) -> dict:
     cmd = [sys.executable, "-m", "experiments.graph_capture_probe", "--case", case, "--num-envs", str(args.num_envs),
-           "--horizon", str(args.horizon)]
+           "--horizon", str(args.horizon), "--device", args.device]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.case_timeout, env=os.environ.copy())
     for line in p.stdout.splitlines():
         if line.startswith(TAG):
@@ -260,7 +266,7 @@ def _spawn(case: str, args) -> dict:
     return {"case": case, "ok": False, "error": f"no result (exit {p.returncode})", "stderr_tail": p.stderr[-3000:]}
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--case", choices=CASES, help="run one case in this process (what the parent spawns)")
     p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
@@ -268,21 +274,23 @@ def main() -> int:
     p.add_argument("--horizon", type=int, default=50)
     p.add_argument("--jobs", type=int, default=6, help="cases at once (each its own process on the one GPU)")
     p.add_argument("--case-timeout", type=int, default=240)
+    p.add_argument("--device", default="cuda", choices=["cuda", "cpu"],
+                   help="cpu: the probe's plumbing without captures (its test)")
     p.add_argument("--out", default=None)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     import torch
 
-    if not torch.cuda.is_available():
+    if args.device == "cuda" and not torch.cuda.is_available():
         print("graph_capture_probe needs a CUDA device (it captures CUDA graphs)", file=sys.stderr)
         return 2
     if args.case:
-        print(TAG + json.dumps(run_case(args.case, args.num_envs, args.horizon)), flush=True)
+        print(TAG + json.dumps(run_case(args.case, args.num_envs, args.horizon, args.device)), flush=True)
         return 0
     from bench.common import card_tag, device_name
 
-    out = Path(args.out) if args.out else Path("experiments/results") / f"graph_capture_probe_{card_tag('cuda')}.json"
+    out = Path(args.out) if args.out else Path("experiments/results") / f"graph_capture_probe_{card_tag(args.device)}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    head = {"device": device_name("cuda"), "date": time.strftime("%Y-%m-%d"), "num_envs": args.num_envs,
+    head = {"device": device_name(args.device), "date": time.strftime("%Y-%m-%d"), "num_envs": args.num_envs,
             "horizon": args.horizon}
     done: dict[str, dict] = {}
     with ThreadPoolExecutor(args.jobs) as pool:  # the file is rewritten as each case ends (a timeout keeps those)
@@ -292,7 +300,7 @@ def main() -> int:
             out.write_text(json.dumps({**head, "cases": [done[c] for c in args.cases if c in done]}, indent=1))
             print(f"[probe] {r['case']}: {'ok' if r.get('ok') else r.get('error', '')[:120]}", flush=True)
     reports = [done[c] for c in args.cases]
-    print(f"CUDA-graph capture probe on {device_name('cuda')}, {args.num_envs} envs x {args.horizon} steps")
+    print(f"CUDA-graph capture probe on {device_name(args.device)}, {args.num_envs} envs x {args.horizon} steps")
     ref = next((r["losses"][0] for r in reports if r["case"] == "ppo_eager" and r.get("ok")), None)
     print(f"{'case':>20} | {'ok':>3} | 1st-update losses vs ppo_eager | first invalidating op (thread)"
           f"                     | error")
