@@ -86,14 +86,15 @@ def test_init_terrain_level_spreads_new_envs_over_the_course(capsys):
     assert "no effect until then" in capsys.readouterr().out
 
 
-def test_a_warm_start_goes_on_from_the_terrain_levels_of_its_policy_file(tmp_path, capsys):
-    """The policy file keeps the checkpoint's envs per (type, level) (counted here with numpy), and a warm
-    start on the same course deals each type's envs onto those levels instead of the flat ones; with
-    --init-terrain-level, or on another course, the envs start as in a new run."""
+def test_a_warm_start_goes_on_from_the_curricula_of_its_policy_file(tmp_path, capsys):
+    """The policy file keeps the checkpoint's envs per (type, level) (counted here with numpy) and the vx
+    top; a warm start on the same course deals each type's envs onto those levels and starts the vx range
+    at that top. With --init-terrain-level / --vx-curriculum-start, or on another course, the run starts
+    them as a new one does."""
     import numpy as np
 
     from apt_warp.rl.checkpoint import FORMAT, write_policy_file
-    from apt_warp.tasks.teacher import checkpoint_curriculum_levels, make_config, make_env, make_env_config
+    from apt_warp.tasks.teacher import checkpoint_curricula, make_config, make_env, make_env_config
 
     types = ("flat", "stairs", "stepping_stones", "rough", "hurdle", "discrete", "high_step", "gap")
     n = 32
@@ -103,27 +104,34 @@ def test_a_warm_start_goes_on_from_the_terrain_levels_of_its_policy_file(tmp_pat
           "teacher_cfg": {"env_cfg": {"terrain": {"types": types}}},
           "env_state": {"curriculum": {"env_type": torch.as_tensor(env_type), "env_level": torch.as_tensor(env_level),
                                        "env_replica": torch.zeros(n, dtype=torch.long), "num_types": len(types),
-                                       "num_levels": 12, "replicas": 1}}}
+                                       "num_levels": 12, "replicas": 1},
+                        "commands": {"vx_max": torch.tensor(5.5)}}}
     torch.save(ck, tmp_path / "model_7.pt")
     policy = write_policy_file(tmp_path / "model_7.pt", tmp_path / "policy.pt")
     want = [np.bincount(env_level[env_type == t], minlength=12).tolist() for t in range(len(types))]
-    levels = checkpoint_curriculum_levels(policy)
-    assert levels == {"types": list(types), "counts": want} and "env_state" not in read_checkpoint(policy)
+    record = checkpoint_curricula(policy)
+    assert record == {"terrain_levels": {"types": list(types), "counts": want}, "vx_max_m_s": 5.5}
+    assert "env_state" not in read_checkpoint(policy)
 
     args = argparse.Namespace(preset="default", num_envs=n, max_iterations=1, curriculum="full", seed=0,
-                              env_preset="obstacles", fake_env=False)
+                              env_preset="obstacles", fake_env=False, vx_curriculum=True)
     cfg = make_config(args)
-    env_cfg = make_env_config(args, cfg, "cpu", warm_levels=levels)
-    assert "terrain levels go on from the policy file" in capsys.readouterr().out
+    env_cfg = make_env_config(args, cfg, "cpu", warm_curricula=record)
+    out = capsys.readouterr().out
+    assert "terrain levels go on from the policy file" in out and "top goes on from the policy file (5.5 m/s)" in out
+    assert env_cfg.commands.vx_curriculum_init_max_m_s == 5.5
     env = make_env(args, cfg, FrozenDecoders.random_init(seed=0), "cpu", env_cfg=env_cfg)
     got_type, got_level = env.curriculum.env_type.numpy(), env.curriculum.env_level.numpy()
     assert [np.bincount(got_level[got_type == t], minlength=12).tolist() for t in range(len(types))] == want
-    args.init_terrain_level = 2
-    assert make_env_config(args, cfg, "cpu", warm_levels=levels).curriculum.init_level_shares is None  # init_max_level
-    assert "levels are not used" in capsys.readouterr().out
-    args.init_terrain_level = None
-    other = {"types": ["flat", "gap"], "counts": [[1] * 12, [1] * 12]}
-    assert make_env_config(args, cfg, "cpu", warm_levels=other).curriculum is None  # the preset's default
+    assert float(env.commands.vx_max) == 5.5
+    args.init_terrain_level, args.vx_curriculum_start = 2, 1.0
+    given = make_env_config(args, cfg, "cpu", warm_curricula=record)
+    assert given.curriculum.init_level_shares is None and given.commands.vx_curriculum_init_max_m_s == 1.0
+    out = capsys.readouterr().out
+    assert "terrain levels are not used" in out and "vx top (5.5 m/s) is not used" in out
+    args.init_terrain_level = args.vx_curriculum_start = None
+    other = {"terrain_levels": {"types": ["flat", "gap"], "counts": [[1] * 12, [1] * 12]}}
+    assert make_env_config(args, cfg, "cpu", warm_curricula=other).curriculum is None  # the preset's default
     assert "for another course" in capsys.readouterr().out
 
 

@@ -66,19 +66,25 @@ POLICY_KEYS = ("format", "iteration", "actor_state_dict", "critic_state_dict", "
                "train_cfg", "teacher_cfg", "infos")
 
 
-def curriculum_levels(payload: dict) -> dict | None:
-    """How many envs stood on each terrain level, per type, when the checkpoint was written:
-    ``{"types": [type names], "counts": [[envs per level] per type]}``; None without a terrain curriculum
-    (or without the recorded course to name its types)."""
-    cur = (payload.get("env_state") or {}).get("curriculum")
+def curricula(payload: dict) -> dict:
+    """Where the run's env curricula stood when the checkpoint was written: ``terrain_levels`` (how many
+    envs stood on each level, per type: ``{"types": [names], "counts": [[envs per level] per type]}``,
+    where the run had a terrain curriculum and its record names the course's types) and
+    ``vx_max_m_s`` (the top of the vx command range), each only where the env state has it."""
+    state = payload.get("env_state") or {}
+    out: dict = {}
+    cur = state.get("curriculum")
     terrain = ((payload.get("teacher_cfg") or {}).get("env_cfg") or {}).get("terrain") or {}
     types = terrain.get("types")
-    if cur is None or not types or len(types) != int(cur["num_types"]):
-        return None
-    counts = torch.zeros(int(cur["num_types"]), int(cur["num_levels"]), dtype=torch.long)
-    env_type, env_level = cur["env_type"].cpu().long(), cur["env_level"].cpu().long()
-    counts.index_put_((env_type, env_level), torch.ones_like(env_level), accumulate=True)
-    return {"types": list(types), "counts": counts.tolist()}
+    if cur is not None and types and len(types) == int(cur["num_types"]):
+        counts = torch.zeros(int(cur["num_types"]), int(cur["num_levels"]), dtype=torch.long)
+        env_type, env_level = cur["env_type"].cpu().long(), cur["env_level"].cpu().long()
+        counts.index_put_((env_type, env_level), torch.ones_like(env_level), accumulate=True)
+        out["terrain_levels"] = {"types": list(types), "counts": counts.tolist()}
+    vx_max = (state.get("commands") or {}).get("vx_max")
+    if vx_max is not None:
+        out["vx_max_m_s"] = float(vx_max)
+    return out
 
 
 def write_policy_file(src: str | Path, dst: str | Path) -> Path:
@@ -87,15 +93,14 @@ def write_policy_file(src: str | Path, dst: str | Path) -> Path:
     Drops the optimiser moments, the env state and the RNG (about 6 kB per env): the file is small
     enough to ship with the repository, and ``--task eval`` / ``--task export`` read it like a
     checkpoint; ``--resume`` refuses it (it lacks what an exact resume needs). Of the env state it keeps
-    the terrain levels per type (:func:`curriculum_levels`), which a ``--warm-start`` continues.
+    where the curricula stood (:func:`curricula`: terrain levels, vx top), which a ``--warm-start`` continues.
     """
     from apt_warp.files import save_atomic
 
     payload = read_checkpoint(src, map_location="cpu")
     slim = {k: payload[k] for k in POLICY_KEYS if k in payload}
-    levels = curriculum_levels(payload)
-    if levels is not None:
-        slim["curriculum_levels"] = levels
+    if "env_state" in payload:
+        slim["curricula"] = curricula(payload)
     slim["infos"] = {**(payload.get("infos") or {}), "policy_file_of": str(resolve_checkpoint_path(src).name)}
     save_atomic(slim, dst)
     return Path(dst)

@@ -47,17 +47,17 @@ def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
         raise UsageError(str(e)) from None
 
 
-def checkpoint_curriculum_levels(checkpoint: str | Path) -> dict | None:
-    """The terrain levels per type a checkpoint or policy file records (a policy file keeps them under
-    ``curriculum_levels``, a checkpoint in its env state); None where it has none."""
+def checkpoint_curricula(checkpoint: str | Path) -> dict:
+    """Where the env curricula of a checkpoint or policy file stood (:func:`apt_warp.rl.checkpoint.curricula`;
+    a policy file keeps them under ``curricula``); empty where it records none."""
     from apt_warp.usage import UsageError
-    from apt_warp.rl.checkpoint import CheckpointError, curriculum_levels, read_checkpoint
+    from apt_warp.rl.checkpoint import CheckpointError, curricula, read_checkpoint
 
     try:
         payload = read_checkpoint(checkpoint)
     except CheckpointError as e:
         raise UsageError(str(e)) from None
-    return payload.get("curriculum_levels") or curriculum_levels(payload)
+    return payload.get("curricula") or curricula(payload)
 
 
 def match_checkpoint_file_decoders(args: argparse.Namespace, checkpoint: str | Path) -> None:
@@ -208,43 +208,55 @@ def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def warm_start_levels(env_cfg, levels: dict | None, init_level: int | None):
-    """``env_cfg`` with its curriculum starting each terrain type's envs on the levels of a warm start's
-    policy file (``levels``: :func:`apt_warp.rl.checkpoint.curriculum_levels`), so that the run goes on
-    from the levels it reached rather than climbing back from the flat ones. Unchanged, with a note, where
-    ``--init-terrain-level`` was given or the course differs (other types or level count)."""
+def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
+    """``env_cfg`` with its curricula going on from where a warm start's policy file says its run stood
+    (``record``: :func:`apt_warp.rl.checkpoint.curricula`), rather than starting again from the flat levels
+    and the first vx top: each terrain type's envs dealt onto the recorded levels, and the vx range's
+    top at the recorded one. Each is left as it is, with a note, where this command sets it itself
+    (``given``: "curriculum" for ``--init-terrain-level`` or ``--set env.curriculum.*``,
+    "commands.vx_curriculum_init_max_m_s" for ``--vx-curriculum-start``) or the course differs (other
+    types or level count)."""
     from terrains.curriculum import CurriculumConfig
 
-    if levels is None or env_cfg.terrain is None:
-        return env_cfg
-    if init_level is not None:
-        print(f"[teacher] --init-terrain-level {init_level}: the warm start's terrain levels are not used")
-        return env_cfg
-    tc = env_cfg.terrain
-    counts = dict(zip(levels["types"], levels["counts"]))
-    if set(counts) != set(tc.types) or any(len(c) != tc.num_levels for c in counts.values()):
-        print(f"[teacher] note: the warm start's terrain levels are for another course ({levels['types']}, "
-              f"{len(levels['counts'][0])} levels); the envs start as for a new run")
-        return env_cfg
-    shares = tuple(tuple(float(x) for x in counts[t]) for t in tc.types)
-    env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_level_shares=shares)
-    env_cfg.curriculum.check(tc)
-    means = {t: sum(i * x for i, x in enumerate(c)) / sum(c) for t, c in zip(tc.types, shares)}
-    total = sum(sum(c) for c in shares)
-    print(f"[teacher] warm start: terrain levels go on from the policy file (mean index "
-          f"{sum(m * sum(c) for m, c in zip(means.values(), shares)) / total:.2f}; "
-          + ", ".join(f"{t} {m:.1f}" for t, m in means.items()) + ")")
+    record = record or {}
+    levels, tc = record.get("terrain_levels"), env_cfg.terrain
+    if levels is not None and tc is not None:
+        counts = dict(zip(levels["types"], levels["counts"]))
+        if "curriculum" in given:
+            print("[teacher] the command sets the terrain curriculum (--init-terrain-level or --set env.curriculum): "
+                  "the warm start's terrain levels are not used")
+        elif set(counts) != set(tc.types) or any(len(c) != tc.num_levels for c in counts.values()):
+            print(f"[teacher] note: the warm start's terrain levels are for another course ({levels['types']}, "
+                  f"{len(levels['counts'][0])} levels); the envs start as for a new run")
+        else:
+            shares = tuple(tuple(float(x) for x in counts[t]) for t in tc.types)
+            env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_level_shares=shares)
+            env_cfg.curriculum.check(tc)
+            means = {t: sum(i * x for i, x in enumerate(c)) / sum(c) for t, c in zip(tc.types, shares)}
+            total = sum(sum(c) for c in shares)
+            print(f"[teacher] warm start: terrain levels go on from the policy file (mean index "
+                  f"{sum(m * sum(c) for m, c in zip(means.values(), shares)) / total:.2f}; "
+                  + ", ".join(f"{t} {m:.1f}" for t, m in means.items()) + ")")
+    vx, cmd = record.get("vx_max_m_s"), env_cfg.commands
+    if vx is not None and cmd.vx_curriculum:
+        if "commands.vx_curriculum_init_max_m_s" in given:
+            print(f"[teacher] --vx-curriculum-start {cmd.vx_curriculum_init_max_m_s:g}: the warm start's vx top "
+                  f"({vx:g} m/s) is not used")
+        else:
+            top = min(max(vx, cmd.vx_range_m_s[0]), cmd.vx_range_m_s[1])
+            env_cfg.commands = dataclasses.replace(cmd, vx_curriculum_init_max_m_s=top)
+            print(f"[teacher] warm start: the vx command's top goes on from the policy file ({top:g} m/s)")
     return env_cfg
 
 
 def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes: dict | None = None,
-                    resume_cfg: dict | None = None, warm_levels: dict | None = None):
+                    resume_cfg: dict | None = None, warm_curricula: dict | None = None):
     """The teacher's ``EnvConfig``: the env preset, the teacher's env defaults (``teacher_env_changes``),
     its S3 schedule length, the flags that alias env fields (:data:`ENV_FLAGS`) and ``--set env.*``, in
     that order. ``terrain_changes``: fields of the preset's ``TerrainConfig`` to replace (benches);
     ``resume_cfg``: the teacher config of the ``--resume`` checkpoint, whose recorded env config the run
-    continues in (:func:`apt_warp.tasks.env_record.resumed_env_config`); ``warm_levels``: the terrain
-    levels of the ``--warm-start`` policy file (:func:`warm_start_levels`)."""
+    continues in (:func:`apt_warp.tasks.env_record.resumed_env_config`); ``warm_curricula``: where the
+    curricula of the ``--warm-start`` policy file stood (:func:`warm_start_curricula`)."""
     from apt_warp.usage import UsageError, apply_sets
     from apt_warp.env import EnvConfig
     from apt_warp.rl.config import teacher_env_changes
@@ -275,7 +287,15 @@ def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes:
     flags = {f: getattr(args, dest) for dest, f in ENV_FLAGS.items() if getattr(args, dest, None) is not None}
     teacher = {**teacher_env_changes(args.preset), "rewards.gait_schedule_iterations": float(cfg.schedule_iterations)}
     env_cfg = apply_sets(env_cfg, args, "env", extra={**teacher, **flags}, fixed=ENV_FIXED)
-    env_cfg = warm_start_levels(env_cfg, warm_levels, init_level)
+    if warm_curricula:
+        from apt_warp.usage import set_changes
+
+        sets = set_changes(args, "env")
+        given = ["curriculum"] if init_level is not None or any(p.split(".")[0] == "curriculum" for p in sets) else []
+        vx_field = ENV_FLAGS["vx_curriculum_start"]
+        if getattr(args, "vx_curriculum_start", None) is not None or vx_field in sets:
+            given.append(vx_field)
+        env_cfg = warm_start_curricula(env_cfg, warm_curricula, given)
     if resume_cfg is not None:
         from apt_warp.tasks.env_record import checkpoint_env_config, resumed_env_config
 
@@ -384,9 +404,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--resume continues a run exactly: it takes neither --warm-start nor --init-policy")
     # the decoders are part of the env's dynamics, the S3 schedules of its rewards: a resumed or
     # warm-started run keeps its own
-    resume_cfg = warm_levels = None
+    resume_cfg = warm_curricula = None
     if cfg.warm_start:
-        warm_levels = checkpoint_curriculum_levels(cfg.warm_start)
+        warm_curricula = checkpoint_curricula(cfg.warm_start)
     for start in (getattr(args, "resume", None), cfg.warm_start):
         if start:
             teacher_cfg = checkpoint_teacher_cfg(start)
@@ -401,7 +421,7 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
-    env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg, warm_levels=warm_levels)
+    env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg, warm_curricula=warm_curricula)
     env = make_env(args, cfg, decoders, device, env_cfg=env_cfg)
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
