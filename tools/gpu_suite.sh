@@ -107,8 +107,7 @@ for stage in "$@"; do
            --out "$art/student_eval" 2>&1 | grep -v '^Module' | tee "$res/student_eval.log"
           cp "$art/student_eval/eval.json" "$res/student_eval_$(date +%H%M).json" 2>/dev/null ;;
     depth) timeout 300 python -m bench.depth_camera_throughput --device cuda --preset ${DEPTH_PRESET:-default} 2>&1 | grep -v '^Module' | tee "$res/depth.log" ;;
-    tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"
-           tag=$(python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" "$card")
+    tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; tag=$(card_tag)
            timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")

@@ -35,28 +35,29 @@ TEACHER_FLAGS = ("num_envs", "max_iterations", "curriculum", "flat_iterations", 
                  "reset_gait_std", "init_var_latent", "init_var_aux")
 
 
-def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
-    """The teacher config recorded in ``checkpoint`` (file or run directory); an unreadable checkpoint
-    is a UsageError naming it."""
+def _read_start(checkpoint: str | Path) -> dict:
+    """The checkpoint or policy file a run starts from; an unreadable one is a UsageError naming it."""
     from apt_warp.usage import UsageError
     from apt_warp.rl.checkpoint import CheckpointError, read_checkpoint
 
     try:
-        return read_checkpoint(checkpoint).get("teacher_cfg")
+        return read_checkpoint(checkpoint)
     except CheckpointError as e:
         raise UsageError(str(e)) from None
+
+
+def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
+    """The teacher config recorded in ``checkpoint`` (file or run directory); an unreadable checkpoint
+    is a UsageError naming it."""
+    return _read_start(checkpoint).get("teacher_cfg")
 
 
 def checkpoint_curricula(checkpoint: str | Path) -> dict:
     """Where the env curricula of a checkpoint or policy file stood (:func:`apt_warp.rl.checkpoint.curricula`;
     a policy file keeps them under ``curricula``); empty where it records none."""
-    from apt_warp.usage import UsageError
-    from apt_warp.rl.checkpoint import CheckpointError, curricula, read_checkpoint
+    from apt_warp.rl.checkpoint import curricula
 
-    try:
-        payload = read_checkpoint(checkpoint)
-    except CheckpointError as e:
-        raise UsageError(str(e)) from None
+    payload = _read_start(checkpoint)
     return payload.get("curricula") or curricula(payload)
 
 
@@ -216,6 +217,8 @@ def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
     (``given``: "curriculum" for ``--init-terrain-level`` or ``--set env.curriculum.*``,
     "commands.vx_curriculum_init_max_m_s" for ``--vx-curriculum-start``) or the course differs (other
     types or level count)."""
+    import numpy as np
+
     from terrains.curriculum import CurriculumConfig
 
     record = record or {}
@@ -232,11 +235,11 @@ def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
             shares = tuple(tuple(float(x) for x in counts[t]) for t in tc.types)
             env_cfg.curriculum = dataclasses.replace(env_cfg.curriculum or CurriculumConfig(), init_level_shares=shares)
             env_cfg.curriculum.check(tc)
-            means = {t: sum(i * x for i, x in enumerate(c)) / sum(c) for t, c in zip(tc.types, shares)}
-            total = sum(sum(c) for c in shares)
+            w = np.asarray(shares)
+            per_type = w @ np.arange(tc.num_levels) / w.sum(axis=1)
             print(f"[teacher] warm start: terrain levels go on from the policy file (mean index "
-                  f"{sum(m * sum(c) for m, c in zip(means.values(), shares)) / total:.2f}; "
-                  + ", ".join(f"{t} {m:.1f}" for t, m in means.items()) + ")")
+                  f"{(w @ np.arange(tc.num_levels)).sum() / w.sum():.2f}; "
+                  + ", ".join(f"{t} {m:.1f}" for t, m in zip(tc.types, per_type)) + ")")
     vx, cmd = record.get("vx_max_m_s"), env_cfg.commands
     if vx is not None and cmd.vx_curriculum:
         if "commands.vx_curriculum_init_max_m_s" in given:
