@@ -100,6 +100,36 @@ def test_objective_and_its_gradient_match_autograd_of_the_independent_formula():
     assert torch.allclose(g_s[AUX], torch.full((12,), -COEFS["entropy_coef_aux"], dtype=torch.float64))
 
 
+def test_fused_term_means_are_the_batch_means_and_give_the_same_gradient():
+    """term_means / objective_weights (the sync-free step's few-kernel path) against numpy and autograd of
+    the independent formula; the batch has two leading dims, as a rollout's [T, N] would."""
+    d = _dist(**COEFS)
+    mu = (torch.randn(3, 5, ACTION.dim, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+          * 1.5).requires_grad_(True)
+    d.update(mu)
+    got = d.term_means()
+    m, s = mu.detach().numpy().reshape(15, -1), d.log_std_param.detach().numpy()
+    sig2 = np.exp(2 * s)
+    h = 0.5 * np.log(2 * np.pi * sig2) + 0.5
+    expect = [h[LAT].sum(), h[AUX].sum(), h[GAIT].sum(), (m[:, AUX] ** 2).sum(1).mean(), (m[:, GAIT] ** 2).sum(1).mean(),
+              (0.5 * (m[:, LAT] ** 2 + sig2[LAT] - np.log(sig2[LAT]) - 1)).sum(1).mean()]
+    np.testing.assert_allclose(got.detach().numpy(), expect, rtol=1e-12, atol=1e-12)
+    loss = -(d.objective_weights() @ got)
+    g_mu, g_s = torch.autograd.grad(loss, (mu, d.log_std_param))
+    mu2 = mu.detach().reshape(15, -1).clone().requires_grad_(True)
+    s2 = d.log_std_param.detach().clone().requires_grad_(True)
+    ref = _independent_loss(mu2, s2, COEFS)
+    r_mu, r_s = torch.autograd.grad(ref, (mu2, s2))
+    assert torch.allclose(loss, ref, rtol=1e-12, atol=1e-14)
+    assert torch.allclose(g_mu.reshape(15, -1), r_mu, rtol=1e-10, atol=1e-14)
+    assert torch.allclose(g_s, r_s, rtol=1e-10, atol=1e-14)
+    # the weights follow a change of coefficient (tests and configs set them after construction)
+    w = d.objective_weights()
+    d.latent_kl_coef = 0.5
+    assert d.objective_weights()[5].item() == -0.5 and w[5].item() == -COEFS["latent_kl_coef"]
+    assert d.objective_weights() is d.objective_weights()  # one tensor while they stay: what a graph reads
+
+
 def test_gait_logit_gets_no_entropy_gradient():
     d = AptGaussianDistribution(ACTION.dim)  # paper coefficients
     mu = torch.zeros(5, ACTION.dim, requires_grad=True)

@@ -14,7 +14,7 @@
 #                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
 #                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz;
 #                                     GRAPH_CAPTURE_MODE (default thread_local: global failed on the H100, 2026-12-23)
-#   update-graphs                     only the update rows that matter while the graphed update is unproven: sync-free,
+#   update-graphs                     the update rows that matter while the graphed update is unproven: rsl-rl, sync-free,
 #                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above
 #                                     -> bench/results/teacher_update_graphs_<card>.json
 #   graph-probe                       that probe alone
@@ -83,7 +83,7 @@ for stage in "$@"; do
              --out "bench/results/env_throughput_depth_quick_$tag.json" 2>&1 | grep -v '^Module' | tee "$res/quick_depth.log"
            update_bench teacher_update_quick "highest high" rsl-rl sync-free graphed graphed-rollout
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
-    update-graphs) update_bench teacher_update_graphs highest sync-free graphed graphed-rollout ;;
+    update-graphs) update_bench teacher_update_graphs highest rsl-rl sync-free graphed graphed-rollout ;;
     graph-probe) graph_probe ;;
     scorecard) timeout 590 python train.py --task scorecard --checkpoint "${SCORECARD_POLICY:-$out/teacher_policy.pt}" \
            --device cuda --out "$art/scorecard" --no-progress 2>&1 | grep -v '^Module' | tee "$res/scorecard.log"

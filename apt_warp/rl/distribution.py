@@ -82,6 +82,13 @@ class AptGaussianDistribution(GaussianDistribution):
                               "gait": float(entropy_coef_gait)}
         self.mean_reg_coefs = {"aux": float(mean_reg_coef_aux), "gait": float(mean_reg_coef_gait)}
         self.latent_kl_coef = float(latent_kl_coef)
+        # term_means' map: (term, part of _per_component, component) -> weight; a buffer, so it moves with .to()
+        term_map = torch.zeros(len(TERM_NAMES), 3, output_dim)
+        for row, (part, k) in enumerate((("latent", 0), ("aux", 0), ("gait", 0), ("aux", 1), ("gait", 1))):
+            term_map[row, k, self.slices[part]] = 1.0
+        term_map[TERM_NAMES.index("latent_kl"), 1:, self.slices["latent"]] = 0.5
+        self.register_buffer("_term_map", term_map.flatten(1), persistent=False)  # checkpoints stay rsl-rl's
+        self._weights: tuple[tuple[float, ...], torch.Tensor] | None = None
         self._log_std: torch.Tensor | None = None
         self._record: dict[str, torch.Tensor] | None = None
         self._record_n = 0
@@ -120,6 +127,26 @@ class AptGaussianDistribution(GaussianDistribution):
         bonus = c["latent"] * t["entropy_latent"] + c["aux"] * t["entropy_aux"] + c["gait"] * t["entropy_gait"]
         penalty = m["aux"] * t["mean_reg_aux"] + m["gait"] * t["mean_reg_gait"] + self.latent_kl_coef * t["latent_kl"]
         return bonus - penalty
+
+    def objective_weights(self) -> torch.Tensor:
+        """[6] weights w of B = w . terms in TERM_NAMES order, on the head's device; kept while the
+        coefficients stay the same, so that a CUDA graph captured after the first call reads the same tensor."""
+        c, m = self.entropy_coefs, self.mean_reg_coefs
+        key = (c["latent"], c["aux"], c["gait"], -m["aux"], -m["gait"], -self.latent_kl_coef)
+        if self._weights is None or self._weights[0] != key:
+            self._weights = key, torch.tensor(key, dtype=self._term_map.dtype, device=self._term_map.device)
+        return self._weights[1]
+
+    def term_means(self) -> torch.Tensor:
+        """[6] batch means of :meth:`terms` in TERM_NAMES order, in a dozen kernels instead of a hundred
+        (forward and backward): the entropies and the latent KL's sigma part do not depend on the sample,
+        and the mean regularisers are linear in the batch mean of mu^2."""
+        if self._distribution is None or self._log_std is None:
+            raise RuntimeError("call update(mlp_output) first")
+        mu, ls = self._distribution.mean, self._log_std
+        msq = mu.square().reshape(-1, mu.shape[-1]).mean(0)
+        per_component = torch.stack([_HALF_LOG_2PI_E + ls, msq, torch.exp(2.0 * ls) - 2.0 * ls - 1.0])
+        return self._term_map @ per_component.flatten()
 
     def kl_divergence(self, old_params: tuple[torch.Tensor, ...], new_params: tuple[torch.Tensor, ...]) -> torch.Tensor:
         """rsl-rl's KL(old || new), recorded while recording: PPO's adaptive schedule changes the lr after

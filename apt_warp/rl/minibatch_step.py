@@ -2,9 +2,10 @@
 graphs: :class:`PPOMiniBatchStep` (the sync-free PPO epochs) and :class:`EstimatorMiniBatchStep` (the
 concurrent estimator's epochs, eager in every loop, graphed with the PPO step).
 
-A teacher update dispatches about 15,000 kernels (``experiments/update_ops.py``: 457 per PPO
-mini-batch, 91 per estimator mini-batch), so on a GPU it is bound by the host's dispatch, not by the
-arithmetic. With ``graphed=True`` the first update captures one mini-batch step of each (gather,
+A teacher update dispatches about 12,100 kernels (``experiments/update_ops.py``: 393 per PPO
+mini-batch, 91 per estimator mini-batch; the APT terms' batch means come from
+:meth:`~apt_warp.rl.distribution.AptGaussianDistribution.term_means`, a dozen kernels where the per-sample
+terms took a hundred), so on a GPU it is bound by the host's dispatch, not by the arithmetic. With ``graphed=True`` the first update captures one mini-batch step of each (gather,
 forward, losses, backward, gradient clipping, Adam, for PPO the adaptive learning rate, and the loss
 sums) and every mini-batch after that is one graph replay. The rollout is copied into buffers of its
 own at every update (rsl-rl reassigns ``storage.advantages``), the mini-batch indices go through one
@@ -195,8 +196,8 @@ class PPOMiniBatchStep(CapturedStep):
         values = alg.critic(obs)
         params = alg.actor.output_distribution_params
         dist = alg.distribution
-        terms = dist.terms()
-        objective = dist.objective(terms)
+        term_means = dist.term_means()
+        objective_mean = dist.objective_weights() @ term_means
         lr = self.lr
         if self._adaptive():
             with torch.no_grad():
@@ -216,7 +217,6 @@ class PPOMiniBatchStep(CapturedStep):
             value_loss = torch.max((values - b["returns"]).pow(2), (clipped - b["returns"]).pow(2)).mean()
         else:
             value_loss = (b["returns"] - values).pow(2).mean()
-        objective_mean = objective.mean()
         loss = surrogate_loss + alg.value_loss_coef * value_loss - alg.entropy_coef * objective_mean
         if zero_grad:
             self.optimizer.zero_grad()
@@ -226,7 +226,7 @@ class PPOMiniBatchStep(CapturedStep):
         self.optimizer.step()
         with torch.no_grad():
             self.sums.add_(torch.stack([value_loss, surrogate_loss, objective_mean]))
-            self.term_sums.add_(torch.stack([terms[k].mean() for k in TERM_NAMES]))
+            self.term_sums.add_(term_means)
 
     def _load(self) -> None:
         """Point the step at the rollout: eagerly the storage's own tensors; for a graph, copies in buffers
