@@ -101,6 +101,16 @@ def _ratio(num, den):
     return None if num is None or den is None or not den or not math.isfinite(num) else num / den
 
 
+def distance_success(run: dict, speed_m_s: float, success_distance_share: float, policy_dt_s: float) -> tuple[float, float]:
+    """(success, commanded distance [m]) of one eval run with ``agents``: the share of agents alive at the end
+    and at least ``success_distance_share`` of ``|v_cmd| x num_steps x policy_dt_s`` along the command (at a
+    zero command alive alone)."""
+    a = run["agents"]
+    commanded_m = speed_m_s * run["num_steps"] * policy_dt_s
+    reached = np.asarray(a["distance_m"]) >= success_distance_share * commanded_m if commanded_m > 0 else True
+    return float(np.mean(np.asarray(a["survived"]).astype(bool) & reached)), commanded_m
+
+
 def score_case(card_case: CardCase, run: dict, success_distance_share: float, policy_dt_s: float) -> dict:
     """The card's numbers of one case from its eval run (:func:`apt_warp.tasks.eval.run_case`'s dict,
     with ``agents``): the eval's numbers plus ``alive_share``, ``success`` (alive at the end and at
@@ -108,9 +118,7 @@ def score_case(card_case: CardCase, run: dict, success_distance_share: float, po
     command; at a zero command alive alone), ``speed_ratio`` (mean speed / command; ``None`` at a zero command) and
     ``abs_speed_m_s`` (mean over agents of |horizontal displacement| / survived time: the stand test)."""
     c, a = card_case.case, {k: np.asarray(v) for k, v in run["agents"].items()}
-    commanded_m = c.speed_m_s * run["num_steps"] * policy_dt_s
-    # a zero command has no distance to reach: success is being alive
-    reached = a["distance_m"] >= success_distance_share * commanded_m if commanded_m > 0 else True
+    success, commanded_m = distance_success(run, c.speed_m_s, success_distance_share, policy_dt_s)
     t = a["time_survived_s"]
     with np.errstate(divide="ignore", invalid="ignore"):
         abs_speed = np.where(t > 0, a["displacement_m"] / t, np.nan)
@@ -118,7 +126,7 @@ def score_case(card_case: CardCase, run: dict, success_distance_share: float, po
     return {
         "name": card_case.name, "group": card_case.group, **numbers,
         "alive_share": run["success_rate"],
-        "success": float(np.mean(a["survived"].astype(bool) & reached)),
+        "success": success,
         "commanded_distance_m": commanded_m,
         "speed_ratio": _ratio(run["mean_speed_m_s"], c.speed_m_s),
         "abs_speed_m_s": nanmean(abs_speed),
