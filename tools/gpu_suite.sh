@@ -14,6 +14,7 @@
 #                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
 #                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz;
 #                                     GRAPH_CAPTURE_MODE (default thread_local: global failed on the H100, 2026-12-23)
+#                                     GRAPH_PROBE_S (default 300) caps the probe; the cases done by then are kept
 #   update-graphs                     the update rows that matter while the graphed update is unproven: rsl-rl, sync-free,
 #                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above
 #                                     -> bench/results/teacher_update_graphs_<card>.json
@@ -61,7 +62,7 @@ mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
 card_tag() { python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
   "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; }
-graph_probe() { timeout 300 python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
+graph_probe() { timeout "${GRAPH_PROBE_S:-300}" python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
   cp experiments/results/graph_capture_probe_*.json "$res/" 2>/dev/null; }
 # the PPO update at 4096 envs: update_bench OUT "PRECISIONS" LOOP... (OUT: bench/results/OUT_<card>.json); where a
 # graphed row fails, the probe finds the call that broke its capture (about two minutes, six cases at a time)
