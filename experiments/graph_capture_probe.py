@@ -8,7 +8,8 @@ failed with "Offset increment outside graph capture". This probe therefore runs 
 its own, on the fake env at the bench's size (``bench/teacher_update.py``: 4096 envs x 50 steps, paper
 networks), and bisects:
 
-* ``minimal``: a bare MLP + Normal sample + backward + clip + fused capturable Adam, no APT code;
+* ``minimal``: a bare MLP + a Gaussian sample (mu + N(0, 1)) + backward + clip + fused capturable Adam,
+  no APT code; ``minimal_torch_normal``: the same with ``torch.normal(mu, std)``;
 * ``actor_forward``: ``AptActor`` forward with a sampled action, no gradient;
 * ``ppo_eager``: the sync-free update without graphs, whose first-update losses the graphed cases should
   give (the same rollout and mini-batch order);
@@ -22,6 +23,12 @@ networks), and bisects:
 During every capture a dispatcher mode asks the driver (``cuStreamIsCapturing``) after each torch op
 whether the capture is still valid, and records the first op (and its Python stack) after which it is
 not, the ops just before it, the threads that dispatched ops, and any garbage collection.
+
+Result (H100, torch 2.11.0+cu130, 2026-12-23, ``experiments/results/graph_capture_probe_h100.json``):
+every capture that sampled an action was invalidated right after ``aten.normal.Tensor_Tensor``;
+the estimator step, which samples nothing, captured and matched the eager losses. torch.normal with a
+tensor std checks ``min(std) >= 0`` on the host inside its kernel, where no dispatcher mode sees it.
+``AptGaussianDistribution.sample`` now draws mu + sigma * randn instead (the same numbers).
 
     python -m experiments.graph_capture_probe [--jobs 5] [--num-envs 4096]
     -> experiments/results/graph_capture_probe_<card>.json
@@ -43,7 +50,7 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
-CASES = ("minimal", "actor_forward", "ppo_eager", "ppo_no_clip_no_opt", "ppo_no_opt", "ppo", "ppo_thread_local",
+CASES = ("minimal", "minimal_torch_normal", "actor_forward", "ppo_eager", "ppo_no_clip_no_opt", "ppo_no_opt", "ppo", "ppo_thread_local",
          "ppo_relaxed", "ppo_nogc", "estimator", "rollout", "rollout_thread_local")
 MODES = {"ppo_thread_local": "thread_local", "ppo_relaxed": "relaxed",  # TeacherConfig.graph_capture_mode;
          "rollout_thread_local": "thread_local"}  # the rest: torch's default, global
@@ -162,7 +169,7 @@ def _rollout(alg, env, horizon: int) -> None:
         alg.compute_returns(obs)
 
 
-def _minimal() -> None:
+def _minimal(torch_normal: bool = False) -> None:
     import torch
     import torch.nn as nn
 
@@ -174,7 +181,8 @@ def _minimal() -> None:
 
     def body() -> None:
         mu = net(x)
-        a = torch.distributions.Normal(mu, torch.ones_like(mu)).sample()
+        with torch.no_grad():  # torch.normal(Tensor, Tensor) checks its std on the host
+            a = torch.normal(mu, torch.ones_like(mu)) if torch_normal else torch.randn_like(mu).add_(mu)
         loss = (mu - a).square().mean()
         loss.backward()
         nn.utils.clip_grad_norm_(net.parameters(), 1.0)
@@ -219,12 +227,12 @@ def run_case(case: str, num_envs: int, horizon: int, device: str = "cuda") -> di
     cuda = device != "cpu"
     if cuda:
         _install_probe(report, case == "ppo_nogc")
-    elif case in ("minimal", "actor_forward"):
+    elif case in ("minimal", "minimal_torch_normal", "actor_forward"):
         return {**report, "ok": None, "skipped": "captures only"}
     t0 = time.perf_counter()
     try:
-        if case == "minimal":
-            _minimal()
+        if case in ("minimal", "minimal_torch_normal"):
+            _minimal(torch_normal=case == "minimal_torch_normal")
         elif case == "actor_forward":
             _actor_forward(num_envs, horizon)
         else:

@@ -7,6 +7,10 @@ import torch.utils._python_dispatch as dispatch
 from torch.utils._pytree import tree_flatten
 
 HOST_SYNC_OPS = ("_local_scalar_dense", "nonzero", "item")
+# ops whose CUDA kernels read a device value on the host themselves (no _local_scalar_dense reaches the
+# dispatcher): torch.normal with a tensor std checks min(std) >= 0, which broke every capture on the H100
+# (experiments/results/graph_capture_probe_h100.json)
+HIDDEN_SYNC_OPS = ("normal.Tensor_Tensor", "normal.float_Tensor", "normal.Tensor_Tensor_out", "normal.float_Tensor_out")
 RNG_OPS = ("rand", "normal", "uniform", "bernoulli", "multinomial", "randperm", "exponential")
 
 
@@ -22,8 +26,8 @@ class Recorder(dispatch.TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         op = func.__name__.split(".")[0]
-        if op in HOST_SYNC_OPS:
-            raise AssertionError(f"host sync ({op}) cannot be captured")
+        if op in HOST_SYNC_OPS or func.__name__ in HIDDEN_SYNC_OPS:
+            raise AssertionError(f"host sync ({func.__name__}) cannot be captured")
         if not self.allow_rng and any(r in op for r in RNG_OPS):
             raise AssertionError(f"RNG op {op} would replay the same numbers")
         out = func(*args, **kwargs)

@@ -179,3 +179,28 @@ def test_recording_reports_mean_and_last_policy_kl():
 def test_wrong_action_size_is_refused():
     with pytest.raises(ValueError, match="29-d APT action"):
         AptGaussianDistribution(12)
+
+
+def test_sample_draws_what_torch_normal_draws_without_its_std_check():
+    """sample() is mu + sigma * N(0, I) with torch.normal's random stream (same seed, same numbers), but
+    dispatches no normal(Tensor, Tensor), whose CUDA kernel checks min(sigma) >= 0 on the host."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Ops(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.names = []
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            self.names.append(func.__name__)
+            return func(*args, **(kwargs or {}))
+
+    d = _dist()
+    d.update(_mu(n=64).detach())
+    torch.manual_seed(5)
+    with Ops() as ops:
+        got = d.sample()
+    torch.manual_seed(5)
+    ref = torch.normal(d.mean, d.std)
+    assert torch.equal(got, ref) and not got.requires_grad
+    assert ops.names and not [n for n in ops.names if n.startswith(("normal.Tensor_Tensor", "normal.float_Tensor"))]

@@ -194,6 +194,24 @@ def test_time_budget_stops_after_one_iteration_with_a_checkpoint(tmp_path, capsy
     assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--time-budget-min", "0"]) == 2
 
 
+def test_stop_by_is_a_wall_clock_deadline_counted_after_the_set_up(tmp_path, capsys):
+    import argparse
+
+    from apt_warp.tasks.teacher import time_budget_s
+
+    ns = argparse.Namespace
+    assert time_budget_s(ns(time_budget_min=None, stop_by=None)) is None
+    assert time_budget_s(ns(time_budget_min=2.0, stop_by=1000.0), now_s=900.0) == 100.0  # the smaller
+    assert time_budget_s(ns(time_budget_min=1.0, stop_by=1000.0), now_s=900.0) == 60.0
+    assert time_budget_s(ns(time_budget_min=None, stop_by=1000.0), now_s=1010.0) == 0.0  # past: one iteration
+    assert "passed 10 s ago" in capsys.readouterr().out
+    out = tmp_path / "teacher"
+    assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out),
+                 "--max-iterations", "5", "--save-interval", "100", "--stop-by", "1"]) == 0  # 1970: long past
+    assert "time budget reached after iteration 0" in capsys.readouterr().out
+    assert sorted(p.name for p in out.glob("model_*.pt")) == ["model_0.pt"]
+
+
 def test_policy_file_exports_the_same_actor_and_cannot_resume(tmp_path, capsys):
     from apt_warp.export.policy_io import load_actor
     from apt_warp.rl.checkpoint import write_policy_file

@@ -44,7 +44,8 @@
 # here (python train.py --task dataset --preset paper --samples-per-bin 100 --compress --out .refds, about
 # 5 MB), add /.refds/ to .git/info/exclude, carry it with the last wheel part and pass --reference-dataset
 # .refds/motion.npz (ignored paths stay on the warm machine, so the later teacher calls find it too).
-# SUITE_END (epoch seconds) shortens the teacher's budget so the call ends well before it.
+# SUITE_END (epoch seconds): the teacher's loop stops by SUITE_END - 50 s with a checkpoint (--stop-by, counted
+# on the wall clock, so a slow set-up shortens the training, not the save); TEACHER_MIN (default 9.5) caps it too.
 # dataset, tvae and tvae-bench need no Warp: only torch (on the device) and mujoco (the dataset reads
 # the MJCF). One call with just the mujoco wheel (26.6 MB) carried does them all:
 #   python3 -m pip install -q --no-index --no-deps --target /tmp/site <dir>/mujoco-*.whl &&
@@ -119,16 +120,18 @@ for stage in "$@"; do
           cp "$art/tvae/apt_module.pt" "$out/" 2>/dev/null
           cp "$art"/tvae/*.json "$art"/tvae/*.png "$res/" 2>/dev/null ;;
     teacher)
-      tmin="${TEACHER_MIN:-8}"
+      tmin="${TEACHER_MIN:-9.5}"; stop=()
       if [ -n "${SUITE_END:-}" ]; then  # epoch seconds by which the whole call must be done
-        tmin=$(python -c "import time; print(round(max(0.5, min($tmin, ($SUITE_END - time.time() - 150) / 60)), 2))")
-        tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 25)))"); fi
-      echo "teacher budget: $tmin min, hard limit ${tlim:=590} s"
+        # the loop stops by the deadline however long the set-up took (Warp's first compilation on a fresh
+        # machine took about 3 minutes); 50 s are left for the last iteration, the save, the curves and the packing
+        stop=(--stop-by $((SUITE_END - 50)))
+        tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 10)))"); fi
+      echo "teacher budget: $tmin min${stop:+, stop by $(date -d @$((SUITE_END - 50)) +%T)}, hard limit ${tlim:=590} s"
       resume=(); targs="${TEACHER_ARGS:-}"
       if ls "$art"/teacher/model_*.pt >/dev/null 2>&1; then  # a later call: resume exactly, drop the start flags
         resume=(--resume "$art/teacher"); targs=$(echo "$targs" | sed -E 's/--(warm-start|init-policy) +[^ ]+//g; s/--reset-gait-std//g'); fi
       timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
-        --time-budget-min "$tmin" --save-interval 50 "${resume[@]}" $targs 2>&1 | tee -a "$res/teacher_full.log" \
+        --time-budget-min "$tmin" "${stop[@]}" --save-interval 50 "${resume[@]}" $targs 2>&1 | tee -a "$res/teacher_full.log" \
         | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|Termination/|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       cp "$art/teacher/training_curves.png" "$res/teacher_curves_$(date +%H%M).png" 2>/dev/null

@@ -111,6 +111,17 @@ class AptGaussianDistribution(GaussianDistribution):
         self._log_std = self.log_std_param.clamp(self.log_std_range[0], self.log_std_range[1])
         self._distribution = Normal(mlp_output, torch.exp(self._log_std))
 
+    def sample(self) -> torch.Tensor:
+        """mu + sigma * N(0, I), the draws torch.normal makes, without its check that every sigma is >= 0:
+        that check reads a device value on the host, which invalidates a CUDA-graph capture (the graphed
+        update and rollout on the H100, ``experiments/results/graph_capture_probe_h100.json``); sigma is an
+        exponential here, so it is always positive."""
+        d = self._distribution
+        if d is None:
+            raise RuntimeError("call update(mlp_output) first")
+        with torch.no_grad():
+            return torch.randn_like(d.mean).mul_(d.stddev).add_(d.mean)
+
     @property
     def entropy(self) -> torch.Tensor:
         """Per-sample objective B that PPO maximises with ``entropy_coef = 1`` (see the module doc)."""
