@@ -82,7 +82,7 @@ class AptGaussianDistribution(GaussianDistribution):
                               "gait": float(entropy_coef_gait)}
         self.mean_reg_coefs = {"aux": float(mean_reg_coef_aux), "gait": float(mean_reg_coef_gait)}
         self.latent_kl_coef = float(latent_kl_coef)
-        # term_means' map: (term, part of _per_component, component) -> weight; a buffer, so it moves with .to()
+        # term_means' map: (term, row of its per-component stack, component) -> weight; a buffer, so it moves with .to()
         term_map = torch.zeros(len(TERM_NAMES), 3, output_dim)
         for row, (part, k) in enumerate((("latent", 0), ("aux", 0), ("gait", 0), ("aux", 1), ("gait", 1))):
             term_map[row, k, self.slices[part]] = 1.0
