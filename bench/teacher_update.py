@@ -110,6 +110,8 @@ def _row_in_own_process(args, loop: str, precision: str, num_envs: int) -> dict:
 
 
 def main() -> int:
+    from apt_warp.rl.config import GRAPH_CAPTURE_MODES
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
     p.add_argument("--num-envs", type=int, nargs="+", default=[256])
@@ -119,7 +121,7 @@ def main() -> int:
     p.add_argument("--loops", nargs="+", default=["rsl-rl"],
                    choices=["rsl-rl", "sync-free", "graphed", "graphed-rollout"],
                    help="PPO update loops to time (AptPPO's sync_free_update, graphed_update, graphed_rollout)")
-    p.add_argument("--graph-capture-mode", default="global", choices=["global", "thread_local", "relaxed"],
+    p.add_argument("--graph-capture-mode", default="global", choices=GRAPH_CAPTURE_MODES,
                    help="the graphed rows' torch.cuda.graph capture_error_mode (teacher.graph_capture_mode)")
     p.add_argument("--in-process", action="store_true",
                    help="run the graphed rows in this process too (by default each has a process of its own on CUDA)")

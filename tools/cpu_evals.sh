@@ -16,7 +16,7 @@ policy=$1 tag=$2; shift 2
 [ -f "$policy" ] || { echo "cpu_evals: no policy file $policy" >&2; exit 2; }
 cd "$(git rev-parse --show-toplevel)"
 work=$(mktemp -d); trap 'rm -rf "$work"' EXIT
-types=(stairs stepping_stones rough hurdle discrete high_step gap)
+types=($(python -c "from apt_warp.eval.scorecard import OBSTACLE_TYPES as t; print(*t)"))  # the card's 7 types
 declare -A set=(
   [flat]="--speeds 1 2 3 4 5"
   [rough]="--terrain rough --levels 10 --speeds 1 2"

@@ -13,7 +13,7 @@
 #                                     fp32 and TF32, rsl-rl's loop, the sync-free one, its CUDA graphs and the graphed rollout (bench/teacher_update.py),
 #                                     -> bench/results/*_quick_<card>.json; where a graphed row fails, the capture probe
 #                                     (experiments/graph_capture_probe.py) -> graph_capture_probe_<card>.json in res.tgz;
-#                                     GRAPH_CAPTURE_MODE (default thread_local: global failed on the H100, 2026-12-23)
+#                                     GRAPH_CAPTURE_MODE (default thread_local, what the env's segments use)
 #                                     GRAPH_PROBE_S (default 300) caps the probe; the cases done by then are kept
 #   update-graphs                     the update rows that matter while the graphed update is unproven: rsl-rl, sync-free,
 #                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above

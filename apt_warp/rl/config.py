@@ -14,9 +14,9 @@ from apt_warp.env.config import RewardConfig
 PAPER_SCHEDULE_ITERATIONS = int(RewardConfig().gait_schedule_iterations)  # S3: epoch / 50000
 
 CURRICULA = ("staged", "full", "flat")
-GRAPH_CAPTURE_MODES = ("global", "thread_local", "relaxed")  # torch.cuda.graph's capture_error_mode
 """staged: the two flat levels only for ``flat_iterations``, then the full curriculum (one command);
 full: the env's curriculum from the start; flat: the two flat levels for the whole run."""
+GRAPH_CAPTURE_MODES = ("global", "thread_local", "relaxed")  # torch.cuda.graph's capture_error_mode
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,8 @@ class TeacherConfig:
     graphed_rollout: bool = False
     # torch.cuda.graph's capture_error_mode for the update and rollout graphs: "global" refuses an unsafe
     # CUDA call on any thread during a capture, "thread_local" only on the capturing one (the env's
-    # segments use it), "relaxed" none. The first GPU capture (global) failed unexplained:
-    # experiments/graph_capture_probe.py tells which mode works
+    # segments use it), "relaxed" none. The GPU captures failed in every mode because of torch.normal's
+    # host-side std check (experiments/results/graph_capture_probe_h100.json), not because of the mode
     graph_capture_mode: str = "global"
     # APT head (paper, "Actor and critic neural network" / "Reinforcement learning with APT")
     entropy_coef_latent: float = 1e-3  # S4 entropy coef, latent

@@ -53,13 +53,17 @@ def checkpoint_teacher_cfg(checkpoint: str | Path) -> dict | None:
     return _read_start(checkpoint).get("teacher_cfg")
 
 
-def checkpoint_curricula(checkpoint: str | Path) -> dict:
-    """Where the env curricula of a checkpoint or policy file stood (:func:`apt_warp.rl.checkpoint.curricula`;
+def payload_curricula(payload: dict) -> dict:
+    """Where the env curricula of a read checkpoint or policy file stood (:func:`apt_warp.rl.checkpoint.curricula`;
     a policy file keeps them under ``curricula``); empty where it records none."""
     from apt_warp.rl.checkpoint import curricula
 
-    payload = _read_start(checkpoint)
     return payload.get("curricula") or curricula(payload)
+
+
+def checkpoint_curricula(checkpoint: str | Path) -> dict:
+    """:func:`payload_curricula` of the checkpoint or policy file at ``checkpoint``."""
+    return payload_curricula(_read_start(checkpoint))
 
 
 def match_checkpoint_file_decoders(args: argparse.Namespace, checkpoint: str | Path) -> None:
@@ -430,11 +434,12 @@ def run(args: argparse.Namespace) -> int:
     # the decoders are part of the env's dynamics, the S3 schedules of its rewards: a resumed or
     # warm-started run keeps its own
     resume_cfg = warm_curricula = None
-    if cfg.warm_start:
-        warm_curricula = checkpoint_curricula(cfg.warm_start)
     for start in (getattr(args, "resume", None), cfg.warm_start):
         if start:
-            teacher_cfg = checkpoint_teacher_cfg(start)
+            payload = _read_start(start)  # once per file: a full checkpoint is tens of MB
+            teacher_cfg = payload.get("teacher_cfg")
+            if start == cfg.warm_start:
+                warm_curricula = payload_curricula(payload)
             if start == getattr(args, "resume", None):
                 resume_cfg = teacher_cfg or {}
             match_checkpoint_decoders(args, teacher_cfg, start)
