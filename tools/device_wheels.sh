@@ -33,6 +33,10 @@ ls "$dl"/*.whl | grep -v -e warp_lang -e usd_core -e trimesh | xargs -I{} cp {} 
 # Nothing here imports MuJoCo's experimental viewer/studio or its Filament renderer (17.6 MB of the
 # 26.6 MB wheel), nor Warp's examples and tests: dropping them makes three parts instead of four.
 for w in .whl6/p0/mujoco-*.whl; do zip -q -d "$w" 'mujoco/experimental/*' 'mujoco/_render_filament*' || true; done
+# Newton's and MuJoCo-Warp's tests, examples and test meshes (6.4 MB) are never imported by a stage (Newton
+# reads its example assets lazily, for USD demos only); dropping them keeps four parts at a 34 MB tree.
+for w in .whl6/p0/newton-*.whl; do zip -q -d "$w" 'newton/tests/*' 'newton/examples/*' || true; done
+for w in .whl6/p0/mujoco_warp-*.whl; do zip -q -d "$w" 'mujoco_warp/test_data/*' 'mujoco_warp/*_test.py' 'mujoco_warp/*/*_test.py' || true; done
 whl="$(ls "$dl"/warp_lang-*.whl)"
 cp "$whl" "$tmp/w.zip" && zip -q -d "$tmp/w.zip" warp/bin/warp.so 'warp/examples/*' 'warp/tests/*'
 unzip -q -p "$whl" warp/bin/warp.so | xz -T0 -6 > "$tmp/warp.so.xz"

@@ -39,7 +39,9 @@
 #                                     -> $OUT/teacher_policy.pt and the full checkpoint in 15 MB parts.
 #                                     Carry a run on from another session with TEACHER_ARGS="--warm-start
 #                                     pretrained/<run>/teacher_policy.pt" (dropped, like --init-policy, once
-#                                     $ART/teacher has a checkpoint to resume)
+#                                     $ART/teacher has a checkpoint to resume). GRAPHED (default auto) adds the graphed
+#                                     update / rollout where bench/results/teacher_update_graphs_<card>.json proves them
+#                                     (tools/graph_flags.py: losses agree with the sync-free row's, faster); GRAPHED=off trains eagerly
 # Where device time is short, skip the dataset stage for the teacher's --reference-init: make a small set
 # here (python train.py --task dataset --preset paper --samples-per-bin 100 --compress --out .refds, about
 # 5 MB), add /.refds/ to .git/info/exclude, carry it with the last wheel part and pass --reference-dataset
@@ -127,12 +129,26 @@ for stage in "$@"; do
         stop=(--stop-by $((SUITE_END - 50)))
         tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 10)))"); fi
       echo "teacher budget: $tmin min${stop:+, stop by $(date -d @$((SUITE_END - 50)) +%T)}, hard limit ${tlim:=590} s"
-      resume=(); targs="${TEACHER_ARGS:-}"
-      if ls "$art"/teacher/model_*.pt >/dev/null 2>&1; then  # a later call: resume exactly, drop the start flags
-        resume=(--resume "$art/teacher"); targs=$(echo "$targs" | sed -E 's/--(warm-start|init-policy) +[^ ]+//g; s/--reset-gait-std//g'); fi
-      timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
-        --time-budget-min "$tmin" "${stop[@]}" --save-interval 50 "${resume[@]}" $targs 2>&1 | tee -a "$res/teacher_full.log" \
-        | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|Termination/|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
+      targs="${TEACHER_ARGS:-}"; gflags=""
+      # GRAPHED=auto: the graphed update / rollout flags that this card's update-graphs rows prove (tools/graph_flags.py);
+      # a capture that fails in training after all is written to $art/graphs_failed and the chunk reruns eagerly
+      if [ "${GRAPHED:-auto}" = auto ] && [ "${DEVICE:-cuda}" = cuda ] && [ ! -e "$art/graphs_failed" ]; then
+        gflags=$(python -m tools.graph_flags "bench/results/teacher_update_graphs_$(card_tag).json" 2> >(tee -a "$res/graph_flags.log" >&2)); fi
+      for try in graphed eager; do
+        [ "$try" = eager ] && [ -z "$gflags" ] && break
+        resume=()
+        if ls "$art"/teacher/model_*.pt >/dev/null 2>&1; then  # a later call: resume exactly, drop the start flags
+          resume=(--resume "$art/teacher"); targs=$(echo "$targs" | sed -E 's/--(warm-start|init-policy) +[^ ]+//g; s/--reset-gait-std//g'); fi
+        [ "$try" = eager ] && { echo "teacher: a graph capture failed in training; this chunk and the later ones run eagerly"
+          touch "$art/graphs_failed"; gflags=""; }
+        [ -n "$gflags" ] && echo "teacher: graphed ($gflags)"
+        timeout "$tlim" python train.py --task teacher --preset paper --device "${DEVICE:-cuda}" --out "$art/teacher" --decoders "${TEACHER_DECODERS:-pretrained/tvae/apt_module.pt}" \
+          --time-budget-min "$tmin" "${stop[@]}" --save-interval 50 "${resume[@]}" $targs $gflags 2>&1 | tee "$res/teacher_last.log" \
+          | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|Termination/|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
+        cat "$res/teacher_last.log" >> "$res/teacher_full.log"
+        [ -n "$gflags" ] && grep -q 'as a CUDA graph failed' "$res/teacher_last.log" || break
+        tlim=$(python -c "import time; print(max(60, int(${SUITE_END:-0} - time.time() - 10)) if ${SUITE_END:-0} else $tlim)")
+      done
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       cp "$art/teacher/training_curves.png" "$res/teacher_curves_$(date +%H%M).png" 2>/dev/null
       python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"
