@@ -42,6 +42,10 @@ class CurriculumConfig:
     fixed_level: int | None = None
     """Evaluation: every env stays on this level index and the rule never moves it; the terrain may
     then be built with only this level (``TerrainConfig.levels``)."""
+    fixed_levels: tuple[int, ...] | None = None
+    """Evaluation of several levels in one env (the scorecard's lanes): env ``i`` holds type ``i % T``
+    and level ``fixed_levels[(i // T) % L]`` (T types, L levels), replica ``(i // (T L)) % replicas``,
+    and the rule never moves it; the terrain may be built with only these levels."""
     init_level_shares: tuple[tuple[float, ...], ...] | None = None
     """Per terrain type (the course's type order) the share of its envs that start on each level, in
     place of ``init_max_level``: a warm start continues the levels its run reached (``--warm-start``
@@ -55,8 +59,19 @@ class CurriculumConfig:
     def check(self, tc) -> None:
         """Raise ``ValueError`` where this config does not fit the course ``tc`` (a ``TerrainConfig``)."""
         fixed = self.fixed_level
+        if fixed is not None and self.fixed_levels is not None:
+            raise ValueError("fixed_level and fixed_levels exclude each other")
+        if self.fixed_levels is not None:
+            if not self.fixed_levels or len(set(self.fixed_levels)) != len(self.fixed_levels):
+                raise ValueError(f"fixed_levels must be distinct level indices, got {self.fixed_levels}")
+            missing = set(self.fixed_levels) - set(tc.level_indices)
+            if missing:
+                raise ValueError(f"fixed_levels {sorted(missing)} are not among the terrain's levels {tc.level_indices}")
+            if self.init_level_shares is not None or self.type_weights is not None:
+                raise ValueError("fixed_levels deals the envs itself: no init_level_shares or type_weights")
+            fixed = self.fixed_levels
         if fixed is not None:
-            if fixed not in tc.level_indices:
+            if isinstance(fixed, int) and fixed not in tc.level_indices:
                 raise ValueError(f"fixed_level {fixed} is not among the terrain's levels {tc.level_indices}")
         elif tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
             raise ValueError("the curriculum needs every level; build the terrain with levels=None")
@@ -102,6 +117,7 @@ class LaneCurriculum:
         self.cfg = cfg or CurriculumConfig()
         self.cfg.check(tc)
         fixed = self.cfg.fixed_level
+        self.frozen = fixed is not None or self.cfg.fixed_levels is not None  # the rule never moves an env
         self.device = torch.device(device)
         self.num_envs = int(num_envs)
         self.num_types = len(tc.types)
@@ -121,7 +137,12 @@ class LaneCurriculum:
         self.demoted_share = torch.zeros((), device=self.device)
         self.env_type = self._deal_types().to(self.device)
         self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
-        if self.cfg.init_level_shares is not None:
+        if self.cfg.fixed_levels is not None:
+            levels = torch.as_tensor(self.cfg.fixed_levels, dtype=torch.long, device=self.device)
+            k = torch.arange(self.num_envs, device=self.device) // self.num_types
+            self.env_level = levels[k % len(levels)]
+            self.env_replica = (k // len(levels)) % self.replicas
+        elif self.cfg.init_level_shares is not None:
             self.env_level = self._dealt_levels(np.asarray(self.cfg.init_level_shares, dtype=np.float64))
         elif fixed is None:
             self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
@@ -222,7 +243,7 @@ class LaneCurriculum:
         per entry (default: from the curriculum's generator).
         """
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
-        if self.cfg.fixed_level is None:
+        if not self.frozen:
             self._apply(env_ids, displacement_m, commanded_distance_m, wrap_u)
         return self.origins(env_ids)
 
@@ -236,7 +257,7 @@ class LaneCurriculum:
 
         No indexing by a variable number of envs: no host synchronisation, CUDA-graph friendly.
         """
-        if self.cfg.fixed_level is not None:
+        if self.frozen:
             return
         reset = torch.as_tensor(reset, device=self.device, dtype=torch.bool)
         old = self.env_level.clone()

@@ -19,8 +19,9 @@
 #                                     graphed and graphed-rollout in fp32 (about a minute; no Warp compilation), probe as above
 #                                     -> bench/results/teacher_update_graphs_<card>.json
 #   graph-probe                       that probe alone
-#   scorecard                         the full scorecard (300 envs x 10 s per case, 53 cases; not yet run on a GPU, time
-#                                     unknown) of SCORECARD_POLICY (default: $OUT/teacher_policy.pt, which a teacher stage earlier in the call writes)
+#   scorecard                         the full scorecard (300 envs x 10 s per case, 53 cases as 49 runs in 3 shared envs; not
+#                                     yet run on a GPU, time unknown) of SCORECARD_POLICY (default: $OUT/teacher_policy.pt,
+#                                     which a teacher stage earlier in the call writes)
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,

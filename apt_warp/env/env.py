@@ -347,6 +347,18 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
 
     # ------------------------------------------------------------------ resets
 
+    def commands_written(self) -> None:
+        """The commands were written from outside since the last step (an evaluation that holds a command per
+        agent, ``apt_warp.eval.rollout.hold_commands``): re-read them into the observations as the next step
+        would. The depth stack is left as it is."""
+        b = self.b
+        self.commands.update_yaw_rate(b.yaw)
+        b.command.copy_(self.commands.vel)
+        b.standing_f.copy_(self.commands.standing_mode().float())
+        pack_observations(self.obs, b)
+        for v in self.obs.values():
+            sanitize_(v)
+
     def _compute_observations(self) -> None:
         o = self.obs
         # the flag is for the step this observation is the input of: 1 where its gait logit is read

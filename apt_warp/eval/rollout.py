@@ -1,7 +1,8 @@
 """One evaluation run: a fixed command, a tau_dec scale and a gait mode, the deterministic teacher, flat
 ground or lanes of one terrain type and level.
 
-:func:`make_eval_env` builds a fresh :class:`~apt_warp.env.AptEnv` per run (``evaluation=True``:
+:func:`make_eval_env` builds a fresh :class:`~apt_warp.env.AptEnv` per run, or per :class:`CaseBatch` of runs
+that share one env (the scorecard's lanes and flat cases on a GPU) (``evaluation=True``:
 friction 0.85, no added mass; a flat plane, or :func:`eval_terrain`'s lanes; episodes longer than
 the run, so no time-out ends one), whose command sampler can only draw the run's command; :func:`rollout` steps it for a fixed
 number of policy steps and accumulates, per agent and on the device, what the metrics need
@@ -69,6 +70,93 @@ class EvalCase:
         return float(np.hypot(self.vx_m_s, self.vy_m_s))
 
 
+@dataclass(frozen=True)
+class CaseBatch:
+    """Several runs in one env, ``envs_per_case`` agents each: either all on the flat plane (any commands and
+    gait modes; env ``i`` runs case ``i // envs_per_case``), or on terrain lanes, where the cases are every
+    (type, level) of a product of types x levels at one command and gait mode (the env deals its agents over
+    the lanes, :attr:`terrains.curriculum.CurriculumConfig.fixed_levels`, and :meth:`env_case` reads back
+    which agent runs which case). Every case has the same tau_dec scale. Worlds do not interact, so an
+    agent's run is the run it would have in an env of its case alone, up to the initial-state and obstacle
+    draws."""
+
+    cases: tuple[EvalCase, ...]
+    envs_per_case: int
+
+    def __post_init__(self) -> None:
+        if not self.cases or self.envs_per_case < 1:
+            raise ValueError(f"a batch needs cases and envs_per_case >= 1, got {len(self.cases)}, {self.envs_per_case}")
+        if len(set(self.cases)) != len(self.cases):
+            raise ValueError("a batch's cases must be distinct")
+        if len({c.tau_dec_scale for c in self.cases}) != 1:
+            raise ValueError("a batch's cases share one tau_dec scale (the env's decoders)")
+        on_terrain = {c.terrain is not None for c in self.cases}
+        if on_terrain == {True, False}:
+            raise ValueError("a batch is either on the flat plane or on terrain lanes, not both")
+        if self.on_terrain:
+            if len({(c.vx_m_s, c.vy_m_s, c.heading_rad, c.gait) for c in self.cases}) != 1:
+                raise ValueError("a terrain batch's cases share one command and gait mode")
+            pairs = {(c.terrain, c.level) for c in self.cases}
+            if len(pairs) != len(self.types) * len(self.levels):
+                raise ValueError(f"a terrain batch covers every (type, level) of {self.types} x {self.levels}")
+
+    @property
+    def on_terrain(self) -> bool:
+        return self.cases[0].terrain is not None
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(c.terrain for c in self.cases))
+
+    @property
+    def levels(self) -> tuple[int, ...]:
+        return tuple(dict.fromkeys(c.level for c in self.cases))
+
+    @property
+    def num_envs(self) -> int:
+        return len(self.cases) * self.envs_per_case
+
+    @property
+    def first(self) -> EvalCase:
+        return self.cases[0]
+
+    def env_case(self, env) -> np.ndarray:
+        """(num_envs,) index into :attr:`cases` of the run each agent of ``env`` (built for this batch) is in."""
+        if not self.on_terrain:
+            return np.arange(self.num_envs) // self.envs_per_case
+        cur = env.curriculum
+        index = {(c.terrain, c.level): k for k, c in enumerate(self.cases)}
+        first = env.cfg.terrain.num_flat_levels - 1  # paper level L is level index num_flat_levels + L - 1
+        types, levels = cur.env_type.cpu().numpy(), cur.env_level.cpu().numpy()
+        return np.array([index[(cur.type_names[t], int(lv) - first)] for t, lv in zip(types, levels)])
+
+    @staticmethod
+    def groups(cases, envs_per_case: int) -> list[CaseBatch]:
+        """``cases`` (distinct :class:`EvalCase`) as few batches as can hold them, in the order of their first
+        case: the flat-plane cases of one tau_dec scale together; terrain cases of one command, gait and
+        scale together where they form a full product of types x levels, else one batch each."""
+        keyed: dict = {}
+        for c in cases:
+            key = (c.tau_dec_scale,) if c.terrain is None else \
+                (c.tau_dec_scale, c.vx_m_s, c.vy_m_s, c.heading_rad, c.gait, "terrain")
+            keyed.setdefault(key, []).append(c)
+        out = []
+        for key, group in keyed.items():
+            if key[-1] == "terrain":
+                types = dict.fromkeys(c.terrain for c in group)
+                levels = dict.fromkeys(c.level for c in group)
+                if len(group) != len(types) * len(levels):
+                    out += [CaseBatch((c,), envs_per_case) for c in group]
+                    continue
+            out.append(CaseBatch(tuple(group), envs_per_case))
+        return out
+
+
+def as_batch(case: EvalCase | CaseBatch, num_envs: int) -> CaseBatch:
+    """A single run as a batch of one (``num_envs`` agents)."""
+    return case if isinstance(case, CaseBatch) else CaseBatch((case,), num_envs)
+
+
 class ScaledDecoders(nn.Module):
     """``scale * decoders(latent, gait)``: the frozen decoder torque scaled before the PD law
     (the Fig. S9 ablation; 0 = PD with the auxiliary action alone)."""
@@ -88,22 +176,31 @@ class GaitOverride:
     (``env.gait_switch_due()`` before the step), so between them the observed gait output stays the
     held choice."""
 
-    def __init__(self, mode: str, num_envs: int, device, generator: torch.Generator | None = None) -> None:
-        if mode not in GAIT_MODES:
-            raise ValueError(f"gait mode must be one of {GAIT_MODES}, got {mode!r}")
-        self.mode, self.generator = mode, generator
-        self.logit = torch.full((num_envs,), -FORCED_LOGIT if mode != "bound" else FORCED_LOGIT, device=device)
+    def __init__(self, mode, num_envs: int, device, generator: torch.Generator | None = None) -> None:
+        """``mode``: one of :data:`GAIT_MODES` for every agent, or a sequence of them, one per agent (a
+        :class:`CaseBatch`; then :attr:`mode` is that mode where all agree, else ``"mixed"``)."""
+        modes = [mode] * num_envs if isinstance(mode, str) else list(mode)
+        bad = sorted(set(modes) - set(GAIT_MODES))
+        if bad or len(modes) != num_envs:
+            raise ValueError(f"gait modes must be {num_envs} of {GAIT_MODES}, got {bad or len(modes)}")
+        self.mode = modes[0] if len(set(modes)) == 1 else "mixed"
+        self.generator = generator
+        as_mask = lambda name: torch.as_tensor([m == name for m in modes], dtype=torch.bool, device=device)  # noqa: E731
+        self.auto, self.random = as_mask("auto"), as_mask("random")
+        self.any_random = "random" in modes
+        self.logit = torch.where(as_mask("bound"), FORCED_LOGIT, -FORCED_LOGIT).to(torch.float32)
 
     def __call__(self, actions: torch.Tensor, env) -> torch.Tensor:
         if self.mode == "auto":
             return actions
-        if self.mode == "random":
-            switch = env.gait_switch_due()
+        if self.any_random:
+            switch = env.gait_switch_due() & self.random
             coin = torch.rand(self.logit.shape, generator=self.generator, device=self.logit.device) < 0.5
             drawn = torch.where(coin, FORCED_LOGIT, -FORCED_LOGIT).to(self.logit.dtype)
             self.logit.copy_(torch.where(switch, drawn, self.logit))
         out = actions.clone()
-        out[:, ACTION["gait_logit"]] = self.logit.view(-1, 1)
+        col = ACTION["gait_logit"]
+        out[:, col] = torch.where(self.auto.view(-1, 1), actions[:, col], self.logit.view(-1, 1).to(actions.dtype))
         return out
 
 
@@ -116,34 +213,61 @@ def fixed_commands(base, case: EvalCase):
                    standing_probability=1.0 if case.speed_m_s == 0.0 else 0.0, vx_curriculum=False)
 
 
-def hold_commands(env, case: EvalCase) -> None:
-    """Write the run's command into the env's sampler (after every step, i.e. after its resets).
-    The yaw-rate column ``vel[:, 2]`` is the env's heading tracking and is left to it."""
+def hold_commands(env, case) -> None:
+    """Write the run's command into the env's sampler (after every step, i.e. after its resets): an
+    :class:`EvalCase`, or :func:`batch_commands`' per-agent tensors. The yaw-rate column ``vel[:, 2]`` is
+    the env's heading tracking and is left to it."""
     c = env.commands
-    c.vel[:, 0] = case.vx_m_s
-    c.vel[:, 1] = case.vy_m_s
-    c.heading.fill_(case.heading_rad)
-    c.standing.fill_(case.speed_m_s == 0.0)  # a zero command is the env's standing mode (no yaw rate)
+    if isinstance(case, EvalCase):
+        vx, vy, heading, standing = case.vx_m_s, case.vy_m_s, case.heading_rad, case.speed_m_s == 0.0
+    else:
+        vx, vy, heading, standing = case["vx"], case["vy"], case["heading"], case["standing"]
+    c.vel[:, 0] = vx
+    c.vel[:, 1] = vy
+    c.heading[:] = heading
+    c.standing[:] = standing  # a zero command is the env's standing mode (no yaw rate)
 
 
-def eval_terrain(case: EvalCase, num_envs: int, duration_s: float, seed: int = 0):
-    """(TerrainConfig, CurriculumConfig) of a terrain run: lanes of the case's type, only its level, up
-    to :data:`EVAL_LANES` replicas, long enough for the commanded run plus 20 %; every env stays on it."""
+def case_direction(case: EvalCase) -> np.ndarray:
+    """The unit vector in the world plane along which a run's distance counts: the command's direction, or
+    the commanded heading for a zero command (standing has no direction)."""
+    if case.speed_m_s > 0:
+        return command_direction_w(case.vx_m_s, case.vy_m_s, case.heading_rad)
+    return np.array([np.cos(case.heading_rad), np.sin(case.heading_rad)])
+
+
+def batch_commands(batch: CaseBatch, env_case: np.ndarray, device) -> dict[str, torch.Tensor]:
+    """Per-agent tensors of a batch's commands (``vx``, ``vy``, ``heading``, ``standing``) and the direction
+    its distance counts along (``direction``, [N, 2]), from ``env_case`` (:meth:`CaseBatch.env_case`)."""
+    cases = [batch.cases[k] for k in env_case]
+    f = lambda xs, dtype=torch.float32: torch.as_tensor(np.asarray(xs), dtype=dtype, device=device)  # noqa: E731
+    return {"vx": f([c.vx_m_s for c in cases]), "vy": f([c.vy_m_s for c in cases]),
+            "heading": f([c.heading_rad for c in cases]), "standing": f([c.speed_m_s == 0.0 for c in cases], torch.bool),
+            "direction": f(np.stack([case_direction(c) for c in cases]).astype(np.float32))}
+
+
+def eval_terrain(case: EvalCase | CaseBatch, num_envs: int, duration_s: float, seed: int = 0):
+    """(TerrainConfig, CurriculumConfig) of a terrain run: lanes of the case's type, only its level (a
+    terrain :class:`CaseBatch`: its types and levels), up to :data:`EVAL_LANES` replicas (per case), long
+    enough for the commanded run plus 20 %; every env stays on its lane."""
     import math
 
     from terrains.config import TerrainConfig
     from terrains.curriculum import CurriculumConfig
 
+    batch = as_batch(case, num_envs)
     tc = TerrainConfig()
-    index = tc.num_flat_levels + case.level - 1
-    run_m = 1.2 * case.speed_m_s * duration_s + 0.5 * tc.spawn_length_m
+    indices = tuple(tc.num_flat_levels + lv - 1 for lv in batch.levels)
+    run_m = 1.2 * batch.first.speed_m_s * duration_s + 0.5 * tc.spawn_length_m
     sections = max(tc.num_sections, math.ceil(run_m / tc.section_length_m))
-    tc = tc.replace(types=(case.terrain,), levels=(index,), replicas=max(1, min(num_envs, EVAL_LANES)),
-                    num_sections=sections, seed=seed)
-    return tc, CurriculumConfig(fixed_level=index)
+    tc = tc.replace(types=batch.types, levels=tuple(sorted(indices)),
+                    replicas=max(1, min(batch.envs_per_case, EVAL_LANES)), num_sections=sections, seed=seed)
+    if len(batch.cases) == 1:
+        return tc, CurriculumConfig(fixed_level=indices[0])
+    return tc, CurriculumConfig(fixed_levels=indices)
 
 
-def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
+def make_eval_env(case: EvalCase | CaseBatch, decoders: nn.Module, *, num_envs: int, duration_s: float, device: str,
                   seed: int = 0, depth_camera=None, depth_frames: int | None = None,
                   motor_speed_envelope: bool | None = None, trained=None, env_changes: dict | None = None):
     """The run's env. ``trained``: the ``EnvConfig`` the policy was trained in (the checkpoint's record,
@@ -156,9 +280,14 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
     env count, device and seed. ``depth_camera`` (a ``DepthCameraConfig``) adds the student's "depth"
     group of ``depth_frames`` images; ``motor_speed_envelope`` (not None) replaces
     ``SimConfig.motor_speed_envelope``. ``env_changes`` ({dotted EnvConfig field: value}, ``--set env.*``)
-    come last and replace any of these (apt_warp/config_set.py)."""
+    come last and replace any of these (apt_warp/config_set.py). A :class:`CaseBatch` builds its
+    ``num_envs`` (its own count) for all its runs and holds its first case's command until :func:`rollout`
+    writes each agent's."""
     from apt_warp.env import AptEnv, EnvConfig
     from apt_warp.env.config import RandomizationConfig
+
+    batch = as_batch(case, num_envs)
+    case, num_envs = batch.first, batch.num_envs
 
     base = trained if trained is not None else EnvConfig()
     sim = base.sim if motor_speed_envelope is None else replace(base.sim, motor_speed_envelope=motor_speed_envelope)
@@ -167,8 +296,8 @@ def make_eval_env(case: EvalCase, decoders: nn.Module, *, num_envs: int, duratio
     extra = {"terrain": None, "curriculum": None, "depth_camera": depth_camera}
     if depth_camera is not None:
         extra["depth_frames"] = depth_frames
-    if case.terrain is not None:
-        extra["terrain"], extra["curriculum"] = eval_terrain(case, num_envs, duration_s, seed)
+    if batch.on_terrain:
+        extra["terrain"], extra["curriculum"] = eval_terrain(batch, num_envs, duration_s, seed)
     cfg = replace(base, num_envs=num_envs, device=device, seed=seed, evaluation=True, cuda_graphs=False,
                   episode_length_s=duration_s + EPISODE_MARGIN_S, commands=fixed_commands(base.commands, case),
                   sim=sim, randomization=randomization, **extra)
@@ -196,8 +325,9 @@ def load_policy(path, env, device: str, student: nn.Module | None = None):
     return StudentPolicy(runner.alg.actor, student.to(env.device)), info
 
 
-def rollout(env, policy, case: EvalCase, num_steps: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """``num_steps`` policy steps; per agent [N]: ``survived``, ``time_survived_s``, ``distance_m``
+def rollout(env, policy, case: EvalCase | CaseBatch, num_steps: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """``num_steps`` policy steps of one run (or of a :class:`CaseBatch`'s runs: each agent under its case's
+    command and gait mode, ``env_case`` in the result); per agent [N]: ``survived``, ``time_survived_s``, ``distance_m``
     (along the command; along the heading for a zero command), ``displacement_m`` (the horizontal
     distance from the spawn point in any direction), ``energy_J``, ``bound_steps`` (the steps with the bound decoder selected),
     ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
@@ -214,10 +344,17 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     rate: the torque of the last physics substep times the joint velocity after the step, times
     the policy dt. ``seed`` seeds the coin of the ``random`` gait mode."""
     sim, dev, n, dt = env.sim, env.device, env.num_envs, env.cfg.policy_dt_s
-    # a zero command (standing) has no direction: measure along the commanded heading
-    along = command_direction_w(case.vx_m_s, case.vy_m_s, case.heading_rad) if case.speed_m_s > 0 else \
-        np.array([np.cos(case.heading_rad), np.sin(case.heading_rad)])
-    direction = torch.as_tensor(along, dtype=torch.float32, device=dev)
+    batch = as_batch(case, n)
+    if batch.num_envs != n:
+        raise ValueError(f"the batch has {batch.num_envs} agents, the env {n}")
+    env_case = batch.env_case(env)
+    held = case if isinstance(case, EvalCase) else batch_commands(batch, env_case, dev)
+    if isinstance(case, EvalCase):
+        direction = torch.as_tensor(case_direction(case), dtype=torch.float32, device=dev).expand(n, 2)
+    else:
+        direction = held["direction"]
+        hold_commands(env, held)
+        env.commands_written()  # the first observation was packed with the first case's command
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     steps = torch.zeros(n, device=dev)
     energy = torch.zeros(n, dtype=torch.float64, device=dev)
@@ -229,7 +366,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     end_part = torch.full((n,), -1, dtype=torch.int32, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
-    override = GaitOverride(case.gait, n, dev, torch.Generator(device=dev).manual_seed(seed))
+    gaits = case.gait if isinstance(case, EvalCase) else [batch.cases[k].gait for k in env_case]
+    override = GaitOverride(gaits, n, dev, torch.Generator(device=dev).manual_seed(seed))
     obs = env.get_observations()
     if hasattr(policy, "reset"):  # a policy reused from an earlier run starts afresh
         policy.reset(torch.ones(n, dtype=torch.bool, device=dev))
@@ -239,7 +377,7 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
         obs, _, done, _ = env.step(override(actions, env))
         if hasattr(policy, "reset"):  # rsl-rl's hook: a no-op for the teacher's MLP, clears the student's GRU
             policy.reset(done)
-        hold_commands(env, case)
+        hold_commands(env, held)
         end_reason = torch.where(alive & done, env.termination_reason, end_reason)
         end_joint = torch.where(alive & done, env.termination_joint, end_joint)
         end_part = torch.where(alive & done, env.termination_part, end_part)
@@ -251,7 +389,7 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
         tau_dec_abs += sim.tau_dec.abs().mean(dim=1) * ok
         last_xy = torch.where(alive.view(-1, 1), sim.base_pos_w[:, :2], last_xy)
         steps += ok
-    distance = (last_xy - start_xy) @ direction
+    distance = ((last_xy - start_xy) * direction).sum(dim=1)
     out = {"survived": alive, "distance_m": distance, "displacement_m": (last_xy - start_xy).norm(dim=1),
            "energy_J": energy, "bound_steps": bound,
            "bound_prob_steps": bound_prob, "alive_steps": steps, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
@@ -260,4 +398,5 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     out["end_joint"] = end_joint.cpu().numpy().astype(np.int64)
     out["end_part"] = end_part.cpu().numpy().astype(np.int64)
     out["time_survived_s"] = out["alive_steps"] * dt
+    out["env_case"] = env_case.astype(np.int64)
     return out

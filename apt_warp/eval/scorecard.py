@@ -60,6 +60,9 @@ class ScorecardConfig:
     num_envs: int = 300  # paper: 300 agents per case (Fig. S9)
     duration_s: float = 10.0  # paper: 10 s episodes (Fig. 3C)
     quick: bool = False
+    # the runs share envs (rollout.CaseBatch: the flat-plane cases in one, the 2 m/s lanes in another): three envs
+    # instead of 49 on the full card. The quick card keeps one env per run, as its committed history was made.
+    batched: bool = True
 
     def __post_init__(self) -> None:
         unknown = set(self.obstacle_types) - set(OBSTACLE_TYPES)
@@ -77,7 +80,7 @@ class ScorecardConfig:
         return replace(self, flat_speeds_m_s=tuple(v for v in self.flat_speeds_m_s if v != 0.5),
                        obstacle_levels=tuple(lv for lv in self.obstacle_levels if lv in (2, 6, 10)),
                        gait_speeds_m_s=tuple(v for v in self.gait_speeds_m_s if v != 3.0),
-                       num_envs=8, duration_s=5.0, quick=True)
+                       num_envs=8, duration_s=5.0, quick=True, batched=False)
 
     def cases(self) -> list[CardCase]:
         """Every case in card order: flat, rough, obstacle lanes (type-major), gait modes (speed-major)."""

@@ -218,7 +218,8 @@ def case_env(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
              loaded: tuple | None = None, student=None, camera: dict | None = None,
              motor_speed_envelope: bool | None = None, tag: str = "eval",
              env_changes: dict | None = None) -> tuple:
-    """The env of one run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`) and the policy in it.
+    """The env of one run of ``case`` (an :class:`~apt_warp.eval.rollout.EvalCase`, or the runs of a
+    :class:`~apt_warp.eval.rollout.CaseBatch`) and the policy in it.
     The policy is loaded from ``ckpt`` on the first call; pass the returned ``loaded`` (policy,
     checkpoint info, env meta) back to reuse it. The env is the one the checkpoint recorded
     (:func:`~apt_warp.eval.rollout.make_eval_env` says which settings the evaluation sets itself);
@@ -267,29 +268,46 @@ def run_case(case, decoders, ckpt: Path, *, num_envs: int, duration_s: float, de
     (:func:`case_env`, which says what ``loaded``, ``student``, ``camera``, ``motor_speed_envelope`` and
     ``env_changes`` do), the rollout, its numbers. Returns (the run's dict with its per-agent ``agents``
     arrays, ``loaded``); an unloadable checkpoint is a UsageError."""
+    from apt_warp.eval.rollout import CaseBatch
+
+    runs, loaded = run_batch(CaseBatch((case,), num_envs), decoders, ckpt, duration_s=duration_s, device=device,
+                             seed=seed, loaded=loaded, student=student, camera=camera,
+                             motor_speed_envelope=motor_speed_envelope, env_changes=env_changes)
+    return runs[0], loaded
+
+
+def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, seed: int,
+              loaded: tuple | None = None, student=None, camera: dict | None = None,
+              motor_speed_envelope: bool | None = None, env_changes: dict | None = None) -> tuple[list[dict], tuple]:
+    """The runs of a :class:`~apt_warp.eval.rollout.CaseBatch` in one env of ``batch.num_envs`` agents (as
+    :func:`run_case`): one run dict per case, in the batch's order, each from its own agents."""
     from apt_warp.eval.metrics import bound_fraction, clearance_parts, fall_reasons, limit_joints, summarize_run
     from apt_warp.eval.rollout import rollout
 
-    env, loaded = case_env(case, decoders, ckpt, num_envs=num_envs, duration_s=duration_s, device=device,
+    env, loaded = case_env(batch, decoders, ckpt, num_envs=batch.num_envs, duration_s=duration_s, device=device,
                            seed=seed, loaded=loaded, student=student, camera=camera,
                            motor_speed_envelope=motor_speed_envelope, env_changes=env_changes)
     policy, _, meta = loaded
     num_steps = int(round(duration_s / env.cfg.policy_dt_s))
-    agents = rollout(env, policy, case, num_steps, seed=seed)
-    numbers = summarize_run(**{k: agents[k] for k in ("survived", "time_survived_s", "distance_m", "energy_J",
-                                                      "bound_steps", "alive_steps")},
-                            speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
-    numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
-    numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
-    numbers["limit_joints"] = limit_joints(agents["survived"], agents["end_joint"])
-    numbers["clearance_parts"] = clearance_parts(agents["survived"], agents["end_part"])
-    # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
-    numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
-    run = {"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
-           "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
-           "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,
-           "num_steps": num_steps, **numbers, "agents": agents}
-    return run, loaded
+    every = rollout(env, policy, batch.first if len(batch.cases) == 1 else batch, num_steps, seed=seed)
+    env_case = every.pop("env_case")
+    runs = []
+    for k, case in enumerate(batch.cases):
+        agents = {key: v[env_case == k] for key, v in every.items()}
+        numbers = summarize_run(**{key: agents[key] for key in ("survived", "time_survived_s", "distance_m",
+                                                               "energy_J", "bound_steps", "alive_steps")},
+                                speed_cmd_m_s=case.speed_m_s, mass_kg=meta["mass_kg"])
+        numbers["tau_dec_abs_mean_Nm"] = float(agents["tau_dec_abs_Nm"].mean())
+        numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
+        numbers["limit_joints"] = limit_joints(agents["survived"], agents["end_joint"])
+        numbers["clearance_parts"] = clearance_parts(agents["survived"], agents["end_part"])
+        # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
+        numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
+        runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
+                     "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
+                     "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,
+                     "num_steps": num_steps, **numbers, "agents": agents})
+    return runs, loaded
 
 
 def _evaluate(args, ckpt: Path, device: str, num_envs: int, duration: float, speeds: list, scales: list,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from apt_warp.files import file_sha256
@@ -27,6 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="the 2-core CPU card: 8 envs x 5 s, obstacle levels 2/6/10, no 0.5 m/s case, gait "
                              "modes at 1 and 5 m/s (default: the full card, 300 envs x 10 s per case, for the GPU)")
+    envs = parser.add_mutually_exclusive_group()
+    envs.add_argument("--batched", dest="batched", action="store_true", default=None,
+                      help="runs share envs: the flat-plane cases in one, the 2 m/s lanes in another (the full "
+                           "card's default: 3 envs instead of 49)")
+    envs.add_argument("--per-case", dest="batched", action="store_false",
+                      help="one env per run (the quick card's default, as its committed history was made)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar: one line per finished run instead")
 
 
@@ -37,20 +43,28 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     ({dotted EnvConfig field: value}), recorded in the card."""
     from apt_warp.usage import UsageError
     from apt_warp.eval.progress import RunProgress
+    from apt_warp.eval.rollout import CaseBatch
     from apt_warp.eval.scorecard import distinct_runs, score_case, summarize
-    from apt_warp.tasks.eval import _plain, run_case
+    from apt_warp.tasks.eval import _plain, run_batch
 
     cases = cfg.cases()
     runs, loaded, started = {}, None, time.perf_counter()
-    bar = RunProgress(distinct_runs(cases), "scorecard", bar=progress)
-    for case in bar:
-        bar.start(f"{case.terrain_label} vx {case.vx_m_s:g} {case.gait}")
-        runs[case], loaded = run_case(case, decoders, ckpt, num_envs=cfg.num_envs, duration_s=cfg.duration_s,
-                                      device=device, seed=seed, loaded=loaded, env_changes=env_changes)
+    distinct = distinct_runs(cases)
+    batches = CaseBatch.groups(distinct, cfg.num_envs) if cfg.batched else \
+        [CaseBatch((c,), cfg.num_envs) for c in distinct]
+    bar = RunProgress(batches, "scorecard", bar=progress)
+    for batch in bar:
+        c = batch.first
+        bar.start(f"{c.terrain_label} vx {c.vx_m_s:g} {c.gait}" if len(batch.cases) == 1 else
+                  f"{len(batch.cases)} runs in one env of {batch.num_envs} "
+                  f"({'lanes at ' + format(c.vx_m_s, 'g') + ' m/s' if batch.on_terrain else 'flat plane'})")
+        done, loaded = run_batch(batch, decoders, ckpt, duration_s=cfg.duration_s, device=device, seed=seed,
+                                 loaded=loaded, env_changes=env_changes)
+        runs.update(zip(batch.cases, done))
         if abs(loaded[2]["friction"] - cfg.friction) > 1e-6:  # after the first run, not after the whole card
             raise UsageError(f"the eval env's friction is {loaded[2]['friction']}, the card's {cfg.friction}: "
                              f"EnvConfig.eval_friction changed; fix the card or the env")
-        bar.done(success=runs[case]["success_rate"])
+        bar.done(success=sum(r["success_rate"] for r in done) / len(done))
     bar.close()
     _, info, meta = loaded
     scored = [score_case(c, runs[c.case], cfg.success_distance_share, meta["policy_dt_s"]) for c in cases]
@@ -62,6 +76,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": device,
         "num_envs": cfg.num_envs, "duration_s": cfg.duration_s, "seed": seed, **meta,
         "config": asdict(cfg), "env_changes": dict(env_changes or {}), "num_cases": len(scored), "num_runs": len(runs),
+        "num_envs_built": len(batches),
         "wall_time_s": time.perf_counter() - started, "summary": summary, "m1": m1, "cases": scored,
     }
     return _plain(card)
@@ -86,9 +101,9 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = ScorecardConfig()
     cfg = cfg.quick_card() if getattr(args, "quick", False) else cfg
+    if getattr(args, "batched", None) is not None:
+        cfg = replace(cfg, batched=args.batched)
     if args.num_envs is not None:  # recorded in the JSON; a card is comparable only at the same count
-        from dataclasses import replace
-
         cfg = replace(cfg, num_envs=args.num_envs)
     ckpt = resolve_teacher_checkpoint(getattr(args, "checkpoint", None))
     torch.manual_seed(args.seed)
@@ -97,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     print(f"[scorecard] {ckpt}: {len(cfg.cases())} cases ({'quick' if cfg.quick else 'full'} card) of "
-          f"{cfg.num_envs} envs x {cfg.duration_s:g} s, device {args.device}")
+          f"{cfg.num_envs} envs x {cfg.duration_s:g} s, device {args.device}"
+          + (", runs sharing envs" if cfg.batched else ", one env per run"))
     with eval_threads(args.device):
         card = run_scorecard(cfg, ckpt, decoders, device=args.device, seed=args.seed,
                              progress=not getattr(args, "no_progress", False), env_changes=set_changes(args, "env"))
