@@ -19,15 +19,6 @@ NOISE_OFF = {"randomization.init_joint_noise_rad": "0.0", "randomization.init_ba
 KEYS = ("survived", "distance_m", "energy_J", "bound_steps", "alive_steps", "displacement_m")
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """model_0.pt of the teacher task's CPU default (real env, 2 envs, random decoders), 1 iteration."""
-    out = tmp_path_factory.mktemp("teacher")
-    assert main(["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--max-iterations", "1",
-                 "--seed", str(SEED), "--out", str(out)]) == 0
-    return out / "model_0.pt"
-
-
 def test_batch_validation_and_grouping():
     flat = [EvalCase(0.0, 1.0), EvalCase(1.0, 1.0, gait="bound")]
     lanes = [EvalCase(2.0, 1.0, terrain=t, level=lv) for t in ("stairs", "gap") for lv in (2, 6)]

@@ -19,16 +19,6 @@ SEED = 0
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """model_0.pt of the teacher task's CPU default (real env, 2 envs, random decoders), 1 iteration."""
-    out = tmp_path_factory.mktemp("teacher")
-    rc = main(["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--max-iterations", "1",
-               "--seed", str(SEED), "--out", str(out)])
-    assert rc == 0
-    return out / "model_0.pt"
-
-
-@pytest.fixture(scope="module")
 def decoders():
     from apt_warp.tvae.frozen import FrozenDecoders
 

@@ -30,15 +30,6 @@ M1 = {"flat_alive_1_5", "flat_speed_ratio_1_4", "rough_alive_1_2", "stand", "obs
       "bound_high_step_hurdle_gap_L6plus", "flat_cot_1_5"}
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """model_0.pt of the teacher task's CPU default (real env, 2 envs, random decoders), 1 iteration."""
-    out = tmp_path_factory.mktemp("teacher")
-    assert main(["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--max-iterations", "1",
-                 "--seed", str(SEED), "--out", str(out)]) == 0
-    return out / "model_0.pt"
-
-
 def test_the_full_card_is_the_issue_s_case_list_and_the_quick_card_derives_from_it():
     cfg = ScorecardConfig()
     cases = cfg.cases()
