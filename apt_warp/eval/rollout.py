@@ -126,9 +126,9 @@ class CaseBatch:
             return np.arange(self.num_envs) // self.envs_per_case
         cur = env.curriculum
         index = {(c.terrain, c.level): k for k, c in enumerate(self.cases)}
-        first = env.cfg.terrain.num_flat_levels - 1  # paper level L is level index num_flat_levels + L - 1
+        offset = env.cfg.terrain.num_flat_levels - 1  # paper level L is level index num_flat_levels + L - 1
         types, levels = cur.env_type.cpu().numpy(), cur.env_level.cpu().numpy()
-        return np.array([index[(cur.type_names[t], int(lv) - first)] for t, lv in zip(types, levels)])
+        return np.array([index[(cur.type_names[t], int(lv) - offset)] for t, lv in zip(types, levels)])
 
     @staticmethod
     def groups(cases, envs_per_case: int) -> list[CaseBatch]:
@@ -185,10 +185,12 @@ class GaitOverride:
             raise ValueError(f"gait modes must be {num_envs} of {GAIT_MODES}, got {bad or len(modes)}")
         self.mode = modes[0] if len(set(modes)) == 1 else "mixed"
         self.generator = generator
-        as_mask = lambda name: torch.as_tensor([m == name for m in modes], dtype=torch.bool, device=device)  # noqa: E731
-        self.auto, self.random = as_mask("auto"), as_mask("random")
+        def where(name: str) -> torch.Tensor:
+            return torch.as_tensor([m == name for m in modes], dtype=torch.bool, device=device)
+
+        self.auto, self.random = where("auto"), where("random")
         self.any_random = "random" in modes
-        self.logit = torch.where(as_mask("bound"), FORCED_LOGIT, -FORCED_LOGIT).to(torch.float32)
+        self.logit = torch.where(where("bound"), FORCED_LOGIT, -FORCED_LOGIT).to(torch.float32)
 
     def __call__(self, actions: torch.Tensor, env) -> torch.Tensor:
         if self.mode == "auto":
@@ -240,10 +242,14 @@ def batch_commands(batch: CaseBatch, env_case: np.ndarray, device) -> dict[str, 
     """Per-agent tensors of a batch's commands (``vx``, ``vy``, ``heading``, ``standing``) and the direction
     its distance counts along (``direction``, [N, 2]), from ``env_case`` (:meth:`CaseBatch.env_case`)."""
     cases = [batch.cases[k] for k in env_case]
-    f = lambda xs, dtype=torch.float32: torch.as_tensor(np.asarray(xs), dtype=dtype, device=device)  # noqa: E731
-    return {"vx": f([c.vx_m_s for c in cases]), "vy": f([c.vy_m_s for c in cases]),
-            "heading": f([c.heading_rad for c in cases]), "standing": f([c.speed_m_s == 0.0 for c in cases], torch.bool),
-            "direction": f(np.stack([case_direction(c) for c in cases]).astype(np.float32))}
+
+    def per_agent(values, dtype=torch.float32) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(values), dtype=dtype, device=device)
+
+    return {"vx": per_agent([c.vx_m_s for c in cases]), "vy": per_agent([c.vy_m_s for c in cases]),
+            "heading": per_agent([c.heading_rad for c in cases]),
+            "standing": per_agent([c.speed_m_s == 0.0 for c in cases], torch.bool),
+            "direction": per_agent(np.stack([case_direction(c) for c in cases]))}
 
 
 def eval_terrain(case: EvalCase | CaseBatch, num_envs: int, duration_s: float, seed: int = 0):
