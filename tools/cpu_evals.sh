@@ -15,6 +15,7 @@ set -euo pipefail
 policy=$1 tag=$2; shift 2
 [ -f "$policy" ] || { echo "cpu_evals: no policy file $policy" >&2; exit 2; }
 cd "$(git rev-parse --show-toplevel)"
+python -c "import torch, warp" 2>/dev/null || { echo "cpu_evals: this python ($(command -v python)) lacks torch or warp: activate the README's venv (. .venv/bin/activate)" >&2; exit 2; }
 work=$(mktemp -d); trap 'rm -rf "$work"' EXIT
 types=($(python -c "from apt_warp.eval.scorecard import OBSTACLE_TYPES as t; print(*t)"))  # the card's 7 types
 declare -A set=(
