@@ -21,7 +21,8 @@
 #   graph-probe                       that probe alone
 #   scorecard                         the full scorecard (300 envs x 10 s per case, 53 cases as 49 runs in 3 shared envs; not
 #                                     yet run on a GPU, time unknown) of SCORECARD_POLICY (default: $OUT/teacher_policy.pt,
-#                                     which a teacher stage earlier in the call writes)
+#                                     which a teacher stage earlier in the call writes); with SUITE_END it stops by SUITE_END - 15 s;
+#                                     -> scorecard_$SCORECARD_TAG.{json,csv,png,log} in res.tgz (default tag: last)
 #   student                           STUDENT_MIN (default 5) minutes of --task student --preset paper from
 #                                     STUDENT_TEACHER (default the shipped GPU teacher), resuming $ART/student
 #   student-eval                      --task eval --student on the student above (STUDENT_EVAL_ENVS, default 64,
@@ -90,9 +91,11 @@ for stage in "$@"; do
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
     update-graphs) update_bench teacher_update_graphs highest rsl-rl sync-free graphed graphed-rollout ;;
     graph-probe) graph_probe ;;
-    scorecard) timeout 590 python train.py --task scorecard --checkpoint "${SCORECARD_POLICY:-$out/teacher_policy.pt}" \
-           --device cuda --out "$art/scorecard" --no-progress 2>&1 | grep -v '^Module' | tee "$res/scorecard.log"
-           cp "$art"/scorecard/scorecard.* "$res/" 2>/dev/null ;;
+    scorecard) slim=590; [ -n "${SUITE_END:-}" ] && slim=$(python -c "print(max(30, min(590, int($SUITE_END - __import__('time').time() - 15))))")
+           sc="scorecard_${SCORECARD_TAG:-last}"
+           timeout "$slim" python train.py --task scorecard --checkpoint "${SCORECARD_POLICY:-$out/teacher_policy.pt}" \
+           --device cuda --out "$art/$sc" --no-progress 2>&1 | grep -v '^Module' | tee "$res/$sc.log"
+           for f in "$art/$sc"/scorecard.*; do [ -e "$f" ] && cp "$f" "$res/$sc.${f##*.}"; done ;;
     sim) timeout 420 python -m bench.sim_throughput --device cuda --steps 200 2>&1 | grep -v '^Module' | tee "$res/sim.log" ;;
     env) timeout 480 python -m bench.env_throughput --device cuda --worlds ${ENV_WORLDS:-1024 4096 8192} --steps 100 2>&1 \
            | grep -v '^Module' | tee "$res/env.log" ;;
