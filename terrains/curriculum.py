@@ -56,23 +56,30 @@ class CurriculumConfig:
         """The promotion distance [m] on the course ``tc`` (a ``TerrainConfig``)."""
         return float(tc.first_obstacle_end_m if self.promote_distance_m is None else self.promote_distance_m)
 
+    @property
+    def held_levels(self) -> tuple[int, ...] | None:
+        """The level indices the envs are held on (``fixed_levels``, or ``fixed_level`` alone); None: the rule
+        moves them."""
+        if self.fixed_levels is not None:
+            return tuple(self.fixed_levels)
+        return None if self.fixed_level is None else (self.fixed_level,)
+
     def check(self, tc) -> None:
         """Raise ``ValueError`` where this config does not fit the course ``tc`` (a ``TerrainConfig``)."""
-        fixed = self.fixed_level
-        if fixed is not None and self.fixed_levels is not None:
+        fixed = self.held_levels
+        if self.fixed_level is not None and self.fixed_levels is not None:
             raise ValueError("fixed_level and fixed_levels exclude each other")
         if self.fixed_levels is not None:
             if not self.fixed_levels or len(set(self.fixed_levels)) != len(self.fixed_levels):
                 raise ValueError(f"fixed_levels must be distinct level indices, got {self.fixed_levels}")
-            missing = set(self.fixed_levels) - set(tc.level_indices)
-            if missing:
-                raise ValueError(f"fixed_levels {sorted(missing)} are not among the terrain's levels {tc.level_indices}")
             if self.init_level_shares is not None or self.type_weights is not None:
                 raise ValueError("fixed_levels deals the envs itself: no init_level_shares or type_weights")
-            fixed = self.fixed_levels
         if fixed is not None:
-            if isinstance(fixed, int) and fixed not in tc.level_indices:
-                raise ValueError(f"fixed_level {fixed} is not among the terrain's levels {tc.level_indices}")
+            missing = sorted(set(fixed) - set(tc.level_indices))
+            if missing:
+                name = "fixed_level" if self.fixed_levels is None else "fixed_levels"
+                raise ValueError(f"{name} {', '.join(map(str, missing))} is not among the terrain's levels "
+                                 f"{tc.level_indices}")
         elif tc.levels is not None and tuple(tc.levels) != tuple(range(tc.num_levels)):
             raise ValueError("the curriculum needs every level; build the terrain with levels=None")
         if self.promote_distance_m is not None and not self.promote_distance_m > 0:
@@ -116,8 +123,8 @@ class LaneCurriculum:
         tc = terrain.config
         self.cfg = cfg or CurriculumConfig()
         self.cfg.check(tc)
-        fixed = self.cfg.fixed_level
-        self.frozen = fixed is not None or self.cfg.fixed_levels is not None  # the rule never moves an env
+        held = self.cfg.held_levels
+        self.frozen = held is not None  # the rule never moves an env
         self.device = torch.device(device)
         self.num_envs = int(num_envs)
         self.num_types = len(tc.types)
@@ -137,18 +144,16 @@ class LaneCurriculum:
         self.demoted_share = torch.zeros((), device=self.device)
         self.env_type = self._deal_types().to(self.device)
         self.env_replica = (torch.arange(self.num_envs, device=self.device) // self.num_types) % self.replicas
-        if self.cfg.fixed_levels is not None:
-            levels = torch.as_tensor(self.cfg.fixed_levels, dtype=torch.long, device=self.device)
+        if held is not None:  # one level: env_level = that level, env_replica as above
+            levels = torch.as_tensor(held, dtype=torch.long, device=self.device)
             k = torch.arange(self.num_envs, device=self.device) // self.num_types
             self.env_level = levels[k % len(levels)]
             self.env_replica = (k // len(levels)) % self.replicas
         elif self.cfg.init_level_shares is not None:
             self.env_level = self._dealt_levels(np.asarray(self.cfg.init_level_shares, dtype=np.float64))
-        elif fixed is None:
+        else:
             self.env_level = torch.randint(0, self.cfg.init_max_level + 1, (self.num_envs,), device=self.device,
                                            generator=self.generator)
-        else:
-            self.env_level = torch.full((self.num_envs,), int(fixed), dtype=torch.long, device=self.device)
 
     def _deal_types(self) -> torch.Tensor:
         """Env -> type column, round-robin, or in proportion to ``type_weights``."""

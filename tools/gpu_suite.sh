@@ -65,6 +65,8 @@ export PYTHONPATH="${PYTHONPATH:+$PYTHONPATH:}$(pwd)" PYTHONUNBUFFERED=1
 out="${OUT:-/tmp/out}"; res="${RES:-/tmp/res}"; art="${ART:-/tmp/art}"
 mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
+# seconds left to SUITE_END less $1, at least $2 (the teacher's and the scorecard's hard limits)
+left_s() { python -c "import time; print(max($2, int($SUITE_END - time.time() - $1)))"; }
 card_tag() { python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
   "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; }
 graph_probe() { timeout "${GRAPH_PROBE_S:-300}" python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
@@ -91,7 +93,7 @@ for stage in "$@"; do
            cp bench/results/*_quick_"$tag".json "$res/" 2>/dev/null ;;
     update-graphs) update_bench teacher_update_graphs highest rsl-rl sync-free graphed graphed-rollout ;;
     graph-probe) graph_probe ;;
-    scorecard) slim=590; [ -n "${SUITE_END:-}" ] && slim=$(python -c "print(max(30, min(590, int($SUITE_END - __import__('time').time() - 15))))")
+    scorecard) slim=590; [ -n "${SUITE_END:-}" ] && slim=$(left_s 15 30) && [ "$slim" -gt 590 ] && slim=590
            sc="scorecard_${SCORECARD_TAG:-last}"
            timeout "$slim" python train.py --task scorecard --checkpoint "${SCORECARD_POLICY:-$out/teacher_policy.pt}" \
            --device cuda --out "$art/$sc" --no-progress 2>&1 | grep -v '^Module' | tee "$res/$sc.log"
@@ -131,7 +133,7 @@ for stage in "$@"; do
         # the loop stops by the deadline however long the set-up took (Warp's first compilation on a fresh
         # machine took about 3 minutes); 50 s are left for the last iteration, the save, the curves and the packing
         stop=(--stop-by $((SUITE_END - 50)))
-        tlim=$(python -c "import time; print(max(60, int($SUITE_END - time.time() - 10)))"); fi
+        tlim=$(left_s 10 60); fi
       echo "teacher budget: $tmin min${stop:+, stop by $(date -d @$((SUITE_END - 50)) +%T)}, hard limit ${tlim:=590} s"
       targs="${TEACHER_ARGS:-}"; gflags=""
       # GRAPHED=auto: the graphed update / rollout flags that this card's update-graphs rows prove (tools/graph_flags.py);
@@ -151,7 +153,7 @@ for stage in "$@"; do
           | grep -E --line-buffered '^\[|Learning iteration|Mean reward|Mean episode length|terrain_mean_level|_share:|Termination/|bound_fraction|lin_vel_tracking|Total|Traceback|Error|error'
         cat "$res/teacher_last.log" >> "$res/teacher_full.log"
         [ -n "$gflags" ] && grep -q 'as a CUDA graph failed' "$res/teacher_last.log" || break
-        tlim=$(python -c "import time; print(max(60, int(${SUITE_END:-0} - time.time() - 10)) if ${SUITE_END:-0} else $tlim)")
+        [ -n "${SUITE_END:-}" ] && tlim=$(left_s 10 60)
       done
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       cp "$art/teacher/training_curves.png" "$res/teacher_curves_$(date +%H%M).png" 2>/dev/null

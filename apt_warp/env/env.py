@@ -271,6 +271,11 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         b.q_rel.copy_(sim.q - b.q_default)
         b.foot_force.copy_(sim.foot_force_w.norm(dim=-1))
         b.foot_force_z.copy_(sim.foot_force_w[..., 2])
+        self._read_commands()
+
+    def _read_commands(self) -> None:
+        """The command inputs of the observations (the yaw rate from the heading, the command, standing)."""
+        b = self.b
         self.commands.update_yaw_rate(b.yaw)  # b.roll, b.pitch, b.yaw: roll_pitch_yaw_kernel
         b.command.copy_(self.commands.vel)
         b.standing_f.copy_(self.commands.standing_mode().float())
@@ -351,20 +356,15 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         """The commands were written from outside since the last step (an evaluation that holds a command per
         agent, ``apt_warp.eval.rollout.hold_commands``): re-read them into the observations as the next step
         would. The depth stack is left as it is."""
-        b = self.b
-        self.commands.update_yaw_rate(b.yaw)
-        b.command.copy_(self.commands.vel)
-        b.standing_f.copy_(self.commands.standing_mode().float())
-        pack_observations(self.obs, b)
-        for v in self.obs.values():
-            sanitize_(v)
+        self._read_commands()
+        self._compute_observations(push_depth=False)
 
-    def _compute_observations(self) -> None:
+    def _compute_observations(self, push_depth: bool = True) -> None:
         o = self.obs
         # the flag is for the step this observation is the input of: 1 where its gait logit is read
         self.b.is_switch.copy_(self.gait_switch_due())
         pack_observations(o, self.b)
-        if self.depth_camera is not None:  # this step's image; a reset world's whole stack is its first image
+        if self.depth_camera is not None and push_depth:  # this step's image; a reset world's whole stack is its first image
             push_depth_(o["depth"], preprocess_depth(self._depth_m, self.depth_camera.cfg.far_m), self._reset_mask)
         for v in o.values():
             sanitize_(v)

@@ -137,18 +137,13 @@ class CaseBatch:
         scale together where they form a full product of types x levels, else one batch each."""
         keyed: dict = {}
         for c in cases:
-            key = (c.tau_dec_scale,) if c.terrain is None else \
-                (c.tau_dec_scale, c.vx_m_s, c.vy_m_s, c.heading_rad, c.gait, "terrain")
-            keyed.setdefault(key, []).append(c)
+            command = () if c.terrain is None else (c.vx_m_s, c.vy_m_s, c.heading_rad, c.gait)
+            keyed.setdefault((c.terrain is None, c.tau_dec_scale, *command), []).append(c)
         out = []
-        for key, group in keyed.items():
-            if key[-1] == "terrain":
-                types = dict.fromkeys(c.terrain for c in group)
-                levels = dict.fromkeys(c.level for c in group)
-                if len(group) != len(types) * len(levels):
-                    out += [CaseBatch((c,), envs_per_case) for c in group]
-                    continue
-            out.append(CaseBatch(tuple(group), envs_per_case))
+        for (plane, *_), group in keyed.items():
+            full = len(group) == len({c.terrain for c in group}) * len({c.level for c in group})
+            out += [CaseBatch(tuple(group), envs_per_case)] if plane or full else \
+                [CaseBatch((c,), envs_per_case) for c in group]
         return out
 
 
@@ -268,8 +263,6 @@ def eval_terrain(case: EvalCase | CaseBatch, num_envs: int, duration_s: float, s
     sections = max(tc.num_sections, math.ceil(run_m / tc.section_length_m))
     tc = tc.replace(types=batch.types, levels=tuple(sorted(indices)),
                     replicas=max(1, min(batch.envs_per_case, EVAL_LANES)), num_sections=sections, seed=seed)
-    if len(batch.cases) == 1:
-        return tc, CurriculumConfig(fixed_level=indices[0])
     return tc, CurriculumConfig(fixed_levels=indices)
 
 
@@ -354,11 +347,9 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     if batch.num_envs != n:
         raise ValueError(f"the batch has {batch.num_envs} agents, the env {n}")
     env_case = batch.env_case(env)
-    held = case if isinstance(case, EvalCase) else batch_commands(batch, env_case, dev)
-    if isinstance(case, EvalCase):
-        direction = torch.as_tensor(case_direction(case), dtype=torch.float32, device=dev).expand(n, 2)
-    else:
-        direction = held["direction"]
+    held = batch_commands(batch, env_case, dev)
+    direction = held["direction"]
+    if len(batch.cases) > 1:
         hold_commands(env, held)
         env.commands_written()  # the first observation was packed with the first case's command
     alive = torch.ones(n, dtype=torch.bool, device=dev)
@@ -372,8 +363,7 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     end_part = torch.full((n,), -1, dtype=torch.int32, device=dev)
     start_xy = sim.base_pos_w[:, :2].clone()
     last_xy = start_xy.clone()
-    gaits = case.gait if isinstance(case, EvalCase) else [batch.cases[k].gait for k in env_case]
-    override = GaitOverride(gaits, n, dev, torch.Generator(device=dev).manual_seed(seed))
+    override = GaitOverride([batch.cases[k].gait for k in env_case], n, dev, torch.Generator(device=dev).manual_seed(seed))
     obs = env.get_observations()
     if hasattr(policy, "reset"):  # a policy reused from an earlier run starts afresh
         policy.reset(torch.ones(n, dtype=torch.bool, device=dev))

@@ -289,7 +289,7 @@ def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, se
                            motor_speed_envelope=motor_speed_envelope, env_changes=env_changes)
     policy, _, meta = loaded
     num_steps = int(round(duration_s / env.cfg.policy_dt_s))
-    every = rollout(env, policy, batch.first if len(batch.cases) == 1 else batch, num_steps, seed=seed)
+    every = rollout(env, policy, batch, num_steps, seed=seed)
     env_case = every.pop("env_case")
     runs = []
     for k, case in enumerate(batch.cases):
