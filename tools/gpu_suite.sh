@@ -33,6 +33,12 @@
 #                                     (bench/env_gpu_profile.py, PROFILE_WORLDS, default 8192)
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
+#   kcache                            Warp's kernel cache (WARP_CACHE_PATH or ~/.cache/warp) -> $OUT/warp_kcache.tgz.NN
+#                                     (15 MB parts); bring it back as .kcache/ (ignored) and carry it with a middle wheel
+#                                     part, whose call restores it with bash tools/gpu_suite.sh kcache-restore (a fresh
+#                                     machine then skips the kernels that did not change; the cubins are per arch: sm_90
+#                                     serves the H100 and the H200 alike)
+#   kcache-restore                    unpack .kcache/warp_kcache.tgz.* into the kernel cache
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
 #   tvae                              paper TVAE on the GPU for TVAE_MIN minutes (default 3.5) -> $OUT/apt_module.pt
 #   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher, on
@@ -120,6 +126,14 @@ for stage in "$@"; do
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; tag=$(card_tag)
            timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
+    kcache) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"
+           if [ -d "$kc" ]; then rm -f "$out"/warp_kcache.tgz.*
+             tar -C "$kc" -czf - . | split -b 15M -d - "$out/warp_kcache.tgz."
+             echo "kernel cache: $(du -sh "$kc" | cut -f1) -> $(cat "$out"/warp_kcache.tgz.* | wc -c) bytes packed"
+           else echo "kernel cache: no $kc"; fi ;;
+    kcache-restore) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"; mkdir -p "$kc"
+           if ls .kcache/warp_kcache.tgz.* >/dev/null 2>&1; then cat .kcache/warp_kcache.tgz.* | tar -C "$kc" -xzf - \
+             && echo "kernel cache restored: $(du -sh "$kc" | cut -f1)"; else echo "kernel cache: no .kcache/ parts"; fi ;;
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")
       timeout 400 "${pin[@]}" python train.py --task dataset --preset paper --workers 12 --no-plots ${DATASET_ARGS:-} \
            --out "$art/dataset" 2>&1 | grep -v '%|' | tee "$res/dataset.log" ;;
