@@ -34,7 +34,7 @@
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   kcache                            Warp's kernel cache (WARP_CACHE_PATH or ~/.cache/warp) -> $OUT/warp_kcache.tgz.NN
-#                                     (15 MB parts); bring it back as .kcache/ (ignored) and carry it with a middle wheel
+#                                     (15 MB parts, in place of the full checkpoint's parts); bring it back as .kcache/ (ignored) and carry it with a middle wheel
 #                                     part, whose call restores it with bash tools/gpu_suite.sh kcache-restore (a fresh
 #                                     machine then skips the kernels that did not change; the cubins are per arch: sm_90
 #                                     serves the H100 and the H200 alike)
@@ -127,7 +127,9 @@ for stage in "$@"; do
            timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
     kcache) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"
-           if [ -d "$kc" ]; then rm -f "$out"/warp_kcache.tgz.*
+           # the full checkpoint's parts make way ($OUT returns 64 MiB); the machine's $ART keeps the checkpoint, and a
+           # later teacher stage of the lending returns it again
+           if [ -d "$kc" ]; then rm -f "$out"/warp_kcache.tgz.* "$out"/teacher_full_*
              tar -C "$kc" -czf - . | split -b 15M -d - "$out/warp_kcache.tgz."
              echo "kernel cache: $(du -sh "$kc" | cut -f1) -> $(cat "$out"/warp_kcache.tgz.* | wc -c) bytes packed"
            else echo "kernel cache: no $kc"; fi ;;

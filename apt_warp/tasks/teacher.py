@@ -423,6 +423,7 @@ def run(args: argparse.Namespace) -> int:
     from apt_warp.rl.checkpoint import CheckpointError
     from apt_warp.rl.runner import AptRunner, CurriculumSchedule
 
+    t_start = time.monotonic()  # the set-up's seconds are printed: on a fresh GPU machine they are mostly Warp's compilation
     try:
         cfg = make_config(args)
     except ValueError as e:
@@ -453,6 +454,7 @@ def run(args: argparse.Namespace) -> int:
     random.seed(args.seed)
     env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg, warm_curricula=warm_curricula)
     env = make_env(args, cfg, decoders, device, env_cfg=env_cfg)
+    print(f"[teacher] env built {time.monotonic() - t_start:.1f} s after the start")
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     # What exports and evaluations need to rebuild the same setting, stored in every checkpoint.
@@ -501,6 +503,7 @@ def run(args: argparse.Namespace) -> int:
               "is the run's total, counted from iteration 0 (a resumed or warm-started run's included); "
               f"pass more than {done} to go on")
         return 0
+    print(f"[teacher] set-up took {time.monotonic() - t_start:.1f} s; the loop starts")
     runner.learn(todo, init_at_random_ep_len=cfg.init_at_random_ep_len, time_budget_s=time_budget_s(args))
     print(f"[teacher] done: {runner.completed_iterations} iterations; last checkpoint "
           f"{out / f'model_{runner.completed_iterations - 1}.pt'}")
