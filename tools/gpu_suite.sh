@@ -34,8 +34,8 @@
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   kcache                            Warp's kernel cache (WARP_CACHE_PATH or ~/.cache/warp) -> $OUT/warp_kcache.tgz.NN
-#                                     (15 MB parts, in place of the full checkpoint's parts); bring it back as .kcache/ (ignored) and carry it with a middle wheel
-#                                     part, whose call restores it with bash tools/gpu_suite.sh kcache-restore (a fresh
+#                                     (15 MB parts, in place of the full checkpoint's parts); bring it back as .kcache/ (ignored) and carry it in a call of its own (the wheel
+#                                     parts leave no room) that runs kcache-restore (a fresh
 #                                     machine then skips the kernels that did not change; the cubins are per arch: sm_90
 #                                     serves the H100 and the H200 alike)
 #   kcache-restore                    unpack .kcache/warp_kcache.tgz.* into the kernel cache
