@@ -50,6 +50,15 @@
 #                                     $ART/teacher has a checkpoint to resume). GRAPHED (default auto) adds the graphed
 #                                     update / rollout where bench/results/teacher_update_graphs_<card>.json proves them
 #                                     (tools/graph_flags.py: losses agree with the sync-free row's, faster); GRAPHED=off trains eagerly
+#   teacher-bg                        the teacher stage in a process session of its own (setsid), which the device tool
+#                                     lets run on after the call returns, as long as the machine is held: one training
+#                                     process for the whole lending instead of a set-up and a save per call. Its
+#                                     SUITE_END is the training's deadline (TEACHER_MIN defaults to 60 here); its
+#                                     files go to $BG_OUT (default /tmp/bgout), its output to $RES/teacher_bg.log
+#   teacher-wait                      waits until WAIT_END (epoch seconds) or the end of teacher-bg, then returns
+#                                     teacher-bg's files where it has ended, else a policy file of its newest
+#                                     checkpoint (the runner saves atomically); the next call must come within the
+#                                     device tool's 30 s idle release, or the machine and the run are gone
 # Where device time is short, skip the dataset stage for the teacher's --reference-init: make a small set
 # here (python train.py --task dataset --preset paper --samples-per-bin 100 --compress --out .refds, about
 # 5 MB), add /.refds/ to .git/info/exclude, carry it with the last wheel part and pass --reference-dataset
@@ -126,6 +135,25 @@ for stage in "$@"; do
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; tag=$(card_tag)
            timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
+    teacher-bg) bgout="${BG_OUT:-/tmp/bgout}"; mkdir -p "$bgout"
+           if [ -e "$art/bg.pid" ] && kill -0 "$(cat "$art/bg.pid")" 2>/dev/null; then
+             echo "teacher-bg: already running (pid $(cat "$art/bg.pid"))"
+           else
+             : "${SUITE_END:?teacher-bg needs SUITE_END, the training deadline in epoch seconds}"
+             OUT="$bgout" TEACHER_MIN="${TEACHER_MIN:-60}" setsid bash "$0" teacher > "$res/teacher_bg.log" 2>&1 < /dev/null &
+             echo $! > "$art/bg.pid"
+             echo "teacher-bg: pid $(cat "$art/bg.pid"), training until $(date -d @$((SUITE_END - 50)) +%T), log $res/teacher_bg.log"
+           fi ;;
+    teacher-wait) bgout="${BG_OUT:-/tmp/bgout}"; pid=$(cat "$art/bg.pid" 2>/dev/null)
+           : "${WAIT_END:?teacher-wait needs WAIT_END in epoch seconds}"
+           running() { [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; }
+           while running && [ "$(date +%s)" -lt "$WAIT_END" ]; do sleep 5; done
+           grep -E '^\[|Learning iteration|Mean episode length|terrain_mean_level|bound_fraction|Iteration time|Traceback|Error' \
+             "$res/teacher_last.log" 2>/dev/null | tail -n 24; tail -n 3 "$res/teacher_bg.log" 2>/dev/null
+           if running; then
+             python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print('teacher-wait: still training; snapshot', w('$art/teacher', '$out/teacher_policy.pt'))" 2>/dev/null \
+               || echo "teacher-wait: no checkpoint to snapshot yet"
+           else echo "teacher-wait: teacher-bg has ended"; cp "$bgout"/* "$out/" 2>/dev/null; fi ;;
     kcache) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"
            # the full checkpoint's parts make way ($OUT returns 64 MiB); the machine's $ART keeps the checkpoint, and a
            # later teacher stage of the lending returns it again
