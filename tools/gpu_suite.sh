@@ -153,7 +153,10 @@ for stage in "$@"; do
            if running; then
              python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print('teacher-wait: still training; snapshot', w('$art/teacher', '$out/teacher_policy.pt'))" 2>/dev/null \
                || echo "teacher-wait: no checkpoint to snapshot yet"
-           else echo "teacher-wait: teacher-bg has ended"; cp "$bgout"/* "$out/" 2>/dev/null; fi ;;
+           elif grep -q '^=== done' "$res/teacher_bg.log" 2>/dev/null; then
+             echo "teacher-wait: teacher-bg has ended"; cp "$bgout"/* "$out/" 2>/dev/null
+           else  # killed with an earlier call (a device that ends every process of its user): resume with teacher
+             echo "teacher-wait: teacher-bg is gone before its end; bash tools/gpu_suite.sh teacher resumes $art/teacher"; fi ;;
     kcache) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"
            # the full checkpoint's parts make way ($OUT returns 64 MiB); the machine's $ART keeps the checkpoint, and a
            # later teacher stage of the lending returns it again
