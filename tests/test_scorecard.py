@@ -4,6 +4,7 @@ standing policy scores ~0 speed, a forced gait is what the rollout used, and the
 
 import csv
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 from apt_warp.cli import main
-from apt_warp.eval.rollout import EvalCase
+from apt_warp.eval.rollout import CaseBatch, EvalCase
 from apt_warp.eval.scorecard import CardCase, ScorecardConfig, distinct_runs, score_case, summarize
 
 torch.set_num_threads(1)
@@ -101,6 +102,12 @@ def test_cli_runs_every_case_and_writes_every_field(checkpoint, tmp_path, monkey
     text = capsys.readouterr().out
     card = json.loads((out / "scorecard.json").read_text())
     assert text.strip().splitlines()[-1] == card["summary"]["line"] and "scorecard it=0:" in text
+    # after each run but the last, a partial card went to disk (a deadline's kill keeps it); the final one is whole
+    partial = [ln for ln in text.splitlines() if ln.startswith("[scorecard] partial card (")]
+    assert tiny.batched and len(partial) == len(CaseBatch.groups(distinct_runs(tiny.cases()), 2)) - 1 == 2
+    counts = [int(re.match(r"\[scorecard\] partial card \((\d+) of 7 cases", ln).group(1)) for ln in partial]
+    assert counts == sorted(counts) and counts[-1] < 7 and all("not measured" in ln for ln in partial)
+    assert card["partial"] is False and card["num_cases"] == len(tiny.cases())
     assert CARD_FIELDS <= set(card) and set(card["m1"]) == M1
     assert card["iteration"] == 1 and card["last_iteration"] == 0 and card["num_envs"] == 2
     assert card["friction"] == pytest.approx(0.85) and len(card["policy_sha256"]) == 64

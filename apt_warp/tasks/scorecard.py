@@ -37,15 +37,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress: bool = False,
-                  env_changes: dict | None = None) -> dict:
+                  env_changes: dict | None = None, on_partial=None) -> dict:
     """Run every distinct case of ``cfg`` (a :class:`~apt_warp.eval.scorecard.ScorecardConfig`) with the
     policy of ``ckpt`` and return the card (the JSON dict, plain data); ``env_changes``: ``--set env.*``
-    ({dotted EnvConfig field: value}), recorded in the card."""
+    ({dotted EnvConfig field: value}), recorded in the card. ``on_partial(card)`` is called after each env
+    but the last with the card of the cases run so far (``"partial": true``), so that a run stopped at a
+    deadline still leaves what it measured."""
     from apt_warp.usage import UsageError
     from apt_warp.eval.progress import RunProgress
     from apt_warp.eval.rollout import CaseBatch
     from apt_warp.eval.scorecard import distinct_runs, score_case, summarize
     from apt_warp.tasks.eval import _plain, run_batch
+
+    def card_of(runs: dict, loaded, started: float) -> dict:
+        _, info, meta = loaded
+        done = [c for c in cases if c.case in runs]
+        scored = [score_case(c, runs[c.case], cfg.success_distance_share, meta["policy_dt_s"]) for c in done]
+        last = info["iteration"] - 1 if info.get("iteration") is not None else None  # model_<last>.pt
+        summary, m1 = summarize(scored, last, cfg.success_distance_share)
+        card = {
+            "checkpoint": str(info["path"]), "policy_sha256": file_sha256(info["path"]),
+            "iteration": info["iteration"], "last_iteration": last,
+            "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": device,
+            "num_envs": cfg.num_envs, "duration_s": cfg.duration_s, "seed": seed, **meta,
+            "config": asdict(cfg), "env_changes": dict(env_changes or {}), "num_cases": len(scored),
+            "num_runs": len(runs), "num_envs_built": len(batches), "partial": len(scored) < len(cases),
+            "wall_time_s": time.perf_counter() - started, "summary": summary, "m1": m1, "cases": scored,
+        }
+        return _plain(card)
 
     cases = cfg.cases()
     runs, loaded, started = {}, None, time.perf_counter()
@@ -65,21 +84,10 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
             raise UsageError(f"the eval env's friction is {loaded[2]['friction']}, the card's {cfg.friction}: "
                              f"EnvConfig.eval_friction changed; fix the card or the env")
         bar.done(success=sum(r["success_rate"] for r in done) / len(done))
+        if on_partial is not None and len(runs) < len(distinct):
+            on_partial(card_of(runs, loaded, started))
     bar.close()
-    _, info, meta = loaded
-    scored = [score_case(c, runs[c.case], cfg.success_distance_share, meta["policy_dt_s"]) for c in cases]
-    last = info["iteration"] - 1 if info.get("iteration") is not None else None  # model_<last>.pt
-    summary, m1 = summarize(scored, last, cfg.success_distance_share)
-    card = {
-        "checkpoint": str(info["path"]), "policy_sha256": file_sha256(info["path"]),
-        "iteration": info["iteration"], "last_iteration": last,
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "device": device,
-        "num_envs": cfg.num_envs, "duration_s": cfg.duration_s, "seed": seed, **meta,
-        "config": asdict(cfg), "env_changes": dict(env_changes or {}), "num_cases": len(scored), "num_runs": len(runs),
-        "num_envs_built": len(batches),
-        "wall_time_s": time.perf_counter() - started, "summary": summary, "m1": m1, "cases": scored,
-    }
-    return _plain(card)
+    return card_of(runs, loaded, started)
 
 
 @register_task(
@@ -114,15 +122,24 @@ def run(args: argparse.Namespace) -> int:
     print(f"[scorecard] {ckpt}: {len(cfg.cases())} cases ({'quick' if cfg.quick else 'full'} card) of "
           f"{cfg.num_envs} envs x {cfg.duration_s:g} s, device {args.device}"
           + (", runs sharing envs" if cfg.batched else ", one env per run"))
+    def write(card: dict) -> Path:
+        card["decoders"] = decoders_source(args)  # "stub:<seed>" or the artefact's path
+        (out / "scorecard.json").write_text(json.dumps(card, indent=1))
+        _write_csv(card["cases"], out / "scorecard.csv")
+        return plot_scorecard(card, out / "scorecard.png")
+
+    def write_partial(card: dict) -> None:
+        write(card)
+        print(f"[scorecard] partial card ({card['num_cases']} of {len(cfg.cases())} cases, "
+              f"{card['wall_time_s']:.0f} s): {card['summary']['line']}")
+
     with eval_threads(args.device):
         card = run_scorecard(cfg, ckpt, decoders, device=args.device, seed=args.seed,
-                             progress=not getattr(args, "no_progress", False), env_changes=set_changes(args, "env"))
-    card["decoders"] = decoders_source(args)  # "stub:<seed>" or the artefact's path
+                             progress=not getattr(args, "no_progress", False), env_changes=set_changes(args, "env"),
+                             on_partial=write_partial)
     if not card["cases"]:
         raise UsageError("the card has no cases")
-    (out / "scorecard.json").write_text(json.dumps(card, indent=1))
-    _write_csv(card["cases"], out / "scorecard.csv")
-    png = plot_scorecard(card, out / "scorecard.png")
+    png = write(card)
     for c in card["cases"]:
         print(f"[scorecard] {c['name']:>32} alive {_f(c['alive_share'])} success {_f(c['success'])} speed/cmd "
               f"{_f(c['speed_ratio'])} tracking {_f(c['tracking_score'])} COT {_f(c['cot_mech'])} bound "
