@@ -11,6 +11,9 @@ or the base touches); ``nconmax``/``njmax`` are per world. :func:`contact_budget
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+from unittest.mock import patch
+
 import numpy as np
 import warp as wp
 
@@ -29,6 +32,26 @@ def heightfield_of(terrain: Terrain):
     hf = newton.Heightfield(data=data, nrow=terrain.nrow, ncol=terrain.ncol, hx=hx, hy=hy, min_z=z_lo, max_z=z_hi)
     center = wp.vec3(terrain.origin_xy[0] + hx, terrain.origin_xy[1] + hy, 0.0)
     return hf, wp.transform(center, wp.quat_identity())
+
+
+@contextmanager
+def coarse_heightfield_meshes():
+    """Inside it, ``ModelBuilder.finalize`` gives each heightfield a 2 x 2 stand-in of its triangle mesh.
+
+    Newton turns every heightfield shape into a watertight triangle mesh with a BVH, for its own
+    collision pipeline, ray casts and picking. Nothing here queries it (the ground contacts, height
+    samples and LiDAR read the grid; MuJoCo's own contacts use its ``hfield``), and for the paper course
+    it is 99 M triangles: about a minute of the CPU's env build and gigabytes of the model
+    (experiments/bvh_constructor.py). The heightfield itself, which the MuJoCo solver converts, is untouched."""
+    import newton
+
+    real = newton.Mesh.create_heightfield
+
+    def coarse(heightfield, *args, **kwargs):
+        return real(np.full((2, 2), float(np.max(heightfield)), dtype=np.float32), *args, **kwargs)
+
+    with patch.object(newton.Mesh, "create_heightfield", staticmethod(coarse)):
+        yield
 
 
 def add_terrain(builder, terrain: Terrain, cfg=None, label: str = "terrain") -> int:

@@ -45,6 +45,10 @@ class SimConfig:
     # "warp" collides the feet alone, so it needs body_ground_contacts off.
     ground_contacts: str = "warp"
     spawn_height_m: float | None = None  # None: the MJCF standing height
+    # Newton's triangle mesh of a terrain heightfield, which only Newton's own collision pipeline, ray
+    # casts and picking query: off, the model holds a 2 x 2 stand-in (terrains/newton_terrain.py,
+    # coarse_heightfield_meshes; the paper course's full mesh is 99 M triangles). Physics is the same.
+    heightfield_mesh: bool = False
 
     def __post_init__(self) -> None:
         if self.num_worlds <= 0:

@@ -20,6 +20,7 @@ valid for the life of the object (the substep count keeps the same State objects
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import nullcontext
 
 import numpy as np
 import torch
@@ -33,6 +34,7 @@ from kernels.pd_torque import pd_torque_kernel
 from kernels.robot_state import base_state_kernel, or_into_kernel
 from robots import (FOOT_SHAPE_NAMES, LEGS, NUM_JOINTS, SHANK_BODY_NAMES, THIGH_BODY_NAMES, THIGH_SHAPE_NAMES,
                     TRUNK_SHAPE_NAME, RobotSpec, load_robot_spec)
+from terrains.newton_terrain import coarse_heightfield_meshes
 
 FREE_COORDS = 7  # position (3) + quaternion xyzw (4)
 FREE_DOFS = 6  # linear (3) + angular (3) velocity, world frame
@@ -93,7 +95,7 @@ class QuadrupedSim:
             builder.add_ground_plane()
         else:
             terrain_fn(builder)
-        with wp.ScopedDevice(self.device):
+        with wp.ScopedDevice(self.device), (nullcontext() if cfg.heightfield_mesh else coarse_heightfield_meshes()):
             self.model = builder.finalize(device=self.device)
 
         m = self.model
