@@ -42,13 +42,15 @@ def coarse_heightfield_meshes():
     collision pipeline, ray casts and picking. Nothing here queries it (the ground contacts, height
     samples and LiDAR read the grid; MuJoCo's own contacts use its ``hfield``), and for the paper course
     it is 99 M triangles: about a minute of the CPU's env build and gigabytes of the model
-    (experiments/bvh_constructor.py). The heightfield itself, which the MuJoCo solver converts, is untouched."""
+    (experiments/bvh_constructor.py). The heightfield itself, which the MuJoCo solver converts and Newton's
+    viewer meshes for drawing, is untouched."""
     import newton
 
     real = newton.Mesh.create_heightfield
 
     def coarse(heightfield, *args, **kwargs):
-        return real(np.full((2, 2), float(np.max(heightfield)), dtype=np.float32), *args, **kwargs)
+        # at the lowest point, so that a viewer's pick ray meets the robots before the stand-in
+        return real(np.full((2, 2), float(np.min(heightfield)), dtype=np.float32), *args, **kwargs)
 
     with patch.object(newton.Mesh, "create_heightfield", staticmethod(coarse)):
         yield
