@@ -78,10 +78,13 @@
 set -uo pipefail
 export PYTHONPATH="${PYTHONPATH:+$PYTHONPATH:}$(pwd)" PYTHONUNBUFFERED=1
 out="${OUT:-/tmp/out}"; res="${RES:-/tmp/res}"; art="${ART:-/tmp/art}"
+bgout="${BG_OUT:-/tmp/bgout}"; kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"  # teacher-bg's files; Warp's kernel cache
 mkdir -p "$out" "$res" "$art"
 pack() { cp bench/results/*_h100*.json bench/results/*_h200*.json "$res/" 2>/dev/null; tar -C "$res" -czf "$out/res.tgz" .; }
 # seconds left to SUITE_END less $1, at least $2 (the teacher's and the scorecard's hard limits)
 left_s() { python -c "import time; print(max($2, int($SUITE_END - time.time() - $1)))"; }
+# the policy file of $art/teacher's newest checkpoint -> $out/teacher_policy.pt (prints its path)
+policy_file() { python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"; }
 card_tag() { python -c "import sys; from bench.common import card_tag_of_name as t; print(t(sys.argv[1]))" \
   "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; }
 graph_probe() { timeout "${GRAPH_PROBE_S:-300}" python -m experiments.graph_capture_probe 2>&1 | tee "$res/graph_probe.log"
@@ -135,7 +138,7 @@ for stage in "$@"; do
     tvae-bench) card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)"; tag=$(card_tag)
            timeout 300 python -m bench.tvae_throughput --device cuda --label "$card" \
            --out "bench/results/tvae_throughput_$tag.json" 2>&1 | tee "$res/tvae_bench.log" ;;
-    teacher-bg) bgout="${BG_OUT:-/tmp/bgout}"; mkdir -p "$bgout"
+    teacher-bg) mkdir -p "$bgout"
            if [ -e "$art/bg.pid" ] && kill -0 "$(cat "$art/bg.pid")" 2>/dev/null; then
              echo "teacher-bg: already running (pid $(cat "$art/bg.pid"))"
            else
@@ -144,27 +147,27 @@ for stage in "$@"; do
              echo $! > "$art/bg.pid"
              echo "teacher-bg: pid $(cat "$art/bg.pid"), training until $(date -d @$((SUITE_END - 50)) +%T), log $res/teacher_bg.log"
            fi ;;
-    teacher-wait) bgout="${BG_OUT:-/tmp/bgout}"; pid=$(cat "$art/bg.pid" 2>/dev/null)
+    teacher-wait) pid=$(cat "$art/bg.pid" 2>/dev/null)
            : "${WAIT_END:?teacher-wait needs WAIT_END in epoch seconds}"
            running() { [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; }
            while running && [ "$(date +%s)" -lt "$WAIT_END" ]; do sleep 5; done
            grep -E '^\[|Learning iteration|Mean episode length|terrain_mean_level|bound_fraction|Iteration time|Traceback|Error' \
              "$res/teacher_last.log" 2>/dev/null | tail -n 24; tail -n 3 "$res/teacher_bg.log" 2>/dev/null
            if running; then
-             python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print('teacher-wait: still training; snapshot', w('$art/teacher', '$out/teacher_policy.pt'))" 2>/dev/null \
+             snap=$(policy_file 2>/dev/null) && echo "teacher-wait: still training; snapshot $snap" \
                || echo "teacher-wait: no checkpoint to snapshot yet"
            elif grep -q '^=== done' "$res/teacher_bg.log" 2>/dev/null; then
              echo "teacher-wait: teacher-bg has ended"; cp "$bgout"/* "$out/" 2>/dev/null
            else  # killed with an earlier call (a device that ends every process of its user): resume with teacher
              echo "teacher-wait: teacher-bg is gone before its end; bash tools/gpu_suite.sh teacher resumes $art/teacher"; fi ;;
-    kcache) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"
+    kcache)
            # the full checkpoint's parts make way ($OUT returns 64 MiB); the machine's $ART keeps the checkpoint, and a
            # later teacher stage of the lending returns it again
            if [ -d "$kc" ]; then rm -f "$out"/warp_kcache.tgz.* "$out"/teacher_full_*
              tar -C "$kc" -czf - . | split -b 15M -d - "$out/warp_kcache.tgz."
              echo "kernel cache: $(du -sh "$kc" | cut -f1) -> $(cat "$out"/warp_kcache.tgz.* | wc -c) bytes packed"
            else echo "kernel cache: no $kc"; fi ;;
-    kcache-restore) kc="${WARP_CACHE_PATH:-$HOME/.cache/warp}"; mkdir -p "$kc"
+    kcache-restore) mkdir -p "$kc"
            if ls .kcache/warp_kcache.tgz.* >/dev/null 2>&1; then cat .kcache/warp_kcache.tgz.* | tar -C "$kc" -xzf - \
              && echo "kernel cache restored: $(du -sh "$kc" | cut -f1)"; else echo "kernel cache: no .kcache/ parts"; fi ;;
     dataset) pin=(); command -v taskset >/dev/null && pin=(taskset -c "${DATASET_CPUS:-4-15}")
@@ -204,7 +207,7 @@ for stage in "$@"; do
       done
       cp "$art/teacher/training_summary.json" "$res/teacher_training_summary_$(date +%H%M).json" 2>/dev/null
       cp "$art/teacher/training_curves.png" "$res/teacher_curves_$(date +%H%M).png" 2>/dev/null
-      python -c "from apt_warp.rl.checkpoint import write_policy_file as w; print(w('$art/teacher', '$out/teacher_policy.pt'))"
+      policy_file
       last=$(ls -v "$art"/teacher/model_*.pt 2>/dev/null | tail -1)
       [ -n "$last" ] && (cd "$out" && split -b 15M -d "$last" "teacher_full_$(basename "$last" .pt).part") ;;
     *) echo "unknown stage $stage" ;;

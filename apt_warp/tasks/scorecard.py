@@ -49,7 +49,7 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
     from apt_warp.eval.scorecard import distinct_runs, score_case, summarize
     from apt_warp.tasks.eval import _plain, run_batch
 
-    def card_of(runs: dict, loaded, started: float) -> dict:
+    def card_of() -> dict:  # the card of the runs done so far
         _, info, meta = loaded
         done = [c for c in cases if c.case in runs]
         scored = [score_case(c, runs[c.case], cfg.success_distance_share, meta["policy_dt_s"]) for c in done]
@@ -85,9 +85,9 @@ def run_scorecard(cfg, ckpt: Path, decoders, *, device: str, seed: int, progress
                              f"EnvConfig.eval_friction changed; fix the card or the env")
         bar.done(success=sum(r["success_rate"] for r in done) / len(done))
         if on_partial is not None and len(runs) < len(distinct):
-            on_partial(card_of(runs, loaded, started))
+            on_partial(card_of())
     bar.close()
-    return card_of(runs, loaded, started)
+    return card_of()
 
 
 @register_task(
