@@ -5,7 +5,8 @@ A path is dotted from the section down (``env.rewards.weights.lin_vel_tracking=2
 dataclass, or a key of a dict field (the S3 weights). The value text is read against the field's type
 (bool, int, float, str, ``None`` for optional fields, tuples, ``Literal``, ``Enum``); a path or value
 that does not fit is a :class:`SetError` naming the valid fields (and the closest one) or the expected
-type. The changed config is rebuilt with :func:`dataclasses.replace`, so its own checks
+type. A nested config that is ``None`` where ``None`` means its defaults (a dataclass's
+``NONE_MEANS_DEFAULTS``, field -> factory) is set on those defaults. The changed config is rebuilt with :func:`dataclasses.replace`, so its own checks
 (``__post_init__``) run on the result.
 
 Values that are not text (the typed value of an argparse flag that aliases a field) are checked
@@ -66,6 +67,9 @@ def set_field(cfg, path: str, value, where: str = ""):
             new = set_field(current, rest, value, here + ".")
         elif isinstance(current, dict):
             new = _set_key(current, rest, value, here)
+        elif current is None and head in getattr(type(cfg), "NONE_MEANS_DEFAULTS", {}):
+            # None stands for the nested config's defaults here: set the field on those
+            new = set_field(type(cfg).NONE_MEANS_DEFAULTS[head](), rest, value, here + ".")
         elif current is None:
             raise SetError(f"{here} is None in this config (off, or not part of this preset), so it has no "
                            f"field {rest!r}")

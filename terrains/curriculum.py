@@ -28,6 +28,10 @@ from terrains.config import TYPE_ID
 from terrains.terrain import Terrain
 
 
+# the CurriculumConfig fields that place envs on levels at the start (the rest is the rule and the types)
+PLACEMENT_FIELDS = ("init_max_level", "init_level_shares", "fixed_level", "fixed_levels")
+
+
 @dataclass(frozen=True)
 class CurriculumConfig:
     promote_distance_m: float | None = None

@@ -4,6 +4,7 @@ field types, errors that name the valid fields, and the set values reaching the 
 import argparse
 import enum
 import json
+import typing
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -75,6 +76,20 @@ def test_text_is_read_against_each_field_type():
 def test_a_bad_path_or_value_names_what_fits(change, message):
     with pytest.raises(SetError, match=message):
         set_fields(Outer(), change, "x.")
+
+
+@dataclass(frozen=True)
+class Optional_:
+    inner: Inner | None = None  # None: Inner's defaults
+    other: Inner | None = None  # None: off
+    NONE_MEANS_DEFAULTS: typing.ClassVar[dict] = {"inner": Inner}
+
+
+def test_a_none_that_means_defaults_is_set_on_the_defaults():
+    got = set_fields(Optional_(), {"inner.steps": "7"})
+    assert got.inner == Inner(gain=1.0, steps=7) and got.other is None
+    with pytest.raises(SetError, match=r"other is None in this config"):
+        set_fields(Optional_(), {"other.steps": "7"})
 
 
 def _teacher_env(*sets, **flags):

@@ -124,6 +124,15 @@ def test_a_warm_start_goes_on_from_the_curricula_of_its_policy_file(tmp_path, ca
     got_type, got_level = env.curriculum.env_type.numpy(), env.curriculum.env_level.numpy()
     assert [np.bincount(got_level[got_type == t], minlength=12).tolist() for t in range(len(types))] == want
     assert float(env.commands.vx_max) == 5.5
+    # a --set of the promotion rule keeps the warm start's levels; one that places envs does not
+    args.set = ["env.curriculum.promote_distance_m=13.9"]
+    ruled = make_env_config(args, cfg, "cpu", warm_curricula=record)
+    assert ruled.curriculum.promote_distance_m == 13.9 and ruled.curriculum.init_level_shares is not None
+    args.set = ["env.curriculum.init_max_level=3"]
+    placed = make_env_config(args, cfg, "cpu", warm_curricula=record)
+    assert placed.curriculum.init_max_level == 3 and placed.curriculum.init_level_shares is None
+    args.set = []
+    capsys.readouterr()
     args.init_terrain_level, args.vx_curriculum_start = 2, 1.0
     given = make_env_config(args, cfg, "cpu", warm_curricula=record)
     assert given.curriculum.init_level_shares is None and given.commands.vx_curriculum_init_max_m_s == 1.0

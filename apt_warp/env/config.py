@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 from apt_warp.layouts import DEPTH_FRAMES
 from apt_warp.sim.config import SimConfig
@@ -177,6 +177,8 @@ class EnvConfig:
     gait_switch_period_steps: int = 50  # 2 Hz at 100 Hz policy; the chosen decoder is held 0.5 s
     terrain: object | None = None  # terrains.TerrainConfig, or None for a flat plane
     curriculum: object | None = None  # terrains.curriculum.CurriculumConfig of the lanes (None: its defaults)
+    # for --set env.curriculum.FIELD: the nested configs whose None stands for their defaults
+    NONE_MEANS_DEFAULTS: ClassVar[dict] = {"curriculum": lambda: _nested_types()[(EnvConfig, "curriculum")]()}
     evaluation: bool = False  # fixed friction (eval_friction), no mass randomisation
     # replay the torch parts of the step as CUDA graphs (GPU only, apt_warp/graphs.py): far fewer
     # host launches per step; config values read by those parts are frozen at capture

@@ -223,7 +223,8 @@ def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
     (``record``: :func:`apt_warp.rl.checkpoint.curricula`), rather than starting again from the flat levels
     and the first vx top: each terrain type's envs dealt onto the recorded levels, and the vx range's
     top at the recorded one. Each is left as it is, with a note, where this command sets it itself
-    (``given``: "curriculum" for ``--init-terrain-level`` or ``--set env.curriculum.*``,
+    (``given``: "curriculum" for ``--init-terrain-level`` or a ``--set`` of one of
+    ``terrains.curriculum.PLACEMENT_FIELDS``,
     "commands.vx_curriculum_init_max_m_s" for ``--vx-curriculum-start``) or the course differs (other
     types or level count)."""
     import numpy as np
@@ -235,7 +236,7 @@ def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
     if levels is not None and tc is not None:
         counts = dict(zip(levels["types"], levels["counts"]))
         if "curriculum" in given:
-            print("[teacher] the command sets the terrain curriculum (--init-terrain-level or --set env.curriculum): "
+            print("[teacher] the command places the envs on levels itself (--init-terrain-level or --set env.curriculum): "
                   "the warm start's terrain levels are not used")
         elif set(counts) != set(tc.types) or any(len(c) != tc.num_levels for c in counts.values()):
             print(f"[teacher] note: the warm start's terrain levels are for another course ({levels['types']}, "
@@ -318,9 +319,13 @@ def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes:
     env_cfg = apply_sets(env_cfg, args, "env", extra={**teacher, **flags}, fixed=ENV_FIXED)
     if warm_curricula:
         from apt_warp.usage import set_changes
+        from terrains.curriculum import PLACEMENT_FIELDS
 
         sets = set_changes(args, "env")
-        given = ["curriculum"] if init_level is not None or any(p.split(".")[0] == "curriculum" for p in sets) else []
+        # only the fields that place the envs on levels replace the warm start's; the rule's own fields
+        # (promote_distance_m, demote_ratio) apply to the levels it goes on from
+        places = {f"curriculum.{f}" for f in PLACEMENT_FIELDS}
+        given = ["curriculum"] if init_level is not None or any(p in places for p in sets) else []
         vx_field = ENV_FLAGS["vx_curriculum_start"]
         if getattr(args, "vx_curriculum_start", None) is not None or vx_field in sets:
             given.append(vx_field)
