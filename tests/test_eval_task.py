@@ -387,3 +387,18 @@ def test_a_checkpoint_without_env_config_evaluates_with_todays_defaults_and_says
     assert f"{old} records no env config (older file): using today's defaults" in capsys.readouterr().out
     assert built[-1].cfg.sim == EnvConfig(num_envs=2).sim and run["num_steps"] == 5
     assert loaded[2]["env_cfg_from"].startswith("today's defaults")
+
+
+def test_a_policy_trained_with_cuda_graphs_loads_on_the_cpu(checkpoint, decoders, tmp_path):
+    """A GPU run's file records graphed_update / graphed_rollout (CUDA only); evaluating its actor on the
+    CPU loads the same weights instead of refusing the training loop's graphs."""
+    from apt_warp.eval.rollout import EvalCase, load_policy, make_eval_env
+    from apt_warp.rl.checkpoint import read_checkpoint
+
+    payload = read_checkpoint(checkpoint)
+    payload["train_cfg"]["algorithm"].update(sync_free_update=True, graphed_update=True, graphed_rollout=True)
+    torch.save(payload, tmp_path / "graphed.pt")
+    env = make_eval_env(EvalCase(1.0, 1.0), decoders, num_envs=2, duration_s=0.1, device="cpu", seed=SEED)
+    policy, _ = load_policy(tmp_path / "graphed.pt", env, "cpu")
+    saved = payload["actor_state_dict"]
+    assert all(torch.equal(v, saved[k]) for k, v in policy.state_dict().items())
