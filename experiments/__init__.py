@@ -23,3 +23,17 @@ def require_positive(parser, **values) -> None:
     for name, value in values.items():
         if not value > 0:
             parser.error(f"--{name.replace('_', '-')} must be > 0, got {value}")
+
+
+def cpu_decoders(parser, checkpoint: str, decoders: str):
+    """The TVAE decoders of ``decoders`` on the CPU (2 threads) for a probe that runs ``checkpoint``'s policy;
+    ``parser.error`` where either file is missing."""
+    from bench.common import init_bench
+
+    for path in (checkpoint, decoders):
+        if not Path(path).is_file():
+            parser.error(f"not found: {path}")
+    from apt_warp.tvae.frozen import FrozenDecoders
+
+    init_bench("cpu", cpu_threads=2)
+    return FrozenDecoders.from_artifact(decoders, device="cpu")

@@ -25,8 +25,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench.common import init_bench, print_table, write_json
-from experiments import RESULTS_DIR
+from bench.common import print_table, write_json
+from experiments import RESULTS_DIR, cpu_decoders
 
 RULES = ("one obstacle", "two obstacles", "two obstacles and alive")
 
@@ -104,13 +104,7 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     if args.num_envs < 1 or not args.seconds > 0 or any(s <= 0 for s in args.speeds):
         p.error("--num-envs must be >= 1, --seconds > 0, --speeds > 0")
-    for path in (args.checkpoint, args.decoders):
-        if not Path(path).is_file():
-            p.error(f"not found: {path}")
-    from apt_warp.tvae.frozen import FrozenDecoders
-
-    init_bench("cpu", cpu_threads=2)
-    decoders = FrozenDecoders.from_artifact(args.decoders, device="cpu")
+    decoders = cpu_decoders(p, args.checkpoint, args.decoders)
     rows = [r for s in args.speeds for r in run_speed(s, args, decoders)]
     table = summary(rows, args.speeds, args.levels)
     short = {"one obstacle": "1", "two obstacles": "2", "two obstacles and alive": "2+alive"}

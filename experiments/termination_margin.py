@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench.common import init_bench, print_table, write_json
-from experiments import RESULTS_DIR
+from bench.common import print_table, write_json
+from experiments import RESULTS_DIR, cpu_decoders
 
 
 def run_row(level: int, margin: float, args, decoders) -> dict:
@@ -52,13 +52,7 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     if any(m < 0 for m in args.margins) or args.num_envs < 1 or not args.duration > 0:
         p.error("--margins must be >= 0, --num-envs >= 1, --duration > 0")
-    for path in (args.checkpoint, args.decoders):
-        if not Path(path).is_file():
-            p.error(f"not found: {path}")
-    from apt_warp.tvae.frozen import FrozenDecoders
-
-    init_bench("cpu", cpu_threads=2)
-    decoders = FrozenDecoders.from_artifact(args.decoders, device="cpu")
+    decoders = cpu_decoders(p, args.checkpoint, args.decoders)
     rows = [run_row(level, m, args, decoders) for level in args.levels for m in args.margins]
     print_table(rows, [("terrain", "terrain", ""), ("margin_rad", "margin [rad]", ".2f"), ("survived", "survived", "d"),
                        ("num_envs", "of", "d"), ("mean_time_survived_s", "mean t [s]", ".2f"),
