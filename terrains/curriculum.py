@@ -9,7 +9,8 @@ lane length):
   (legged_gym: walked out of its 8 m tile, i.e. 4 m from the centre). Distance in any other
   direction crosses nothing on a lane, hence ``p``, not ``d``;
 * demote (level - 1, not below 0) if ``d < demote_ratio * c`` and not promoted (it did not follow its
-  commands; legged_gym's 0.5);
+  commands; legged_gym's 0.5); with ``demote_over_full_episode`` the env passes as ``c`` the command over
+  the whole episode length, as legged_gym does;
 * an env promoted beyond the top level wraps to a uniformly random level (legged_gym), so the
   hardest lanes do not fill up with envs that have mastered them.
 
@@ -38,6 +39,10 @@ class CurriculumConfig:
     """Progress along the lane (+x) from the spawn point that earns a promotion [m]; ``None``: past the
     far end of the first section's longest obstacle (``TerrainConfig.first_obstacle_end_m``)."""
     demote_ratio: float = 0.5
+    demote_over_full_episode: bool = False
+    """Demote against the command over the full episode length (legged_gym's: the distance so far plus the
+    current command's speed times the time left), so that a robot that falls early falls short; off: the
+    command over the episode so far, which a robot that tracks until it falls has covered."""
     init_max_level: int = 1
     """New envs start uniformly in levels 0..init_max_level (default: the two flat levels; legged_gym's
     ``max_init_terrain_level`` is 5 of 10)."""

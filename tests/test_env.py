@@ -402,6 +402,32 @@ def test_reset_promotes_by_progress_along_the_lane_and_logs_the_shares():
             assert float(log[f"Curriculum/level/{name}"]) == pytest.approx(sum(levels) / len(levels))
 
 
+def test_the_full_episode_demotion_demotes_a_robot_that_fell_early():
+    """Two robots fell after 2 s of a 20 s episode, one having tracked its 1.5 m/s command (3 m), one having
+    stood still: the default rule (the command so far, 3 m) demotes only the one that stood, legged_gym's
+    (the command over the full episode, 3 + 1.5 * 18 = 30 m) both."""
+    from dataclasses import replace as dc_replace
+
+    from terrains.config import TerrainConfig
+    from terrains.curriculum import CurriculumConfig
+
+    levels = {}
+    for full in (False, True):
+        cfg = EnvConfig.preset("obstacles", num_envs=2, seed=6, terrain=TerrainConfig(num_sections=1, section_length_m=6.0))
+        cfg.curriculum = dc_replace(cfg.curriculum or CurriculumConfig(), demote_over_full_episode=full)
+        env = make_env(cfg)
+        env.set_curriculum_max_level(None)
+        env.curriculum.env_level.fill_(3)
+        env.b.spawn_xy.copy_(env.sim.base_pos_w[:, :2] - torch.tensor([[3.0, 0.0], [0.0, 0.0]]))
+        env.b.commanded_distance.fill_(3.0)
+        env.episode_length_buf.fill_(int(round(2.0 / cfg.policy_dt_s)))
+        env.commands.vel[:, :2] = torch.tensor([1.5, 0.0])
+        assert cfg.episode_length_s == 20.0 and 3.0 < env.curriculum.promote_distance_m
+        env._reset(torch.ones(2, dtype=torch.bool))
+        levels[full] = env.curriculum.env_level.tolist()
+    assert levels == {False: [3, 2], True: [2, 2]}
+
+
 @pytest.mark.parametrize("composition, k0, iteration",
                          [("clip", 1.0, 0), ("sum", 1.0, 0), ("exp", 1.0, 0), ("sum", 0.03, 300)])
 def test_step_reward_composes_the_weighted_terms_before_the_termination_penalty(composition, k0, iteration):

@@ -40,7 +40,11 @@ class ResetMixin:
         if self.curriculum is not None:
             if score:
                 displacement = self.sim.base_pos_w[:, :2] - b.spawn_xy
-                self.curriculum.update_masked(mask, displacement, b.commanded_distance, u[:, U_WRAP])
+                commanded = b.commanded_distance
+                if self.curriculum.cfg.demote_over_full_episode:  # the rest of the episode at today's command
+                    left_s = (cfg.episode_length_s - self.episode_length_buf * cfg.policy_dt_s).clamp(min=0.0)
+                    commanded = commanded + self.commands.vel[:, :2].norm(dim=1) * left_s
+                self.curriculum.update_masked(mask, displacement, commanded, u[:, U_WRAP])
                 self.curriculum.env_level.clamp_(max=self._level_cap)
             origins = self.curriculum.origins()
             high_stairs = (self.curriculum.env_type_id == TYPE_ID["stairs"]) & (
