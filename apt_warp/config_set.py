@@ -6,8 +6,8 @@ dataclass, or a key of a dict field (the S3 weights). The value text is read aga
 (bool, int, float, str, ``None`` for optional fields, tuples, ``Literal``, ``Enum``); a path or value
 that does not fit is a :class:`SetError` naming the valid fields (and the closest one) or the expected
 type. A nested config that is ``None`` where ``None`` means its defaults (a dataclass's
-``NONE_MEANS_DEFAULTS``, field -> factory) is set on those defaults. The changed config is rebuilt with :func:`dataclasses.replace`, so its own checks
-(``__post_init__``) run on the result.
+``NONE_MEANS_DEFAULTS``, field -> factory) is set on those defaults. The changed config is rebuilt with
+:func:`dataclasses.replace`, so its own checks (``__post_init__``) run on the result.
 
 Values that are not text (the typed value of an argparse flag that aliases a field) are checked
 against the same types, so a flag and ``--set`` take one path into a config.

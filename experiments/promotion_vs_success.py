@@ -31,11 +31,11 @@ from experiments import RESULTS_DIR, cpu_decoders
 RULES = ("one obstacle", "two obstacles", "two obstacles and alive")
 
 
-def verdicts(p, d, survived, t, speed: float, duration: float, first_end_m: float, section_m: float,
-             lane_m: float, demote_ratio: float = 0.5) -> dict:
+def verdicts(p, d, survived, t, speed: float, first_end_m: float, section_m: float, lane_m: float,
+             demote_ratio: float = 0.5) -> dict:
     """Shares of the agents (numpy arrays [N]: progress ``p`` [m], distance ``d`` [m], ``survived``,
     time survived ``t`` [s]) that each rule promotes / demotes (``terrains.curriculum.level_moves``, the
-    training's rule), and the scorecard's success."""
+    training's rule)."""
     import numpy as np
     import torch
 
@@ -50,7 +50,7 @@ def verdicts(p, d, survived, t, speed: float, duration: float, first_end_m: floa
     _, short = level_moves(disp, c, float("inf"), demote_ratio, lane_m)  # fell short of its commands
     up = moves["two obstacles"][0] & alive
     moves["two obstacles and alive"] = (up, short & ~up)
-    out = {"success": float(np.mean((survived > 0.5) & (p >= 0.8 * speed * duration)))}
+    out = {}
     for rule in RULES:
         out[f"{rule}: promoted"] = float(moves[rule][0].float().mean())
         out[f"{rule}: demoted"] = float(moves[rule][1].float().mean())
@@ -59,6 +59,7 @@ def verdicts(p, d, survived, t, speed: float, duration: float, first_end_m: floa
 
 def run_speed(speed: float, args, decoders) -> list[dict]:
     from apt_warp.eval.rollout import CaseBatch, EvalCase, eval_terrain, load_policy, make_eval_env, rollout
+    from apt_warp.eval.scorecard import ScorecardConfig, distance_success
 
     cases = tuple(EvalCase(speed, 1.0, terrain=t, level=lv) for t in args.types for lv in args.levels)
     batch = CaseBatch(cases, args.num_envs)
@@ -66,14 +67,17 @@ def run_speed(speed: float, args, decoders) -> list[dict]:
                         seed=args.seed)
     tc, _ = eval_terrain(batch, batch.num_envs, args.seconds, args.seed)
     policy, info = load_policy(args.checkpoint, env, "cpu")
-    agents = rollout(env, policy, batch, int(round(args.seconds / env.cfg.policy_dt_s)), seed=args.seed)
+    num_steps = int(round(args.seconds / env.cfg.policy_dt_s))
+    agents = rollout(env, policy, batch, num_steps, seed=args.seed)
     rows = []
     for k, case in enumerate(batch.cases):
         a = {key: v[agents["env_case"] == k] for key, v in agents.items()}
+        success, _ = distance_success({"agents": a, "num_steps": num_steps}, speed,
+                                      ScorecardConfig().success_distance_share, env.cfg.policy_dt_s)
         rows.append({"speed_m_s": speed, "terrain_type": case.terrain, "level": case.level,
-                     "iteration": info["iteration"], **verdicts(
+                     "iteration": info["iteration"], "success": success, **verdicts(
                          a["distance_m"], a["displacement_m"], a["survived"], a["time_survived_s"], speed,
-                         args.seconds, tc.first_obstacle_end_m, tc.section_length_m, tc.spawn_to_lane_end_m)})
+                         tc.first_obstacle_end_m, tc.section_length_m, tc.spawn_to_lane_end_m)})
     return rows
 
 

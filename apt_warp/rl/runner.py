@@ -379,7 +379,8 @@ def runner_from_checkpoint(path, env, device: str) -> tuple[AptRunner, dict]:
         raise CheckpointError(f"{path} does not fit this code's layouts:\n  " + "\n  ".join(bad))
     train_cfg = copy.deepcopy(payload["train_cfg"])
     # the CUDA graphs are the training loop's; here the actor only runs forward, on any device
-    train_cfg.get("algorithm", {}).update({k: False for k in ("graphed_update", "graphed_rollout")})
+    alg = train_cfg.get("algorithm", {})
+    alg.update({k: False for k in ("graphed_update", "graphed_rollout") if k in alg})
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models and observation sets
         runner = AptRunner(env, train_cfg, log_dir=None, device=device)
     try:
