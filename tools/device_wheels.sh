@@ -5,6 +5,7 @@
 # run the stages that need no Warp (dataset, tvae) at once. The number of parts follows from the tree:
 # three while it was under about 12 MB, four with the 17.6 MB of the ninth session's artefacts, three
 # again once the unused parts of the MuJoCo and Warp wheels were dropped (eleventh session).
+# First, to need fewer parts: bash tools/device_lean.sh hide KEEP (restore after the lending).
 # Usage: bash tools/device_wheels.sh DIR   (DIR: the wheels, e.g. pip download ... -d DIR, as in
 # ../shared/device/prepare-wheels.sh). Calls, back to back on one machine (the script prints them):
 #   carry [".whl6/p0"]  mkdir -p /tmp/wparts && cp .whl6/p0/* /tmp/wparts/ [&& mujoco-only work]
@@ -22,7 +23,7 @@
 # tree grows with the shipped artefacts, so re-run this after adding files under pretrained/.
 set -euo pipefail
 dl="$1"; root="$(git rev-parse --show-toplevel)"; cd "$root"
-tree=$(git ls-files -z | xargs -0 du -cb 2>/dev/null | tail -1 | cut -f1)
+tree=$(git ls-files -z | xargs -0 du -cb 2>/dev/null | tail -1 | cut -f1 || true)  # files missing here do not travel either
 gitpy=$( [ -n "${GITPY:-}" ] && du -sb "$GITPY" | cut -f1 || echo 0)
 part=${PART_BYTES:-$(( 67108864 - tree - gitpy - 2000000 ))}
 grep -qx '/.whl6/' .git/info/exclude 2>/dev/null || echo '/.whl6/' >> .git/info/exclude
