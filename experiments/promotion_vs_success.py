@@ -14,6 +14,8 @@ distance from the spawn point, ``c`` the commanded distance ``v t`` up to the en
 * ``two obstacles``: promote if ``p`` is past the second section's (one section further:
   ``--set env.curriculum.promote_distance_m``, 13.9 m on the paper course);
 * ``two obstacles and alive``: the same, and the robot lives to the episode's end;
+* ``two obstacles, full-episode demotion``: promote as ``two obstacles``, and ``c`` is the command over the
+  whole episode (``--seconds``), as ``--set env.curriculum.demote_over_full_episode=true`` scores it;
 
 and demote if ``d < 0.5 c`` and not promoted (each rule's). ``success`` is the scorecard's: alive at the
 end and ``p`` at least 0.8 of the commanded distance. Per (speed, level) the table gives the shares
@@ -28,14 +30,14 @@ from pathlib import Path
 from bench.common import print_table, write_json
 from experiments import RESULTS_DIR, cpu_decoders
 
-RULES = ("one obstacle", "two obstacles", "two obstacles and alive")
+RULES = ("one obstacle", "two obstacles", "two obstacles and alive", "two obstacles, full-episode demotion")
 
 
 def verdicts(p, d, survived, t, speed: float, first_end_m: float, section_m: float, lane_m: float,
-             demote_ratio: float = 0.5) -> dict:
+             episode_s: float, demote_ratio: float = 0.5) -> dict:
     """Shares of the agents (numpy arrays [N]: progress ``p`` [m], distance ``d`` [m], ``survived``,
     time survived ``t`` [s]) that each rule promotes / demotes (``terrains.curriculum.level_moves``, the
-    training's rule)."""
+    training's rule; ``episode_s`` the episode's length for the full-episode demotion)."""
     import numpy as np
     import torch
 
@@ -50,6 +52,8 @@ def verdicts(p, d, survived, t, speed: float, first_end_m: float, section_m: flo
     _, short = level_moves(disp, c, float("inf"), demote_ratio, lane_m)  # fell short of its commands
     up = moves["two obstacles"][0] & alive
     moves["two obstacles and alive"] = (up, short & ~up)
+    full = torch.full_like(c, speed * episode_s)
+    moves["two obstacles, full-episode demotion"] = level_moves(disp, full, first_end_m + section_m, demote_ratio, lane_m)
     out = {}
     for rule in RULES:
         out[f"{rule}: promoted"] = float(moves[rule][0].float().mean())
@@ -77,7 +81,7 @@ def run_speed(speed: float, args, decoders) -> list[dict]:
         rows.append({"speed_m_s": speed, "terrain_type": case.terrain, "level": case.level,
                      "iteration": info["iteration"], "success": success, **verdicts(
                          a["distance_m"], a["displacement_m"], a["survived"], a["time_survived_s"], speed,
-                         tc.first_obstacle_end_m, tc.section_length_m, tc.spawn_to_lane_end_m)})
+                         tc.first_obstacle_end_m, tc.section_length_m, tc.spawn_to_lane_end_m, args.seconds)})
     return rows
 
 
@@ -111,7 +115,8 @@ def main(argv=None) -> None:
     decoders = cpu_decoders(p, args.checkpoint, args.decoders)
     rows = [r for s in args.speeds for r in run_speed(s, args, decoders)]
     table = summary(rows, args.speeds, args.levels)
-    short = {"one obstacle": "1", "two obstacles": "2", "two obstacles and alive": "2+alive"}
+    short = {"one obstacle": "1", "two obstacles": "2", "two obstacles and alive": "2+alive",
+             "two obstacles, full-episode demotion": "2+full"}
     print_table(table, [("speed_m_s", "v [m/s]", "g"), ("level", "level", "d"), ("success", "success", ".2f")]
                 + [(f"{r}: {m}", f"{short[r]} {m[:4]}", ".2f") for r in RULES for m in ("promoted", "demoted")])
     write_json(Path(args.out), {"what": __doc__.split("\n")[0], "checkpoint": args.checkpoint,
