@@ -1,4 +1,5 @@
-"""experiments/promotion_vs_success.verdicts against hand-worked episodes (2 m/s, 20 s, a 22 m lane)."""
+"""Pure parts of experiments/ probes against hand-worked cases: promotion_vs_success.verdicts (2 m/s, 20 s, a 22 m
+lane) and gait_sequence.describe."""
 from __future__ import annotations
 
 import numpy as np
@@ -16,3 +17,12 @@ def test_a_robot_that_falls_at_the_second_obstacle_is_demoted_only_over_the_full
     # the command over the full episode is 40 m, capped at the 22 m lane: 10.5 < 11 demotes robot 0
     assert v["two obstacles, full-episode demotion: promoted"] == 0.5
     assert v["two obstacles, full-episode demotion: demoted"] == 0.5
+
+
+def test_gait_sequence_describe_counts_shares_modal_sequences_and_changes():
+    from experiments.gait_sequence import describe
+
+    d = describe(["BTTB", "BTTB", "TTTT"])
+    assert d["bound_share"] == 4 / 12
+    assert d["modal_sequence"] == "BTTB" and d["modal_share"] == 2 / 3
+    assert d["changes_per_switch"] == 4 / 9  # B-T and T-B in each of the first two, none in the third
