@@ -31,6 +31,8 @@ from terrains.terrain import Terrain
 
 # the CurriculumConfig fields that place envs on levels at the start (the rest is the rule and the types)
 PLACEMENT_FIELDS = ("init_max_level", "init_level_shares", "fixed_level", "fixed_levels")
+# the promote / demote rule's own fields: a warm start goes on under its run's rule unless the command sets them
+RULE_FIELDS = ("promote_distance_m", "demote_ratio", "demote_over_full_episode")
 
 
 @dataclass(frozen=True)

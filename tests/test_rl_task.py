@@ -144,6 +144,36 @@ def test_a_warm_start_goes_on_from_the_curricula_of_its_policy_file(tmp_path, ca
     assert "for another course" in capsys.readouterr().out
 
 
+def test_a_warm_start_goes_on_under_the_curriculum_rule_of_its_run_unless_the_command_sets_it(capsys):
+    """The rule's fields (promote distance, demotion) of the policy file's run (its recorded
+    env_cfg["curriculum"]) carry over with a note; a --set of one keeps the command's value for that one; a file
+    without the record, or whose rule is today's, changes nothing."""
+    from apt_warp.tasks.teacher import make_config, make_env_config
+
+    args = argparse.Namespace(preset="default", num_envs=8, max_iterations=1, curriculum="full", seed=0,
+                              env_preset="obstacles", fake_env=False, set=[])
+    cfg = make_config(args)
+    from terrains.curriculum import CurriculumConfig
+
+    base = make_env_config(args, cfg, "cpu").curriculum  # None: the defaults
+    assert base is None or base == CurriculumConfig()
+    base = CurriculumConfig()
+    rule = {"promote_distance_m": 13.9, "demote_ratio": 0.5, "demote_over_full_episode": True, "init_max_level": 5}
+    got = make_env_config(args, cfg, "cpu", warm_rule=rule).curriculum
+    assert (got.promote_distance_m, got.demote_over_full_episode, got.demote_ratio) == (13.9, True, 0.5)
+    assert got.init_max_level == base.init_max_level  # placement is not the rule's
+    assert "curriculum rule goes on from the policy file (promote_distance_m=13.9, demote_over_full_episode=True" in \
+        capsys.readouterr().out
+    args.set = ["env.curriculum.demote_over_full_episode=false"]
+    got = make_env_config(args, cfg, "cpu", warm_rule=rule).curriculum
+    assert (got.promote_distance_m, got.demote_over_full_episode) == (13.9, False)
+    assert "(promote_distance_m=13.9;" in capsys.readouterr().out
+    args.set = []
+    for same in (None, {}, {"promote_distance_m": None}):
+        assert make_env_config(args, cfg, "cpu", warm_rule=same).curriculum in (None, base)
+    assert "curriculum rule" not in capsys.readouterr().out
+
+
 def test_bad_init_terrain_level_is_a_usage_error(capsys):
     base = ["--task", "teacher", "--stub-decoders", "--num-envs", "2", "--curriculum", "full"]
     assert main([*base, "--init-terrain-level", "3"]) == 2  # the default env preset is a flat plane

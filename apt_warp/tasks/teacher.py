@@ -218,6 +218,27 @@ def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def warm_start_rule(env_cfg, trained: dict | None, given: list[str]):
+    """``env_cfg`` with the curriculum rule's fields (``terrains.curriculum.RULE_FIELDS``) of the run a warm start
+    continues (``trained``: its recorded ``env_cfg["curriculum"]``, {} for the defaults; None, a file without
+    the record: ``env_cfg`` as it is), with a note for each
+    that differs from this command's, so that a chunk need not repeat e.g. ``--set
+    env.curriculum.promote_distance_m``; a field this command sets itself (``given``: "curriculum.FIELD") is kept."""
+    from terrains.curriculum import RULE_FIELDS, CurriculumConfig
+
+    if env_cfg.terrain is None or trained is None:
+        return env_cfg
+    cur, rec = env_cfg.curriculum or CurriculumConfig(), dataclasses.asdict(CurriculumConfig())
+    rec.update({k: v for k, v in (trained or {}).items() if k in RULE_FIELDS})
+    changes = {f: rec[f] for f in RULE_FIELDS if f"curriculum.{f}" not in given and rec[f] != getattr(cur, f)}
+    if changes:
+        env_cfg.curriculum = dataclasses.replace(cur, **changes)
+        env_cfg.curriculum.check(env_cfg.terrain)
+        print("[teacher] warm start: the curriculum rule goes on from the policy file ("
+              + ", ".join(f"{f}={v}" for f, v in changes.items()) + "; --set env.curriculum.FIELD changes it)")
+    return env_cfg
+
+
 def warm_start_curricula(env_cfg, record: dict | None, given: list[str]):
     """``env_cfg`` with its curricula going on from where a warm start's policy file says its run stood
     (``record``: :func:`apt_warp.rl.checkpoint.curricula`), rather than starting again from the flat levels
@@ -280,13 +301,14 @@ def time_budget_s(args: argparse.Namespace, now_s: float | None = None) -> float
 
 
 def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes: dict | None = None,
-                    resume_cfg: dict | None = None, warm_curricula: dict | None = None):
+                    resume_cfg: dict | None = None, warm_curricula: dict | None = None, warm_rule: dict | None = None):
     """The teacher's ``EnvConfig``: the env preset, the teacher's env defaults (``teacher_env_changes``),
     its S3 schedule length, the flags that alias env fields (:data:`ENV_FLAGS`) and ``--set env.*``, in
     that order. ``terrain_changes``: fields of the preset's ``TerrainConfig`` to replace (benches);
     ``resume_cfg``: the teacher config of the ``--resume`` checkpoint, whose recorded env config the run
     continues in (:func:`apt_warp.tasks.env_record.resumed_env_config`); ``warm_curricula``: where the
-    curricula of the ``--warm-start`` policy file stood (:func:`warm_start_curricula`)."""
+    curricula of the ``--warm-start`` policy file stood (:func:`warm_start_curricula`), ``warm_rule`` its run's
+    recorded curriculum rule (:func:`warm_start_rule`)."""
     from apt_warp.usage import UsageError, apply_sets
     from apt_warp.env import EnvConfig
     from apt_warp.rl.config import teacher_env_changes
@@ -317,19 +339,20 @@ def make_env_config(args: argparse.Namespace, cfg, device: str, terrain_changes:
     flags = {f: getattr(args, dest) for dest, f in ENV_FLAGS.items() if getattr(args, dest, None) is not None}
     teacher = {**teacher_env_changes(args.preset), "rewards.gait_schedule_iterations": float(cfg.schedule_iterations)}
     env_cfg = apply_sets(env_cfg, args, "env", extra={**teacher, **flags}, fixed=ENV_FIXED)
-    if warm_curricula:
+    if warm_curricula or warm_rule is not None:
         from apt_warp.usage import set_changes
         from terrains.curriculum import PLACEMENT_FIELDS
 
         sets = set_changes(args, "env")
-        # only the fields that place the envs on levels replace the warm start's; the rule's own fields
-        # (promote_distance_m, demote_ratio) apply to the levels it goes on from
+        # only the fields that place the envs on levels replace the warm start's levels; the rule's own fields
+        # go on from the policy file's run unless this command sets them (warm_start_rule)
         places = {f"curriculum.{f}" for f in PLACEMENT_FIELDS}
         given = ["curriculum"] if init_level is not None or any(p in places for p in sets) else []
         vx_field = ENV_FLAGS["vx_curriculum_start"]
         if getattr(args, "vx_curriculum_start", None) is not None or vx_field in sets:
             given.append(vx_field)
         env_cfg = warm_start_curricula(env_cfg, warm_curricula, given)
+        env_cfg = warm_start_rule(env_cfg, warm_rule, list(sets))
     if resume_cfg is not None:
         from apt_warp.tasks.env_record import checkpoint_env_config, resumed_env_config
 
@@ -439,13 +462,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--resume continues a run exactly: it takes neither --warm-start nor --init-policy")
     # the decoders are part of the env's dynamics, the S3 schedules of its rewards: a resumed or
     # warm-started run keeps its own
-    resume_cfg = warm_curricula = None
+    resume_cfg = warm_curricula = warm_rule = None
     for start in (getattr(args, "resume", None), cfg.warm_start):
         if start:
             payload = _read_start(start)  # once per file: a full checkpoint is tens of MB
             teacher_cfg = payload.get("teacher_cfg")
             if start == cfg.warm_start:
                 warm_curricula = payload_curricula(payload)
+                recorded_env = (teacher_cfg or {}).get("env_cfg")  # its curriculum None: the defaults
+                warm_rule = (recorded_env.get("curriculum") or {}) if isinstance(recorded_env, dict) else None
             if start == getattr(args, "resume", None):
                 resume_cfg = teacher_cfg or {}
             match_checkpoint_decoders(args, teacher_cfg, start)
@@ -457,7 +482,8 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
-    env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg, warm_curricula=warm_curricula)
+    env_cfg = make_env_config(args, cfg, device, resume_cfg=resume_cfg, warm_curricula=warm_curricula,
+                              warm_rule=warm_rule)
     env = make_env(args, cfg, decoders, device, env_cfg=env_cfg)
     print(f"[teacher] env built {time.monotonic() - t_start:.1f} s after the start")
     out = Path(args.out) if getattr(args, "out", None) else DEFAULT_OUT
