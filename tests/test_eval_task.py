@@ -402,3 +402,44 @@ def test_a_policy_trained_with_cuda_graphs_loads_on_the_cpu(checkpoint, decoders
     policy, _ = load_policy(tmp_path / "graphed.pt", env, "cpu")
     saved = payload["actor_state_dict"]
     assert all(torch.equal(v, saved[k]) for k, v in policy.state_dict().items())
+
+
+def test_rollout_counts_the_switch_instants_and_the_gait_changes_at_them(checkpoint, decoders):
+    """With the termination rules off (so the agents live through several 2 Hz instants), a forced gait
+    changes at no instant after the first, and the random gait's coin changes it at some; both counts equal
+    those recomputed from a step-by-step recording of an identical env (the episode's first instant, where
+    psi leaves its reset value, is not a change)."""
+    from apt_warp.eval.rollout import EvalCase, GaitOverride, load_policy, make_eval_env, rollout
+
+    off = {"terminations.contact_force_N": 1e9, "terminations.body_clearance_m": -1e9,
+           "terminations.max_roll_rad": 1e9, "terminations.max_pitch_rad": 1e9,
+           "terminations.joint_limit_margin_rad": 1e9, "terminations.min_base_height_m": -1e9}
+    n, steps = 3, 260  # instants at steps 0, 50, ..., 250: five after the first
+    for mode in ("bound", "random"):
+        case = EvalCase(1.0, 1.0, gait=mode)
+
+        def env_():
+            return make_eval_env(case, decoders, num_envs=n, duration_s=steps * 0.01, device="cpu", seed=SEED,
+                                 env_changes=off)
+
+        env = env_()
+        policy, _ = load_policy(checkpoint, env, "cpu")
+        got = rollout(env, policy, case, steps, seed=SEED)
+        assert got["survived"].all()
+        env = env_()
+        override = GaitOverride(mode, n, "cpu", torch.Generator(device="cpu").manual_seed(SEED))
+        obs, switches, changes = env.get_observations(), np.zeros(n), np.zeros(n)
+        for _ in range(steps):
+            at = ((env.episode_length_buf % env.cfg.gait_switch_period_steps == 0) & (env.episode_length_buf > 0)).numpy()
+            before = env.b.psi.clone().numpy()
+            with torch.no_grad():
+                obs, _, _, _ = env.step(override(policy(obs), env))
+            switches += at
+            changes += at & (env.b.psi.numpy() != before)
+        np.testing.assert_array_equal(got["gait_switches"], switches)
+        np.testing.assert_array_equal(got["gait_changes"], changes)
+        assert (switches == 5).all()
+        if mode == "bound":
+            assert (changes == 0).all()
+        else:
+            assert 0 < changes.sum() < switches.sum()

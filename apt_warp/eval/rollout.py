@@ -331,7 +331,9 @@ def rollout(env, policy, case: EvalCase | CaseBatch, num_steps: int, seed: int =
     distance from the spawn point in any direction), ``energy_J``, ``bound_steps`` (the steps with the bound decoder selected),
     ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
     gait override: how close a trot-only policy is to choosing the bound),
-    ``alive_steps``, ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
+    ``alive_steps``, ``gait_switches`` / ``gait_changes`` (the 2 Hz switch instants after the first that the agent
+    lived through, and those at which its gait changed: a policy that picks the gait by the state changes it rarely on a steady
+    run, one that plays a schedule often), ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
     scaling), ``end_reason`` (the bit mask of the termination rules that ended the agent,
     ``AptEnv.termination_reason``; 0 while it lives), ``end_joint`` (the joint furthest beyond its range
     where that ended it, ``AptEnv.termination_joint``; -1 otherwise), ``end_part`` (the body part deepest below the clearance limit
@@ -358,6 +360,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     bound = torch.zeros(n, device=dev)
     bound_prob = torch.zeros(n, device=dev)
     tau_dec_abs = torch.zeros(n, device=dev)
+    switches = torch.zeros(n, device=dev)
+    changes = torch.zeros(n, device=dev)
     end_reason = torch.zeros(n, dtype=torch.int32, device=dev)
     end_joint = torch.full((n,), -1, dtype=torch.int32, device=dev)
     end_part = torch.full((n,), -1, dtype=torch.int32, device=dev)
@@ -368,6 +372,9 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     if hasattr(policy, "reset"):  # a policy reused from an earlier run starts afresh
         policy.reset(torch.ones(n, dtype=torch.bool, device=dev))
     for _ in range(num_steps):
+        # the instants after the episode's first (where psi leaves its reset value) that the step about to run reads
+        switch = env.gait_switch_due() & (env.episode_length_buf > 0)
+        psi_before = env.b.psi.clone()
         with torch.no_grad():
             actions = policy(obs)
         obs, _, done, _ = env.step(override(actions, env))
@@ -379,6 +386,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
         end_part = torch.where(alive & done, env.termination_part, end_part)
         alive &= ~done
         ok = alive.float()
+        switches += switch * ok
+        changes += (switch & (env.b.psi != psi_before)) * ok
         energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
         bound += env.b.psi * ok
         bound_prob += torch.sigmoid(actions[:, ACTION["gait_logit"]].reshape(n)) * ok
@@ -388,7 +397,7 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     distance = ((last_xy - start_xy) * direction).sum(dim=1)
     out = {"survived": alive, "distance_m": distance, "displacement_m": (last_xy - start_xy).norm(dim=1),
            "energy_J": energy, "bound_steps": bound,
-           "bound_prob_steps": bound_prob, "alive_steps": steps, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
+           "bound_prob_steps": bound_prob, "alive_steps": steps, "gait_switches": switches, "gait_changes": changes, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["end_reason"] = end_reason.cpu().numpy().astype(np.int64)
     out["end_joint"] = end_joint.cpu().numpy().astype(np.int64)

@@ -174,6 +174,9 @@ def summarize(cases: list[dict], iteration: int | None, success_distance_share: 
             cases, "bound_fraction", np.mean, **obstacle, terrain_type=lambda t: t in BOUND_LANES,
             level=lambda lv: lv >= 6),
         "bound_fraction_flat_auto_max": _pick(cases, "bound_fraction", max, **flat),
+        # a schedule, not a choice by the state, changes the gait at many instants of a steady flat run
+        "gait_changes_per_switch_flat_auto_mean": _pick(cases, "gait_changes_per_switch", np.mean, **flat,
+                                                        speed_m_s=in_1_5),
         **{f"gait_{g}_alive_min": _pick(cases, "alive_share", min, group="gait", gait=g) for g in ("auto", "trot", "bound")},
         **{f"gait_{g}_speed_ratio_mean": _pick(cases, "speed_ratio", np.mean, group="gait", gait=g)
            for g in ("auto", "trot", "bound")},

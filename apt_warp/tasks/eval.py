@@ -303,6 +303,8 @@ def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, se
         numbers["clearance_parts"] = clearance_parts(agents["survived"], agents["end_part"])
         # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
         numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
+        # and over the switch instants: the share at which the gait changed (pooled over agents)
+        numbers["gait_changes_per_switch"] = bound_fraction(agents["gait_changes"], agents["gait_switches"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
                      "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,
