@@ -35,7 +35,8 @@ def sequences(checkpoint: str, decoders, terrain: str, speed: float, level: int,
     case = EvalCase(speed, 1.0) if terrain == "flat" else EvalCase(speed, 1.0, terrain=terrain, level=level)
     env = make_eval_env(case, decoders, num_envs=num_envs, duration_s=seconds, device="cpu", seed=seed)
     policy, info = load_policy(checkpoint, env, "cpu")
-    held = batch_commands(as_batch(case, num_envs), as_batch(case, num_envs).env_case(env), env.device)
+    batch = as_batch(case, num_envs)
+    held = batch_commands(batch, batch.env_case(env), env.device)
     obs, alive = env.get_observations(), torch.ones(num_envs, dtype=torch.bool)
     out = [""] * num_envs
     for _ in range(int(round(seconds / env.cfg.policy_dt_s))):

@@ -149,12 +149,11 @@ def test_a_warm_start_goes_on_under_the_curriculum_rule_of_its_run_unless_the_co
     env_cfg["curriculum"]) carry over with a note; a --set of one keeps the command's value for that one; a file
     without the record, or whose rule is today's, changes nothing."""
     from apt_warp.tasks.teacher import make_config, make_env_config
+    from terrains.curriculum import CurriculumConfig
 
     args = argparse.Namespace(preset="default", num_envs=8, max_iterations=1, curriculum="full", seed=0,
                               env_preset="obstacles", fake_env=False, set=[])
     cfg = make_config(args)
-    from terrains.curriculum import CurriculumConfig
-
     base = make_env_config(args, cfg, "cpu").curriculum  # None: the defaults
     assert base is None or base == CurriculumConfig()
     base = CurriculumConfig()

@@ -90,10 +90,15 @@ def success_rate(survived) -> float:
     return float(s.mean()) if s.size else math.nan
 
 
+def pooled_ratio(counts, totals) -> float:
+    """``sum counts / sum totals`` over the agents (pooled, not a mean of ratios); ``nan`` for no total."""
+    total = float(np.sum(totals))
+    return float(np.sum(counts)) / total if total > 0 else math.nan
+
+
 def bound_fraction(bound_steps, alive_steps) -> float:
     """Share of the agents' alive steps with the bound decoder selected (pooled over agents)."""
-    alive = float(np.sum(alive_steps))
-    return float(np.sum(bound_steps)) / alive if alive > 0 else math.nan
+    return pooled_ratio(bound_steps, alive_steps)
 
 
 def nanmean(x) -> float:

@@ -331,10 +331,10 @@ def rollout(env, policy, case: EvalCase | CaseBatch, num_steps: int, seed: int =
     distance from the spawn point in any direction), ``energy_J``, ``bound_steps`` (the steps with the bound decoder selected),
     ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
     gait override: how close a trot-only policy is to choosing the bound),
-    ``alive_steps``, ``gait_switches`` / ``gait_changes`` (the 2 Hz switch instants after the first that the agent
-    lived through, and those at which its gait changed: a policy that picks the gait by the state changes it rarely on a steady
-    run, one that plays a schedule often), ``tau_dec_abs_Nm`` (mean |tau_dec| per joint over the alive steps, a check of the
-    scaling), ``end_reason`` (the bit mask of the termination rules that ended the agent,
+    ``alive_steps``, ``gait_switches`` / ``gait_changes`` (the 2 Hz switch instants after the first that the
+    agent lived through, and those at which its gait changed: a policy that picks the gait by the state
+    changes it rarely on a steady run, one that plays a schedule often), ``tau_dec_abs_Nm`` (mean |tau_dec|
+    per joint over the alive steps, a check of the scaling), ``end_reason`` (the bit mask of the termination rules that ended the agent,
     ``AptEnv.termination_reason``; 0 while it lives), ``end_joint`` (the joint furthest beyond its range
     where that ended it, ``AptEnv.termination_joint``; -1 otherwise), ``end_part`` (the body part deepest below the clearance limit
 where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise).
@@ -397,7 +397,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     distance = ((last_xy - start_xy) * direction).sum(dim=1)
     out = {"survived": alive, "distance_m": distance, "displacement_m": (last_xy - start_xy).norm(dim=1),
            "energy_J": energy, "bound_steps": bound,
-           "bound_prob_steps": bound_prob, "alive_steps": steps, "gait_switches": switches, "gait_changes": changes, "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
+           "bound_prob_steps": bound_prob, "alive_steps": steps, "gait_switches": switches, "gait_changes": changes,
+           "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["end_reason"] = end_reason.cpu().numpy().astype(np.int64)
     out["end_joint"] = end_joint.cpu().numpy().astype(np.int64)

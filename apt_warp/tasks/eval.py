@@ -281,7 +281,7 @@ def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, se
               motor_speed_envelope: bool | None = None, env_changes: dict | None = None) -> tuple[list[dict], tuple]:
     """The runs of a :class:`~apt_warp.eval.rollout.CaseBatch` in one env of ``batch.num_envs`` agents (as
     :func:`run_case`): one run dict per case, in the batch's order, each from its own agents."""
-    from apt_warp.eval.metrics import bound_fraction, clearance_parts, fall_reasons, limit_joints, summarize_run
+    from apt_warp.eval.metrics import clearance_parts, fall_reasons, limit_joints, pooled_ratio, summarize_run
     from apt_warp.eval.rollout import rollout
 
     env, loaded = case_env(batch, decoders, ckpt, num_envs=batch.num_envs, duration_s=duration_s, device=device,
@@ -301,10 +301,9 @@ def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, se
         numbers["fall_reasons"] = fall_reasons(agents["survived"], agents["end_reason"])
         numbers["limit_joints"] = limit_joints(agents["survived"], agents["end_joint"])
         numbers["clearance_parts"] = clearance_parts(agents["survived"], agents["end_part"])
-        # the same pooled ratio as bound_fraction, over the policy's bound probability instead of its choice
-        numbers["bound_probability"] = bound_fraction(agents["bound_prob_steps"], agents["alive_steps"])
-        # and over the switch instants: the share at which the gait changed (pooled over agents)
-        numbers["gait_changes_per_switch"] = bound_fraction(agents["gait_changes"], agents["gait_switches"])
+        # bound_fraction over the policy's bound probability instead of its choice
+        numbers["bound_probability"] = pooled_ratio(agents["bound_prob_steps"], agents["alive_steps"])
+        numbers["gait_changes_per_switch"] = pooled_ratio(agents["gait_changes"], agents["gait_switches"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
                      "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,

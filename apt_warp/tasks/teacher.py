@@ -220,16 +220,17 @@ def env_fields_given(args: argparse.Namespace, env_cfg) -> list[str]:
 
 def warm_start_rule(env_cfg, trained: dict | None, given: list[str]):
     """``env_cfg`` with the curriculum rule's fields (``terrains.curriculum.RULE_FIELDS``) of the run a warm start
-    continues (``trained``: its recorded ``env_cfg["curriculum"]``, {} for the defaults; None, a file without
-    the record: ``env_cfg`` as it is), with a note for each
-    that differs from this command's, so that a chunk need not repeat e.g. ``--set
-    env.curriculum.promote_distance_m``; a field this command sets itself (``given``: "curriculum.FIELD") is kept."""
+    continues (``trained``: its recorded ``env_cfg["curriculum"]``, {} for the defaults; None, a file without the
+    record: ``env_cfg`` as it is), with a note for each that differs from this command's, so that a chunk need
+    not repeat e.g. ``--set env.curriculum.promote_distance_m``; a field this command sets itself (``given``:
+    "curriculum.FIELD") is kept. Not ``copy_fields``: a ``None`` curriculum means its defaults here, and the
+    placement fields stay this command's."""
     from terrains.curriculum import RULE_FIELDS, CurriculumConfig
 
     if env_cfg.terrain is None or trained is None:
         return env_cfg
     cur, rec = env_cfg.curriculum or CurriculumConfig(), dataclasses.asdict(CurriculumConfig())
-    rec.update({k: v for k, v in (trained or {}).items() if k in RULE_FIELDS})
+    rec.update({k: v for k, v in trained.items() if k in RULE_FIELDS})
     changes = {f: rec[f] for f in RULE_FIELDS if f"curriculum.{f}" not in given and rec[f] != getattr(cur, f)}
     if changes:
         env_cfg.curriculum = dataclasses.replace(cur, **changes)
