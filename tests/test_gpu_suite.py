@@ -94,7 +94,16 @@ def test_teacher_bg_returns_at_once_and_wait_collects_its_files(suite):
     assert "teacher-bg has ended" in done
     assert (dirs["out"] / "teacher_policy.pt").read_text() == "model 2\n"
     assert list(dirs["out"].glob("teacher_full_model_2.part*")), "the full checkpoint comes back too"
-    assert "--warm-start pretrained/x.pt" in (dirs["art"] / "teacher" / "args").read_text()
+    args = (dirs["art"] / "teacher" / "args").read_text()
+    assert "--warm-start pretrained/x.pt" in args
+    assert "--max-iterations 100000000" in args, "a chunk with a deadline is bounded by it, not the preset's total"
+
+
+def test_a_chunk_keeps_the_max_iterations_its_command_names(suite):
+    run, dirs = suite
+    run("teacher", SUITE_END=int(time.time()) + 120, TEACHER_ARGS="--max-iterations 12000", FAKE_IT_S=0)
+    args = (dirs["art"] / "teacher" / "args").read_text().split()
+    assert args.count("--max-iterations") == 1 and args[args.index("--max-iterations") + 1] == "12000"
 
 
 def test_teacher_wait_tells_a_killed_run_from_a_finished_one(suite):

@@ -18,6 +18,7 @@ def summary(first: int, last: int, **means) -> dict:
     return {"device": "NVIDIA H100 80GB HBM3", "iterations_this_run": n, "first_iteration": first,
             "last_iteration": last, "samples_this_run": n * SPI, "wall_time_s": 100.0,
             "samples_per_s_end_to_end": 250_000.0, "samples_per_s_collection": 500_000.0,
+            "samples_per_s_wall": 200_000.0,
             "last_10_iterations_mean": {"rew_lin_vel_tracking_per_s": 1.0, "rew_ang_vel_tracking_per_s": 0.4,
                                         "terrain_mean_level": 5.5, "bound_fraction": 0.13,
                                         "decoder_torque_share": 0.4, "end_time_out": 0.25,
@@ -44,6 +45,7 @@ def test_cumulative_counts_add_up_across_a_warm_start_and_a_chunk_without_summar
     assert last.termination_shares == {"time_out": 0.25, "body_clearance": 0.5}
     assert last.terrain_level_histogram is None and "per terrain type" in last.terrain_level_histogram_note
     assert last.samples_per_iteration == SPI and last.card == "NVIDIA H100 80GB HBM3"
+    assert last.samples_per_s_wall == 200_000.0 and cut.samples_per_s_wall is None
 
 
 def test_a_summary_with_the_curriculum_spread_fills_the_histogram_and_the_per_type_levels():

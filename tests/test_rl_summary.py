@@ -21,3 +21,32 @@ def test_rates_and_window_means_match_hand_arithmetic():
     assert means["terrain_mean_level"] == pytest.approx(2.0)  # only iteration 1 of the window has it
     assert means["mean_reward"] == pytest.approx(3.0) and means["mean_episode_length"] == pytest.approx(200.0)
     assert "not_quoted" not in str(d)
+
+
+def test_the_wall_rate_counts_the_clock_between_rows_and_names_what_the_timers_miss():
+    s = TrainingSummary(samples_per_iteration=1000)
+    s.started_s = 100.0
+    s.record(0, 3.0, 1.0, None, None, {}, now_s=104.0)
+    s.add_time("log_s", 0.25)
+    s.add_time("save_s", 0.5)
+    s.record(1, 0.5, 0.5, None, None, {}, now_s=105.75)  # 1.0 timed + 0.75 after iteration 0's timers
+    s.add_time("log_s", 0.25)
+    s.record(2, 1.5, 0.5, None, None, {}, now_s=108.25)  # 2.0 timed + 0.5
+    s.add_time("log_s", 0.25)  # the last row's own logging falls after the last clock reading
+    d = s.to_dict("cpu")
+    assert [r["at_s"] for r in d["per_iteration"]] == [4.0, 5.75, 8.25]
+    assert d["samples_per_s_wall"] == pytest.approx(2000 / 4.25)
+    assert d["wall_s_per_iteration"] == pytest.approx(4.25 / 2)
+    assert d["outside_loop_timers_s_per_iteration"] == pytest.approx((4.25 - 3.0) / 2)
+    assert d["log_s_per_iteration"] == pytest.approx(0.5 / 2)
+    assert d["save_s_per_iteration"] == pytest.approx(0.5 / 2) and d["saves"] == 1
+    assert d["samples_per_s_wall"] < d["samples_per_s_end_to_end_after_first"]
+
+
+def test_rows_without_a_clock_reading_give_no_wall_rate():
+    s = TrainingSummary(samples_per_iteration=10)
+    for it in range(2):
+        s.record(it, 1.0, 1.0, None, None, {})
+    for row in s.iterations:
+        del row["at_s"]  # a summary from before the clock was recorded
+    assert "samples_per_s_wall" not in s.to_dict("cpu")

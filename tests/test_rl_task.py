@@ -206,6 +206,21 @@ def test_fake_env_run_writes_checkpoints_and_resumes(tmp_path, capsys):
     assert summary["completed_iterations"] == 2 and summary["per_iteration"][0]["collect_s"] > 0
 
 
+def test_the_summary_times_the_whole_loop_and_its_logging_and_checkpoints(tmp_path):
+    out = tmp_path / "teacher"
+    assert main(["--task", "teacher", "--fake-env", "--stub-decoders", "--num-envs", "4", "--out", str(out),
+                 "--max-iterations", "3", "--save-interval", "1", "--no-plots"]) == 0
+    summary = json.loads((out / "training_summary.json").read_text())
+    rows = summary["per_iteration"]
+    assert [r["iteration"] for r in rows] == [0, 1, 2]
+    assert all("log_s" in r and "save_s" in r for r in rows)  # every iteration logged and, at interval 1, saved
+    assert summary["saves"] == 2  # the checkpoints between the first and the last clock reading
+    wall = rows[-1]["at_s"] - rows[0]["at_s"]
+    timed = sum(r["collect_s"] + r["learn_s"] for r in rows[1:])
+    assert wall >= timed + sum(r["log_s"] + r["save_s"] for r in rows[:-1])
+    assert summary["samples_per_s_wall"] <= summary["samples_per_s_end_to_end_after_first"]
+
+
 def test_corrupt_resume_is_a_usage_error(tmp_path, capsys):
     bad = tmp_path / "model_3.pt"
     bad.write_bytes(b"PK\x03\x04 truncated")

@@ -37,7 +37,8 @@ from bench.common import RESULTS_DIR, card_tag_of_name
 SUMMARY_KEYS = ("device", "num_envs", "world_size", "num_steps_per_env", "first_iteration", "last_iteration",
                 "completed_iterations", "iterations_this_run", "samples_this_run", "wall_time_s", "collect_time_s",
                 "learn_time_s", "samples_per_s_end_to_end", "samples_per_s_collection",
-                "samples_per_s_end_to_end_after_first")
+                "samples_per_s_end_to_end_after_first", "samples_per_s_wall", "wall_s_per_iteration",
+                "outside_loop_timers_s_per_iteration", "log_s_per_iteration", "save_s_per_iteration", "saves")
 
 
 def teacher_record(summary: dict, source: str) -> dict:

@@ -186,6 +186,10 @@ for stage in "$@"; do
         tlim=$(left_s 10 60); fi
       echo "teacher budget: $tmin min${stop:+, stop by $(date -d @$((SUITE_END - 50)) +%T)}, hard limit ${tlim:=590} s"
       targs="${TEACHER_ARGS:-}"; gflags=""
+      # --max-iterations is the run's total, counted from iteration 0: a warm start from iteration 9892 under the
+      # preset's 10,000 ran 108 iterations and ended its process (2026-12-24). A deadline bounds a chunk instead.
+      if [ -n "${SUITE_END:-}" ] && ! echo " $targs " | grep -q -- ' --max-iterations '; then
+        targs="$targs --max-iterations 100000000"; fi
       # GRAPHED=auto: the graphed update / rollout flags that this card's update-graphs rows prove (tools/graph_flags.py);
       # a capture that fails in training after all is written to $art/graphs_failed and the chunk reruns eagerly
       if [ "${GRAPHED:-auto}" = auto ] && [ "${DEVICE:-cuda}" = cuda ] && [ ! -e "$art/graphs_failed" ]; then

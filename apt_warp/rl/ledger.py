@@ -63,6 +63,7 @@ class LedgerLine:
     wall_time_s: float | None = None
     samples_per_s_end_to_end: float | None = None
     samples_per_s_collection: float | None = None
+    samples_per_s_wall: float | None = None  # by the clock over the loop: logging and checkpoints included
     window_iterations: int | None = None  # the last-window means below average over this many iterations
     tracking_lin_per_s: float | None = None
     tracking_yaw_per_s: float | None = None
@@ -188,7 +189,8 @@ def line_from_summary(summary: dict, previous: LedgerLine | None, *, lineage: st
         cumulative_iterations=last + 1, cumulative_samples=cumulative,
         samples_per_iteration=samples // iterations if iterations else None,
         wall_time_s=summary.get("wall_time_s"), samples_per_s_end_to_end=summary.get("samples_per_s_end_to_end"),
-        samples_per_s_collection=summary.get("samples_per_s_collection"), window_iterations=n,
+        samples_per_s_collection=summary.get("samples_per_s_collection"),
+        samples_per_s_wall=summary.get("samples_per_s_wall"), window_iterations=n,
         tracking_lin_per_s=means.get("rew_lin_vel_tracking_per_s"),
         tracking_yaw_per_s=means.get("rew_ang_vel_tracking_per_s"),
         terrain_mean_level=means.get("terrain_mean_level"), terrain_level_histogram=hist,

@@ -116,8 +116,11 @@ class AptLogger(Logger):
             self.summary.record(it, collect_time, learn_time,
                                 statistics.mean(self.rewbuffer) if self.rewbuffer else None,
                                 statistics.mean(self.lenbuffer) if self.lenbuffer else None, means)
+        started = time.perf_counter()
         super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                     rnd_weight, print_minimal, width, pad)
+        if self.writer is not None:
+            self.summary.add_time("log_s", time.perf_counter() - started)
         if self.deadline is not None and self._past_deadline():
             raise TimeBudgetReached(it)
 
@@ -266,6 +269,7 @@ class AptRunner(OnPolicyRunner):
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: str, infos: dict | None = None) -> None:
+        started = time.perf_counter()
         env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
         payload = {
             "format": FORMAT,
@@ -282,6 +286,7 @@ class AptRunner(OnPolicyRunner):
         }
         save_atomic(payload, path)
         self.logger.save_model(path, self.current_learning_iteration)
+        self.logger.summary.add_time("save_s", time.perf_counter() - started)
 
     def _fit_problems(self, payload: dict, any_num_envs: bool = False) -> list[str]:
         """Every way the layouts and models of ``payload`` do not fit this run (``any_num_envs``: the

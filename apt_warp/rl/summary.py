@@ -59,8 +59,13 @@ class TrainingSummary:
     started_s: float = field(default_factory=time.perf_counter)
 
     def record(self, it: int, collect_s: float, learn_s: float, mean_reward: float | None,
-               mean_episode_length: float | None, extras: dict[str, float]) -> None:
-        row = {"iteration": int(it), "collect_s": float(collect_s), "learn_s": float(learn_s)}
+               mean_episode_length: float | None, extras: dict[str, float], now_s: float | None = None) -> None:
+        """One iteration's row, called once per iteration at the same point of the loop, so that the clock
+        between two rows (``at_s``, seconds since the summary began) is one whole iteration: its collection
+        and update, and the logging and checkpoint of the one before."""
+        now = time.perf_counter() if now_s is None else now_s
+        row = {"iteration": int(it), "collect_s": float(collect_s), "learn_s": float(learn_s),
+               "at_s": float(now - self.started_s)}
         if mean_reward is not None:
             row["mean_reward"] = float(mean_reward)
         if mean_episode_length is not None:
@@ -70,6 +75,13 @@ class TrainingSummary:
             if name is not None:
                 row[name] = float(value)
         self.iterations.append(row)
+
+    def add_time(self, kind: str, seconds: float) -> None:
+        """Add ``seconds`` spent outside the collection and update (``kind`` "log_s" or "save_s") to the
+        last iteration's row."""
+        if self.iterations:
+            row = self.iterations[-1]
+            row[kind] = row.get(kind, 0.0) + float(seconds)
 
     def to_dict(self, device: str, extra: dict | None = None) -> dict:
         rows = self.iterations
@@ -94,6 +106,7 @@ class TrainingSummary:
             steady = rows[1:]
             t = sum(r["collect_s"] + r["learn_s"] for r in steady)
             out["samples_per_s_end_to_end_after_first"] = len(steady) * self.samples_per_iteration / max(t, 1e-9)
+            out.update(self._wall_rates(rows, t))
         last = rows[-self.window:]
         means = {}
         quoted = dict.fromkeys(k for r in last for k in r if k not in ("iteration", "collect_s", "learn_s"))
@@ -105,3 +118,19 @@ class TrainingSummary:
         out.update(extra or {})
         out["per_iteration"] = rows
         return out
+
+    def _wall_rates(self, rows: list[dict], steady_s: float) -> dict:
+        """The rate by the clock between the first and the last row, and what of that clock the collection
+        and update do not account for: the logging, the checkpoints and GPU work that ran past the timers
+        (their clock stops without a device synchronisation). Empty for rows without ``at_s``."""
+        if any("at_s" not in r for r in (rows[0], rows[-1])):
+            return {}
+        wall = rows[-1]["at_s"] - rows[0]["at_s"]
+        steps = len(rows) - 1
+        logged = sum(r.get("log_s", 0.0) for r in rows[:-1])
+        saved = sum(r.get("save_s", 0.0) for r in rows[:-1])
+        return {"samples_per_s_wall": steps * self.samples_per_iteration / max(wall, 1e-9),
+                "wall_s_per_iteration": wall / steps,
+                "outside_loop_timers_s_per_iteration": (wall - steady_s) / steps,
+                "log_s_per_iteration": logged / steps, "save_s_per_iteration": saved / steps,
+                "saves": sum(1 for r in rows[:-1] if "save_s" in r)}
