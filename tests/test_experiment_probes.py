@@ -26,3 +26,38 @@ def test_gait_sequence_describe_counts_shares_modal_sequences_and_changes():
     assert d["bound_share"] == 4 / 12
     assert d["modal_sequence"] == "BTTB" and d["modal_share"] == 2 / 3
     assert d["changes_per_switch"] == 4 / 9  # B-T and T-B in each of the first two, none in the third
+
+
+def test_gait_reward_terms_ranks_the_terms_by_how_much_they_favour_one_gait():
+    from experiments.gait_reward_terms import term_deltas
+
+    trot = {"joint_acceleration": -5.0, "foot_clearance": -0.5, "lin_vel_tracking": 1.2}
+    bound = {"joint_acceleration": -3.0, "foot_clearance": -0.6, "lin_vel_tracking": 1.1, "termination": -0.2}
+    deltas = term_deltas(trot, bound, top=3)
+    assert list(deltas) == ["joint_acceleration", "termination", "foot_clearance"]
+    assert deltas["joint_acceleration"] == 2.0  # bound minus trot: the bound pays 2 /s less
+    assert deltas["termination"] == -0.2 and abs(deltas["foot_clearance"] + 0.1) < 1e-12
+
+
+def test_gait_joint_acceleration_differences_stay_inside_each_trajectory():
+    from experiments.gait_joint_acceleration import trajectory_differences
+
+    dt, w = 0.01, 2.0 * np.pi * 3.0  # a 1/3 s cycle at 100 Hz
+    t = np.arange(34) * dt
+    a = np.stack([np.sin(w * t), 2.0 * np.sin(w * t)], 1)  # two joints
+    b = np.full((5, 2), 100.0)  # a second trajectory far away: a jump of ~100 at the boundary
+    qd, start, length = np.concatenate([a, b]), np.array([0, 34]), np.array([34, 5])
+    qdd, who = trajectory_differences(qd, start, length, dt)
+    assert qdd.shape == (33 + 4, 2) and list(who) == [0] * 33 + [1] * 4
+    # closed form: (sin(w (t + dt)) - sin(w t)) / dt = w cos(w (t + dt/2)) sin(w dt/2) / (w dt/2)
+    mid = t[:-1] + 0.5 * dt
+    exact = w * np.cos(w * mid) * np.sin(w * dt / 2) / (w * dt / 2)
+    assert np.allclose(qdd[:33, 0], exact, atol=1e-9) and np.allclose(qdd[:33, 1], 2 * exact, atol=1e-9)
+    assert np.abs(qdd[:33, 0] - w * np.cos(w * mid)).max() < 0.01 * w  # O(dt^2) from the derivative
+    assert np.all(qdd[33:] == 0.0)  # the constant trajectory: nothing of the jump leaks in
+    # the periodic wrap: one more row per trajectory, first, from the value one frame before the start
+    prev = np.array([[np.sin(-w * dt), 2.0 * np.sin(-w * dt)], [100.0, 100.0]])
+    qdd_w, who_w = trajectory_differences(qd, start, length, dt, prev)
+    assert qdd_w.shape == (34 + 5, 2) and list(who_w) == [0] * 34 + [1] * 5
+    assert np.isclose(qdd_w[0, 0], (0.0 - np.sin(-w * dt)) / dt) and np.all(qdd_w[34:] == 0.0)
+    assert np.array_equal(qdd_w[1:34], qdd[:33])

@@ -1,0 +1,108 @@
+"""Which reward terms pay a teacher more for the bound than for the trot, lane by lane?
+
+    python -m experiments.gait_reward_terms --checkpoint P     # CPU: 7 lanes x 2 forced gaits, 16 robots x 10 s
+
+Once S3's gait-diversity schedule has ended (``--schedule-iterations 12000`` from iteration 9892), the
+campaign's teacher chose the bound at every 2 Hz switch on flat ground at 0-5 m/s, where its forced trot
+tracks as well or better. This probe forces each gait on the same lanes and seeds and measures, in the
+env's own reward code (:class:`apt_warp.eval.replay.RewardTally`), what PPO sees per second alive: the
+composed reward, and every weighted S3 term before composition. The schedule coefficients are those of
+``--iteration`` (default: the checkpoint's). ``delta_per_s`` is bound minus trot, so a positive value
+is a term that favours the bound. Cases: flat ground at 1, 3 and 5 m/s; the level-6 hurdle, high-step
+and gap lanes and the level-4 stairs at 2 m/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from bench.common import print_table
+from experiments import require_positive, write_cpu_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+LANES = ((None, None, 1.0), (None, None, 3.0), (None, None, 5.0), ("hurdle", 6, 2.0), ("high_step", 6, 2.0),
+         ("gap", 6, 2.0), ("stairs", 4, 2.0))
+GAITS = ("trot", "bound")
+COLUMNS = [("lane", "lane", "s"), ("gait", "gait", "s"), ("survived", "alive", ".2f"),
+           ("forward_speed_m_s", "v [m/s]", ".2f"), ("reward_per_s", "reward/s", ".3f"),
+           ("top_terms", "largest |bound - trot| terms per s", "s")]
+
+
+def term_deltas(trot: dict, bound: dict, top: int = 4) -> dict:
+    """Bound minus trot per weighted term per second alive, the ``top`` largest by magnitude first."""
+    keys = sorted(set(trot) | set(bound), key=lambda k: -abs(bound.get(k, 0.0) - trot.get(k, 0.0)))
+    return {k: bound.get(k, 0.0) - trot.get(k, 0.0) for k in keys[:top]}
+
+
+def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
+    from apt_warp.eval.replay import RewardTally
+    from apt_warp.eval.rollout import EvalCase, rollout
+    from apt_warp.rl.checkpoint import read_checkpoint
+    from apt_warp.tasks.eval import case_env
+    from kernels.rewards import REWARD_TERMS
+
+    terrain, level, speed = lane
+    case = EvalCase(vx_m_s=speed, tau_dec_scale=1.0, gait=gait, terrain=terrain, level=level)
+    env, (policy, _info, _meta) = case_env(case, decoders, ckpt, num_envs=args.num_envs,
+                                           duration_s=args.duration_s, device="cpu", seed=args.seed,
+                                           tag="gait_reward_terms")
+    iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
+    env.set_training_iteration(iteration)
+    tally = RewardTally(env)
+    out = rollout(tally, policy, case, int(round(args.duration_s / env.cfg.policy_dt_s)), seed=args.seed)
+    alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
+    per_s = tally.terms.numpy() / alive_s[:, None]
+    name = "flat" if terrain is None else f"{terrain} L{level}"
+    return {"lane": f"{name} {speed:g} m/s", "terrain": terrain, "level": level, "speed_m_s": speed, "gait": gait,
+            "iteration": iteration, "survived": float(out["survived"].mean()),
+            "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
+            "reward_per_s": float(np.mean(tally.ret.numpy() / alive_s)),
+            "terms_per_s": {t: float(per_s[:, i].mean()) for i, (t, _w) in enumerate(REWARD_TERMS)}, "top_terms": ""}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="policy file or checkpoint")
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--duration-s", type=float, default=10.0)
+    p.add_argument("--iteration", type=int, default=None,
+                   help="training iteration of the gait-term schedules (default: the checkpoint's)")
+    p.add_argument("--lanes", type=int, nargs="+", default=None, help="indices into LANES (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
+    lanes = LANES if args.lanes is None else [LANES[i] for i in args.lanes]
+
+    from apt_warp.warp_init import init_warp
+
+    init_warp()
+    import torch
+
+    from apt_warp.tasks.teacher import match_checkpoint_file_decoders
+    from apt_warp.tvae.source import load_decoders
+
+    torch.manual_seed(args.seed)
+    ckpt = Path(args.checkpoint)
+    source = argparse.Namespace(decoders=None, stub_decoders=False, seed=args.seed)
+    match_checkpoint_file_decoders(source, ckpt)  # the decoders the teacher was trained with
+    decoders = load_decoders(source, "cpu")
+    rows = []
+    for lane in lanes:
+        pair = {gait: run(lane, gait, decoders, ckpt, args) for gait in GAITS}
+        deltas = term_deltas(pair["trot"]["terms_per_s"], pair["bound"]["terms_per_s"])
+        pair["bound"]["delta_per_s"] = {k: pair["bound"]["terms_per_s"][k] - pair["trot"]["terms_per_s"][k]
+                                        for k in pair["bound"]["terms_per_s"]}
+        pair["bound"]["top_terms"] = " ".join(f"{k} {v:+.3f}" for k, v in deltas.items())
+        rows += [pair["trot"], pair["bound"]]
+        print_table(rows[-2:], COLUMNS, flush=True)
+    write_cpu_rows("gait_reward_terms", args, rows, COLUMNS, checkpoint=args.checkpoint)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
