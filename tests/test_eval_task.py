@@ -429,16 +429,24 @@ def test_rollout_counts_the_switch_instants_and_the_gait_changes_at_them(checkpo
         env = env_()
         override = GaitOverride(mode, n, "cpu", torch.Generator(device="cpu").manual_seed(SEED))
         obs, switches, changes = env.get_observations(), np.zeros(n), np.zeros(n)
+        reads, p_read = np.zeros(n), np.zeros(n)
         for _ in range(steps):
-            at = ((env.episode_length_buf % env.cfg.gait_switch_period_steps == 0) & (env.episode_length_buf > 0)).numpy()
+            read = (env.episode_length_buf % env.cfg.gait_switch_period_steps == 0).numpy()
+            at = read & (env.episode_length_buf > 0).numpy()
             before = env.b.psi.clone().numpy()
             with torch.no_grad():
-                obs, _, _, _ = env.step(override(policy(obs), env))
+                actions = policy(obs)
+            p_bound = 1.0 / (1.0 + np.exp(-actions[:, ACTION["gait_logit"]].reshape(n).numpy()))
+            obs, _, _, _ = env.step(override(actions, env))
             switches += at
             changes += at & (env.b.psi.numpy() != before)
+            reads += read
+            p_read += p_bound * read
         np.testing.assert_array_equal(got["gait_switches"], switches)
         np.testing.assert_array_equal(got["gait_changes"], changes)
-        assert (switches == 5).all()
+        assert (switches == 5).all() and (reads == 6).all()  # the episode's first instant is read, not a change
+        np.testing.assert_array_equal(got["gait_reads"], reads)
+        np.testing.assert_allclose(got["bound_prob_read"], p_read, rtol=1e-5)  # the policy's own, before the override
         if mode == "bound":
             assert (changes == 0).all()
         else:

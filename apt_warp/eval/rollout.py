@@ -330,7 +330,9 @@ def rollout(env, policy, case: EvalCase | CaseBatch, num_steps: int, seed: int =
     (along the command; along the heading for a zero command), ``displacement_m`` (the horizontal
     distance from the spawn point in any direction), ``energy_J``, ``bound_steps`` (the steps with the bound decoder selected),
     ``bound_prob_steps`` (the sum of the policy's own bound probability sigmoid(gait logit), before any
-    gait override: how close a trot-only policy is to choosing the bound),
+    gait override: how close a trot-only policy is to choosing the bound), ``bound_prob_read`` / ``gait_reads``
+    (the same sum over the steps whose gait output the env reads, the 2 Hz switch instants with the episode's
+    first, and their count: between them the output has no effect and may sit anywhere),
     ``alive_steps``, ``gait_switches`` / ``gait_changes`` (the 2 Hz switch instants after the first that the
     agent lived through, and those at which its gait changed: a policy that picks the gait by the state
     changes it rarely on a steady run, one that plays a schedule often), ``tau_dec_abs_Nm`` (mean |tau_dec|
@@ -362,6 +364,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     tau_dec_abs = torch.zeros(n, device=dev)
     switches = torch.zeros(n, device=dev)
     changes = torch.zeros(n, device=dev)
+    reads = torch.zeros(n, device=dev)
+    bound_prob_read = torch.zeros(n, device=dev)
     end_reason = torch.zeros(n, dtype=torch.int32, device=dev)
     end_joint = torch.full((n,), -1, dtype=torch.int32, device=dev)
     end_part = torch.full((n,), -1, dtype=torch.int32, device=dev)
@@ -373,7 +377,8 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
         policy.reset(torch.ones(n, dtype=torch.bool, device=dev))
     for _ in range(num_steps):
         # the instants after the episode's first (where psi leaves its reset value) that the step about to run reads
-        switch = env.gait_switch_due() & (env.episode_length_buf > 0)
+        read = env.gait_switch_due()
+        switch = read & (env.episode_length_buf > 0)
         psi_before = env.b.psi.clone()
         with torch.no_grad():
             actions = policy(obs)
@@ -390,7 +395,10 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
         changes += (switch & (env.b.psi != psi_before)) * ok
         energy += (positive_power_W(sim.torque, sim.qd) * ok * dt).double()
         bound += env.b.psi * ok
-        bound_prob += torch.sigmoid(actions[:, ACTION["gait_logit"]].reshape(n)) * ok
+        p_bound = torch.sigmoid(actions[:, ACTION["gait_logit"]].reshape(n))
+        bound_prob += p_bound * ok
+        reads += read * ok
+        bound_prob_read += p_bound * read * ok
         tau_dec_abs += sim.tau_dec.abs().mean(dim=1) * ok
         last_xy = torch.where(alive.view(-1, 1), sim.base_pos_w[:, :2], last_xy)
         steps += ok
@@ -398,6 +406,7 @@ where the leg-collision rule ended it, ``AptEnv.termination_part``; -1 otherwise
     out = {"survived": alive, "distance_m": distance, "displacement_m": (last_xy - start_xy).norm(dim=1),
            "energy_J": energy, "bound_steps": bound,
            "bound_prob_steps": bound_prob, "alive_steps": steps, "gait_switches": switches, "gait_changes": changes,
+           "bound_prob_read": bound_prob_read, "gait_reads": reads,
            "tau_dec_abs_Nm": tau_dec_abs / steps.clamp(min=1)}
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in out.items()}
     out["end_reason"] = end_reason.cpu().numpy().astype(np.int64)

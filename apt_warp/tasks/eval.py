@@ -304,6 +304,7 @@ def run_batch(batch, decoders, ckpt: Path, *, duration_s: float, device: str, se
         # bound_fraction over the policy's bound probability instead of its choice
         numbers["bound_probability"] = pooled_ratio(agents["bound_prob_steps"], agents["alive_steps"])
         numbers["gait_changes_per_switch"] = pooled_ratio(agents["gait_changes"], agents["gait_switches"])
+        numbers["bound_probability_at_switch"] = pooled_ratio(agents["bound_prob_read"], agents["gait_reads"])
         runs.append({"speed_m_s": case.speed_m_s, "vx_m_s": case.vx_m_s, "vy_m_s": case.vy_m_s,
                      "heading_rad": case.heading_rad, "tau_dec_scale": case.tau_dec_scale, "gait": case.gait,
                      "terrain": case.terrain_label, "terrain_type": case.terrain, "level": case.level,
