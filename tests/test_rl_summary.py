@@ -50,3 +50,22 @@ def test_rows_without_a_clock_reading_give_no_wall_rate():
     for row in s.iterations:
         del row["at_s"]  # a summary from before the clock was recorded
     assert "samples_per_s_wall" not in s.to_dict("cpu")
+
+
+def test_pooled_extras_is_the_mean_of_every_entrys_values_concatenated():
+    import numpy as np
+    import torch
+
+    from apt_warp.rl.runner import pooled_extras
+
+    entries = [{"a": torch.tensor(1.0), "b": torch.tensor([1.0, 2.0, 3.0]), "c": 0.5},
+               {"a": torch.tensor(4.0), "c": 1.5},  # "b" missing here
+               {"a": torch.tensor(7.0), "b": torch.tensor([5.0]), "c": 2},
+               {"d": torch.tensor([1, 2], dtype=torch.int64)}]
+    got = pooled_extras(entries, "cpu")
+    assert list(got) == ["a", "b", "c", "d"]  # first-seen order, as the stock log iterates
+    assert got["a"].item() == 4.0 and got["c"].item() == pytest.approx(np.mean([0.5, 1.5, 2.0]), rel=1e-7)
+    assert got["b"].item() == np.mean([1.0, 2.0, 3.0, 5.0])  # pooled over values, not a mean of entry means
+    assert got["d"].item() == 1.5 and got["d"].dtype == torch.float32  # ints promote with rsl-rl's float32 start
+    assert all(v.shape == (1,) and v.device.type == "cpu" for v in got.values())
+    assert pooled_extras([], "cpu") == {}

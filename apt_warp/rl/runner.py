@@ -92,6 +92,27 @@ class CurriculumSchedule:
         self._applied = object()
 
 
+def pooled_extras(ep_extras: list[dict], device) -> dict[str, torch.Tensor]:
+    """Each key's mean over an iteration's ``extras`` entries as rsl-rl's ``Logger.log`` takes it (every entry's
+    values concatenated in order, a number as a float32 one-element tensor, then the mean), as one-element CPU
+    tensors of that mean's dtype. One concatenation per key and one device-to-host copy in all, where the stock
+    loop concatenates per entry and synchronises per key: about 3,500 small operations an iteration for the
+    teacher's 70 keys over 50 steps."""
+    keys = list(dict.fromkeys(k for e in ep_extras for k in e))
+    if not keys:
+        return {}
+    means = []
+    for key in keys:
+        parts = [torch.tensor([], device=device)]
+        for e in ep_extras:
+            if key in e:
+                v = e[key] if isinstance(e[key], torch.Tensor) else torch.Tensor([e[key]])
+                parts.append(v.reshape(-1).to(device))
+        means.append(torch.cat(parts).mean())
+    host = torch.stack([m.double() for m in means]).cpu()  # float32 means are exact in float64
+    return {k: host[i].to(m.dtype).reshape(1) for i, (k, m) in enumerate(zip(keys, means))}
+
+
 class AptLogger(Logger):
     """rsl-rl ``Logger`` that also logs ``extras["log"]`` on steps that carry ``extras["episode"]``,
     and feeds a :class:`TrainingSummary` each iteration (on the logging rank)."""
@@ -108,11 +129,10 @@ class AptLogger(Logger):
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
         if self.writer is not None:  # before the stock log, which clears the episode extras
-            # the quoted keys' means over the iteration's steps, in one device-to-host copy
-            keys = [k for k in dict.fromkeys(k for e in self.ep_extras for k in e) if quoted_name(k)]
-            values = [torch.stack([torch.as_tensor(e[k], dtype=torch.float32, device=self.device).mean()
-                                   for e in self.ep_extras if k in e]).mean() for k in keys]
-            means = dict(zip(keys, torch.stack(values).tolist())) if values else {}
+            pooled = pooled_extras(self.ep_extras, self.device)
+            # the stock log then averages one entry per key instead of concatenating every step's, key by key
+            self.ep_extras[:] = [pooled] if pooled else []
+            means = {k: float(v) for k, v in pooled.items() if quoted_name(k)}
             self.summary.record(it, collect_time, learn_time,
                                 statistics.mean(self.rewbuffer) if self.rewbuffer else None,
                                 statistics.mean(self.lenbuffer) if self.lenbuffer else None, means)
