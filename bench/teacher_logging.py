@@ -24,17 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench.common import RESULTS_DIR, card_tag, device_name, print_table, write_json
+from bench.common import RESULTS_DIR, card_tag, device_name, device_sync, print_table, write_json
 
 COLUMNS = [("logger", "logger", "s"), ("keys", "keys", "d"), ("steps", "steps", "d"),
            ("log_ms_median", "log() [ms] median", ".2f"), ("log_ms_min", "min", ".2f")]
-
-
-def _sync(device: str) -> None:
-    import torch
-
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
 
 
 def measure(kind: str, device: str, num_envs: int, keys: int, steps: int, repeats: int) -> dict:
@@ -47,7 +40,7 @@ def measure(kind: str, device: str, num_envs: int, keys: int, steps: int, repeat
     cfg = teacher_config("paper", num_envs=num_envs).train_cfg()
     cls = {"rsl-rl": Logger, "apt": AptLogger}[kind]
     names = [f"Bench/key_{k:02d}" for k in range(keys)]
-    times = []
+    times, sync = [], device_sync(device)
     with tempfile.TemporaryDirectory() as tmp:
         logger = cls(log_dir=tmp, cfg=cfg, env_cfg={}, num_envs=num_envs, is_distributed=False, gpu_world_size=1,
                      gpu_global_rank=0, device=device)
@@ -59,13 +52,13 @@ def measure(kind: str, device: str, num_envs: int, keys: int, steps: int, repeat
                 log = dict(zip(names, (vec + 0.0).unbind()))  # one fresh copy a step, viewed per key
                 log["Bench/python_float"] = 0.5
                 logger.ep_extras.append(log)
-            _sync(device)
+            sync()
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(io.StringIO()):
                 logger.log(it=it, start_it=0, total_it=repeats + 1, collect_time=0.3, learn_time=0.2,
                            loss_dict={"surrogate": 0.0}, learning_rate=3e-4,
                            action_std=torch.ones(4, device=device), rnd_weight=None)
-            _sync(device)
+            sync()
             if it:
                 times.append(time.perf_counter() - t0)
         logger.stop_logging_writer()

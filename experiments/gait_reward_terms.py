@@ -20,20 +20,22 @@ from pathlib import Path
 
 import numpy as np
 
+from apt_warp.layouts import GAITS
 from bench.common import print_table
 from experiments import require_positive, write_cpu_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None, 1.0), (None, None, 3.0), (None, None, 5.0), ("hurdle", 6, 2.0), ("high_step", 6, 2.0),
          ("gap", 6, 2.0), ("stairs", 4, 2.0))
-GAITS = ("trot", "bound")
+COMPARED = GAITS[:2]  # trot and bound, the teacher's two decoders
 COLUMNS = [("lane", "lane", "s"), ("gait", "gait", "s"), ("survived", "alive", ".2f"),
            ("forward_speed_m_s", "v [m/s]", ".2f"), ("reward_per_s", "reward/s", ".3f"),
            ("top_terms", "largest |bound - trot| terms per s", "s")]
 
 
-def term_deltas(trot: dict, bound: dict, top: int = 4) -> dict:
-    """Bound minus trot per weighted term per second alive, the ``top`` largest by magnitude first."""
+def term_deltas(trot: dict, bound: dict, top: int | None = 4) -> dict:
+    """Bound minus trot per weighted term per second alive, largest magnitude first: the ``top`` of them (None:
+    all)."""
     keys = sorted(set(trot) | set(bound), key=lambda k: -abs(bound.get(k, 0.0) - trot.get(k, 0.0)))
     return {k: bound.get(k, 0.0) - trot.get(k, 0.0) for k in keys[:top]}
 
@@ -93,11 +95,10 @@ def main() -> int:
     decoders = load_decoders(source, "cpu")
     rows = []
     for lane in lanes:
-        pair = {gait: run(lane, gait, decoders, ckpt, args) for gait in GAITS}
-        deltas = term_deltas(pair["trot"]["terms_per_s"], pair["bound"]["terms_per_s"])
-        pair["bound"]["delta_per_s"] = {k: pair["bound"]["terms_per_s"][k] - pair["trot"]["terms_per_s"][k]
-                                        for k in pair["bound"]["terms_per_s"]}
-        pair["bound"]["top_terms"] = " ".join(f"{k} {v:+.3f}" for k, v in deltas.items())
+        pair = {gait: run(lane, gait, decoders, ckpt, args) for gait in COMPARED}
+        deltas = term_deltas(pair["trot"]["terms_per_s"], pair["bound"]["terms_per_s"], top=None)
+        pair["bound"]["delta_per_s"] = deltas
+        pair["bound"]["top_terms"] = " ".join(f"{k} {v:+.3f}" for k, v in list(deltas.items())[:4])
         rows += [pair["trot"], pair["bound"]]
         print_table(rows[-2:], COLUMNS, flush=True)
     write_cpu_rows("gait_reward_terms", args, rows, COLUMNS, checkpoint=args.checkpoint)

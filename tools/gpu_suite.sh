@@ -188,7 +188,7 @@ for stage in "$@"; do
       targs="${TEACHER_ARGS:-}"; gflags=""
       # --max-iterations is the run's total, counted from iteration 0: a warm start from iteration 9892 under the
       # preset's 10,000 ran 108 iterations and ended its process (2026-12-24). A deadline bounds a chunk instead.
-      if [ -n "${SUITE_END:-}" ] && ! echo " $targs " | grep -q -- ' --max-iterations '; then
+      if [ -n "${SUITE_END:-}" ] && ! echo " $targs " | grep -Eq -- ' --max-iterations[ =]'; then
         targs="$targs --max-iterations 100000000"; fi
       # GRAPHED=auto: the graphed update / rollout flags that this card's update-graphs rows prove (tools/graph_flags.py);
       # a capture that fails in training after all is written to $art/graphs_failed and the chunk reruns eagerly

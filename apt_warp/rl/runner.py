@@ -95,9 +95,9 @@ class CurriculumSchedule:
 def pooled_extras(ep_extras: list[dict], device) -> dict[str, torch.Tensor]:
     """Each key's mean over an iteration's ``extras`` entries as rsl-rl's ``Logger.log`` takes it (every entry's
     values concatenated in order, a number as a float32 one-element tensor, then the mean), as one-element CPU
-    tensors of that mean's dtype. One concatenation per key and one device-to-host copy in all, where the stock
-    loop concatenates per entry and synchronises per key: about 3,500 small operations an iteration for the
-    teacher's 70 keys over 50 steps."""
+    tensors of that mean's dtype. One concatenation per key and one device-to-host copy for all keys, where the
+    stock loop concatenates entry by entry: about 3,500 small operations an iteration for the teacher's 70 keys
+    over 50 steps. Handed these, the stock loop still copies and reads back each key once."""
     keys = list(dict.fromkeys(k for e in ep_extras for k in e))
     if not keys:
         return {}
