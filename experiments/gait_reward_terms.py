@@ -10,6 +10,13 @@ composed reward, and every weighted S3 term before composition. The schedule coe
 ``--iteration`` (default: the checkpoint's). ``delta_per_s`` is bound minus trot, so a positive value
 is a term that favours the bound. Cases: flat ground at 1, 3 and 5 m/s; the level-6 hurdle, high-step
 and gap lanes and the level-4 stairs at 2 m/s.
+
+``--temperatures`` recomposes the same steps' terms under the 'exp' composition at other temperatures T
+(``--exp-temperature`` of the teacher): ``return_by_temperature`` is each robot's sum over its 10 s (nothing
+after a fall), ``reward_per_s_by_temperature`` that sum per second alive. The last table says which gait
+each T pays more, lane by lane. Under r_pos exp(r_neg / T) a penalty of 1 /s is worth about r_pos / T of
+tracking at the margin (about 0.07 at T = 25, where tracking is about 1.9 /s), so the gait that tracks best
+wins at large T, and the one with the smaller penalties where T is near r_pos, as under a plain sum.
 """
 
 from __future__ import annotations
@@ -54,7 +61,7 @@ def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
                                            tag="gait_reward_terms")
     iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
     env.set_training_iteration(iteration)
-    tally = RewardTally(env)
+    tally = RewardTally(env, temperatures_per_s=tuple(args.temperatures))
     out = rollout(tally, policy, case, int(round(args.duration_s / env.cfg.policy_dt_s)), seed=args.seed)
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     per_s = tally.terms.numpy() / alive_s[:, None]
@@ -63,7 +70,23 @@ def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
             "iteration": iteration, "survived": float(out["survived"].mean()),
             "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
             "reward_per_s": float(np.mean(tally.ret.numpy() / alive_s)),
-            "terms_per_s": {t: float(per_s[:, i].mean()) for i, (t, _w) in enumerate(REWARD_TERMS)}, "top_terms": ""}
+            "terms_per_s": {t: float(per_s[:, i].mean()) for i, (t, _w) in enumerate(REWARD_TERMS)}, "top_terms": "",
+            "return_by_temperature": {f"{t:g}": float(tally.recomposed[:, j].mean())
+                                      for j, t in enumerate(tally.temperatures_per_s)},
+            "reward_per_s_by_temperature": {f"{t:g}": float((tally.recomposed[:, j].numpy() / alive_s).mean())
+                                            for j, t in enumerate(tally.temperatures_per_s)}}
+
+
+def preference_rows(rows: list[dict]) -> list[dict]:
+    """Per lane, bound minus trot of the 10-s return at each recomposed temperature."""
+    out = []
+    for trot, bound in zip(rows[0::2], rows[1::2]):
+        r = {"lane": trot["lane"]}
+        for t, v in bound["return_by_temperature"].items():
+            d = v - trot["return_by_temperature"][t]
+            r[f"T{t}"] = f"{d:+.2f} {'bound' if d > 0 else 'trot'}"
+        out.append(r)
+    return out
 
 
 def main() -> int:
@@ -75,9 +98,13 @@ def main() -> int:
                    help="training iteration of the gait-term schedules (default: the checkpoint's)")
     p.add_argument("--lanes", type=int, nargs="+", default=None, help="indices into LANES (default: all)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--temperatures", type=float, nargs="*", default=[25.0, 10.0, 5.0, 3.0, 2.0],
+                   help="'exp' temperatures T [1/s] to recompose the recorded terms at (none: skip)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
+    if any(not t > 0 for t in args.temperatures):
+        p.error(f"--temperatures must be > 0, got {args.temperatures}")
     lanes = LANES if args.lanes is None else [LANES[i] for i in args.lanes]
 
     from apt_warp.warp_init import init_warp
@@ -101,6 +128,10 @@ def main() -> int:
         pair["bound"]["top_terms"] = " ".join(f"{k} {v:+.3f}" for k, v in list(deltas.items())[:4])
         rows += [pair["trot"], pair["bound"]]
         print_table(rows[-2:], COLUMNS, flush=True)
+    if args.temperatures:
+        prefs = preference_rows(rows)
+        print(f"bound - trot, {args.duration_s:g}-s return recomposed at T [1/s]:")
+        print_table(prefs, [("lane", "lane", "s")] + [(k, k, "s") for k in prefs[0] if k != "lane"], flush=True)
     write_cpu_rows("gait_reward_terms", args, rows, COLUMNS, checkpoint=args.checkpoint)
     return 0
 

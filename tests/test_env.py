@@ -466,6 +466,30 @@ def test_step_reward_composes_the_weighted_terms_before_the_termination_penalty(
     assert seen_negative  # the clip had something to do
 
 
+def test_reward_tally_recomposes_the_steps_terms_at_other_temperatures():
+    """experiments/gait_reward_terms.py: at the env's own temperature the recomposed sum is the reward the env
+    gave; at T = 3 /s it is r_pos * exp(r_neg / 3) of each step's weighted terms, by numpy."""
+    from apt_warp.eval.replay import RewardTally
+    from kernels.rewards import TERM_INDEX
+
+    cfg = EnvConfig.preset("default", num_envs=N, seed=1)
+    e = make_env(cfg)
+    tally = RewardTally(e, temperatures_per_s=(cfg.rewards.exp_temperature_per_s, 3.0))
+    want, alive = np.zeros(N), np.ones(N, dtype=bool)
+    for step in range(5):
+        before = e.b.episode_sums.clone()
+        _, _, done, _ = tally.step(_actions(seed=40 + step) * 2.0)
+        w = (e.b.episode_sums - before).double().numpy()
+        w = np.delete(w, TERM_INDEX["termination"], axis=1)
+        pos, neg = np.clip(w, 0, None).sum(1), np.clip(w, None, 0).sum(1) / cfg.policy_dt_s
+        alive &= ~done.numpy()
+        want += np.where(alive, pos * np.exp(neg / 3.0), 0.0)
+    assert tally.alive.any()
+    np.testing.assert_allclose(tally.recomposed[:, 0].numpy(), tally.reward.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(tally.recomposed[:, 1].numpy(), want, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(want, tally.reward.numpy(), rtol=1e-3)  # another temperature, another reward
+
+
 def test_additive_terms_are_added_after_the_exp_composition():
     from apt_warp.tvae.frozen import FrozenDecoders
     from kernels.rewards import TERM_INDEX

@@ -31,6 +31,7 @@ from apt_warp.env.config import EnvConfig, check_reference_init_share
 from apt_warp.env.env_log import LogMixin
 from apt_warp.env.observations import pack_observations, preprocess_depth, push_depth_, sanitize_
 from apt_warp.env.resets import RESET_DRAWS, RESET_DRAWS_WITH_REFERENCE, ResetMixin
+from apt_warp.env.rewards import compose_reward
 from apt_warp.env.state import StateMixin
 from apt_warp.env.world import WorldMixin
 from apt_warp.graphs import StepGraphs
@@ -324,6 +325,11 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         thighs, shanks) deepest below ``body_clearance_m`` where the leg-collision rule fired, else -1."""
         return self._term_part
 
+    @property
+    def composed_terms(self) -> torch.Tensor:
+        """[K] 1 for the S3 terms that the reward composition takes, 0 for those added after it."""
+        return self._composed
+
     def _rewards(self, nonfinite: torch.Tensor) -> torch.Tensor:
         b, w = self.b, self._wp
         r = self.cfg.rewards
@@ -339,16 +345,7 @@ class AptEnv(WorldMixin, ResetMixin, LogMixin, StateMixin, VecEnv):
         weighted = torch.nan_to_num(b.terms, nan=0.0) * self._term_scale
         weighted = torch.where(nonfinite.view(-1, 1), torch.zeros_like(weighted), weighted)
         b.episode_sums += weighted
-        others = weighted * self._composed  # every term but termination and the additive ones
-        added = (weighted - others).sum(dim=1)
-        if r.composition == "exp":  # positive part damped by the penalties: >= 0 and smooth
-            neg_per_s = others.clamp(max=0.0).sum(dim=1) / self.cfg.policy_dt_s
-            rest = others.clamp(min=0.0).sum(dim=1) * torch.exp(neg_per_s / r.exp_temperature_per_s)
-        else:  # 'clip' is legged_gym's only_positive_rewards
-            rest = others.sum(dim=1)
-            if r.composition == "clip":
-                rest = rest.clamp(min=0.0)
-        return rest + added  # the termination penalty is never composed
+        return compose_reward(weighted, self._composed, r.composition, r.exp_temperature_per_s, self.cfg.policy_dt_s)
 
     # ------------------------------------------------------------------ resets
 

@@ -16,11 +16,14 @@ class RewardTally:
     """The env seen by :func:`apt_warp.eval.rollout.rollout`, summing each world's reward and
     weighted S3 terms (``terms`` [N, K], order of ``REWARD_TERMS``, per policy step as the env adds
     them) while it is alive (the rollout freezes a world at its first done); ``ret`` is its return:
-    the reward of every step it lived, the terminating step and its penalty included."""
+    the reward of every step it lived, the terminating step and its penalty included. ``recomposed``
+    [N, len(temperatures_per_s)] sums, over the same steps as ``terms``, the reward that the 'exp'
+    composition would give those terms at each temperature T [1/s] (:func:`apt_warp.env.rewards.compose_reward`)."""
 
-    def __init__(self, env):
+    def __init__(self, env, temperatures_per_s: tuple[float, ...] = ()):
         import torch
 
+        from apt_warp.env.rewards import compose_reward
         from kernels.rewards import NUM_REWARD_TERMS
 
         self._env = env
@@ -28,6 +31,9 @@ class RewardTally:
         self.reward = torch.zeros(env.num_envs, device=env.device)
         self.ret = torch.zeros(env.num_envs, device=env.device)
         self.terms = torch.zeros(env.num_envs, NUM_REWARD_TERMS, device=env.device)
+        self._compose = compose_reward
+        self.temperatures_per_s = tuple(float(t) for t in temperatures_per_s)
+        self.recomposed = torch.zeros(env.num_envs, len(self.temperatures_per_s), device=env.device)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -44,7 +50,10 @@ class RewardTally:
         obs, rew, done, extras = env.step(actions)
         # a done world's sums were reset in step(): its last terms are lost, and it is frozen anyway
         ok = (self.alive & ~done).float()
-        self.terms += (env.b.episode_sums - before) * ok.view(-1, 1)
+        weighted = env.b.episode_sums - before
+        self.terms += weighted * ok.view(-1, 1)
+        for j, t in enumerate(self.temperatures_per_s):
+            self.recomposed[:, j] += self._compose(weighted, env.composed_terms, "exp", t, env.cfg.policy_dt_s) * ok
         self.reward += rew * ok
         self.ret += rew * self.alive.float()
         self.alive &= ~done
