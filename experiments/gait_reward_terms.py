@@ -12,8 +12,8 @@ is a term that favours the bound. Cases: flat ground at 1, 3 and 5 m/s; the leve
 and gap lanes and the level-4 stairs at 2 m/s.
 
 ``--temperatures`` recomposes the same steps' terms under the 'exp' composition at other temperatures T
-(``--exp-temperature`` of the teacher): ``return_by_temperature`` is each robot's sum over its 10 s (nothing
-after a fall), ``reward_per_s_by_temperature`` that sum per second alive. The last table says which gait
+(``--exp-temperature`` of the teacher): ``return_by_temperature`` is each robot's sum over the rollout
+(nothing after a fall), ``reward_per_s_by_temperature`` that sum per second alive. The last table says which gait
 each T pays more, lane by lane. Under r_pos exp(r_neg / T) a penalty of 1 /s is worth about r_pos / T of
 tracking at the margin (about 0.07 at T = 25, where tracking is about 1.9 /s), so the gait that tracks best
 wins at large T, and the one with the smaller penalties where T is near r_pos, as under a plain sum.
