@@ -85,6 +85,13 @@ def time_stance_sim(sim, steps: int, warmup: int) -> float:
     return time_loop(sim.step, lambda: wp.synchronize_device(sim.device), steps, warmup)
 
 
+def require_positive(parser, **values) -> None:
+    """``parser.error`` for the first of ``values`` (flag name with '_' for '-': value) that is not > 0."""
+    for name, value in values.items():
+        if not value > 0:
+            parser.error(f"--{name.replace('_', '-')} must be > 0, got {value}")
+
+
 def print_table(rows: list[dict], columns: list[tuple[str, str, str]], flush: bool = False) -> None:
     """columns: (key, header, format)."""
     headers = [h for _, h, _ in columns]

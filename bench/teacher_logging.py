@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench.common import RESULTS_DIR, card_tag, device_name, device_sync, print_table, write_json
+from bench.common import RESULTS_DIR, card_tag, device_name, device_sync, print_table, require_positive, write_json
 
 COLUMNS = [("logger", "logger", "s"), ("keys", "keys", "d"), ("steps", "steps", "d"),
            ("log_ms_median", "log() [ms] median", ".2f"), ("log_ms_min", "min", ".2f")]
@@ -62,6 +62,8 @@ def measure(kind: str, device: str, num_envs: int, keys: int, steps: int, repeat
             if it:
                 times.append(time.perf_counter() - t0)
         logger.stop_logging_writer()
+        # rsl-rl's stop leaves a tensorboard SummaryWriter open, whose thread may still write into tmp
+        getattr(logger.writer, "close", lambda: None)()
     return {"logger": kind, "keys": keys + 1, "steps": steps, "repeats": repeats,
             "log_ms_median": 1e3 * statistics.median(times), "log_ms_min": 1e3 * min(times)}
 
@@ -75,9 +77,7 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    for name in ("num_envs", "keys", "steps", "repeats"):
-        if getattr(args, name) <= 0:
-            p.error(f"--{name.replace('_', '-')} must be > 0")
+    require_positive(p, num_envs=args.num_envs, keys=args.keys, steps=args.steps, repeats=args.repeats)
 
     from apt_warp.warp_init import init_warp
 

@@ -18,13 +18,6 @@ def write_cpu_rows(name: str, args, rows: list, columns, **meta) -> Path:
     return out
 
 
-def require_positive(parser, **values) -> None:
-    """``parser.error`` for the first of ``values`` (flag name with '_' for '-': value) that is not > 0."""
-    for name, value in values.items():
-        if not value > 0:
-            parser.error(f"--{name.replace('_', '-')} must be > 0, got {value}")
-
-
 def cpu_decoders(parser, checkpoint: str, decoders: str):
     """The TVAE decoders of ``decoders`` on the CPU (2 threads) for a probe that runs ``checkpoint``'s policy;
     ``parser.error`` where either file is missing."""

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import print_table
-from experiments import require_positive, write_cpu_rows
+from bench.common import print_table, require_positive
+from experiments import write_cpu_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None), ("hurdle", 4), ("high_step", 4), ("gap", 4))

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from apt_warp.layouts import GAITS
-from bench.common import print_table
-from experiments import require_positive, write_cpu_rows
+from bench.common import print_table, require_positive
+from experiments import write_cpu_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ((None, None, 1.0), (None, None, 3.0), (None, None, 5.0), ("hurdle", 6, 2.0), ("high_step", 6, 2.0),
@@ -78,7 +78,7 @@ def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
 
 
 def preference_rows(rows: list[dict]) -> list[dict]:
-    """Per lane, bound minus trot of the 10-s return at each recomposed temperature."""
+    """Per lane, bound minus trot of the rollout's return at each recomposed temperature."""
     out = []
     for trot, bound in zip(rows[0::2], rows[1::2]):
         r = {"lane": trot["lane"]}

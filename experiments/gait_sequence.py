@@ -18,7 +18,8 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
-from experiments import cpu_decoders, require_positive, write_cpu_rows
+from bench.common import require_positive
+from experiments import cpu_decoders, write_cpu_rows
 
 CASES = (("flat", 1.0), ("flat", 2.0), ("flat", 3.0), ("flat", 5.0),
          ("hurdle", 2.0), ("high_step", 2.0), ("gap", 2.0), ("stairs", 2.0))

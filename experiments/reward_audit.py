@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import print_table
-from experiments import require_positive, write_cpu_rows
+from bench.common import print_table, require_positive
+from experiments import write_cpu_rows
 from experiments.decoder_probe import RewardTally, rollout_row
 
 ROOT = Path(__file__).resolve().parents[1]

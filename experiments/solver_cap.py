@@ -19,8 +19,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench.common import print_table
-from experiments import require_positive, write_cpu_rows
+from bench.common import print_table, require_positive
+from experiments import write_cpu_rows
 
 COLUMNS = [("solver_iterations", "cap", "d"), ("case", "case", "s"), ("alive", "alive", ".2f"),
            ("speed_m_s", "v [m/s]", ".2f"), ("cot", "COT", ".3f")]
