@@ -62,7 +62,8 @@ def measure(kind: str, device: str, num_envs: int, keys: int, steps: int, repeat
             if it:
                 times.append(time.perf_counter() - t0)
         logger.stop_logging_writer()
-        # rsl-rl's stop leaves a tensorboard SummaryWriter open, whose thread may still write into tmp
+        # rsl-rl's stop leaves a tensorboard SummaryWriter open (AptLogger's now closes it): its thread could
+        # still write into tmp
         getattr(logger.writer, "close", lambda: None)()
     return {"logger": kind, "keys": keys + 1, "steps": steps, "repeats": repeats,
             "log_ms_median": 1e3 * statistics.median(times), "log_ms_min": 1e3 * min(times)}

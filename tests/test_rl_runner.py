@@ -206,6 +206,26 @@ def test_logger_logs_env_log_next_to_episode_sums():
     assert seen == [{"rew_a": 1.0, "gait/x": 2.0}]
 
 
+def test_logger_stop_closes_the_tensorboard_writer(tmp_path):
+    """rsl-rl's stop leaves a ``SummaryWriter``'s thread writing into the run directory (it raced the clean-up
+    of a temporary one); the stop must end it, with the last scalar in the file."""
+    import threading
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    threads = set(threading.enumerate())
+    logger = AptLogger(log_dir=str(tmp_path), cfg=tiny_teacher_config().train_cfg(), env_cfg={}, num_envs=2,
+                       is_distributed=False, gpu_world_size=1, gpu_global_rank=0, device="cpu")
+    logger.init_logging_writer()
+    logger.writer.add_scalar("Probe/last", 7.5, 3)
+    assert set(threading.enumerate()) - threads  # the writer's thread
+    logger.stop_logging_writer()
+    assert not set(threading.enumerate()) - threads
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("Probe/last")] == [(3, 7.5)]
+
+
 def test_rng_states_and_numpy_env_state_survive_a_checkpoint(tmp_path):
     import random
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.log_writer import LogWriter
 from rsl_rl.utils.logger import Logger
 
 from apt_warp.device_info import gpu_memory_mib
@@ -146,6 +147,14 @@ class AptLogger(Logger):
 
     deadline: float | None = None
     """``time.monotonic()`` after which the run stops at the end of the current iteration."""
+
+    def stop_logging_writer(self) -> None:
+        """rsl-rl's stop, then close a tensorboard ``SummaryWriter``, which the stock stop leaves open: its
+        last scalars (it flushes every 10 s) would be lost when the process ends right after the run."""
+        super().stop_logging_writer()
+        close = getattr(self.writer, "close", None)
+        if close is not None and not isinstance(self.writer, LogWriter):
+            close()
 
     def state_dict(self) -> dict:
         """The episode statistics in flight: each env's return and length so far and the windows of the
