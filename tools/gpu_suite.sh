@@ -34,11 +34,10 @@
 #   graphs                            CUDA-graphed env step against the plain step (bench/env_graph_check.py)
 #   breakdown                         time per phase of one env step (BREAKDOWN_WORLDS, default 4096) (ENV_WORLDS: env bench world counts, default 1024 4096 8192)
 #   kcache                            Warp's kernel cache (WARP_CACHE_PATH or ~/.cache/warp) -> $OUT/warp_kcache.tgz.NN
-#                                     (15 MB parts, in place of the full checkpoint's parts); bring it back as .kcache/ (ignored) and carry it in a call of its own (the wheel
-#                                     parts leave no room) that runs kcache-restore (a fresh
-#                                     machine then skips the kernels that did not change; the cubins are per arch: sm_90
-#                                     serves the H100 and the H200 alike)
-#   kcache-restore                    unpack .kcache/warp_kcache.tgz.* into the kernel cache
+#                                     (15 MB parts, in place of the full checkpoint's parts)
+#   kcache-restore                    unpack .kcache/warp_kcache.tgz.* into the kernel cache: carry .kcache beside the
+#                                     last wheel part, built without a GPU by tools/warp_kcache_cpu.py --clean --pack
+#                                     .kcache (sm_90: the H100 and the H200 alike; modules it misses compile as before)
 #   dataset                           paper motion dataset on the machine's CPUs (DATASET_CPUS, default 4-15)
 #   tvae                              paper TVAE on the GPU for TVAE_MIN minutes (default 3.5) -> $OUT/apt_module.pt
 #   teacher                           paper teacher for TEACHER_MIN minutes (default 8), resuming $ART/teacher, on
