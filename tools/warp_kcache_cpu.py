@@ -61,7 +61,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # graphed update/rollout (--set teacher.graphed_*) refuse a CPU device and change no Warp kernel.
 DEFAULT_TEACHER_ARGS = (
     "--cuda-graphs --curriculum full --reference-init 0.5 --set teacher.sync_free_update=true "
-    "--exp-temperature 3 --schedule-iterations 12000 --set env.rewards.weights.gait_diversity=-15 "
+    "--schedule-iterations 12000 --set env.rewards.weights.gait_diversity=-15 "
     "--set env.curriculum.promote_distance_m=13.9"
 )
 # gpu_suite.sh student's default teacher first; any teacher policy builds the same student env and kernels
