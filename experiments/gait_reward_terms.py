@@ -17,6 +17,8 @@ and gap lanes and the level-4 stairs at 2 m/s.
 each T pays more, lane by lane. Under r_pos exp(r_neg / T) a penalty of 1 /s is worth about r_pos / T of
 tracking at the margin (about 0.07 at T = 25, where tracking is about 1.9 /s), so the gait that tracks best
 wins at large T, and the one with the smaller penalties where T is near r_pos, as under a plain sum.
+``--scale TERM=K`` multiplies those weighted terms by K before the recomposition (the env's reward, and so
+the rollout, stay as they are): what a re-weighted reward would pay the same steps.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
                                            tag="gait_reward_terms")
     iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
     env.set_training_iteration(iteration)
-    tally = RewardTally(env, temperatures_per_s=tuple(args.temperatures))
+    tally = RewardTally(env, temperatures_per_s=tuple(args.temperatures), term_scales=args.term_scales)
     out = rollout(tally, policy, case, int(round(args.duration_s / env.cfg.policy_dt_s)), seed=args.seed)
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     per_s = tally.terms.numpy() / alive_s[:, None]
@@ -89,6 +91,22 @@ def preference_rows(rows: list[dict]) -> list[dict]:
     return out
 
 
+def parse_term_scales(p: argparse.ArgumentParser, items: list[str]) -> dict[str, float]:
+    from kernels.rewards import TERM_INDEX
+
+    scales = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            k = float(value)
+        except ValueError:
+            k = None
+        if not sep or k is None or name not in TERM_INDEX:
+            p.error(f"--scale {item!r}: want TERM=K with TERM one of {list(TERM_INDEX)}")
+        scales[name] = k
+    return scales
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="policy file or checkpoint")
@@ -100,9 +118,12 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--temperatures", type=float, nargs="*", default=[25.0, 10.0, 5.0, 3.0, 2.0],
                    help="'exp' temperatures T [1/s] to recompose the recorded terms at (none: skip)")
+    p.add_argument("--scale", nargs="*", default=[], metavar="TERM=K",
+                   help="multiply these weighted terms by K before recomposing (the env's own reward is unchanged)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
+    args.term_scales = parse_term_scales(p, args.scale)
     if any(not t > 0 for t in args.temperatures):
         p.error(f"--temperatures must be > 0, got {args.temperatures}")
     lanes = LANES if args.lanes is None else [LANES[i] for i in args.lanes]

@@ -490,6 +490,30 @@ def test_reward_tally_recomposes_the_steps_terms_at_other_temperatures():
     assert not np.allclose(want, tally.reward.numpy(), rtol=1e-3)  # another temperature, another reward
 
 
+def test_reward_tally_scales_named_terms_before_recomposing():
+    """A term scale multiplies that weighted term of each step before the composition (numpy reference)."""
+    from apt_warp.eval.replay import RewardTally
+    from kernels.rewards import TERM_INDEX
+
+    cfg = EnvConfig.preset("default", num_envs=N, seed=1)
+    e = make_env(cfg)
+    tally = RewardTally(e, temperatures_per_s=(25.0,), term_scales={"joint_acceleration": 3.0})
+    want, alive = np.zeros(N), np.ones(N, dtype=bool)
+    for step in range(5):
+        before = e.b.episode_sums.clone()
+        _, _, done, _ = tally.step(_actions(seed=60 + step) * 2.0)
+        w = (e.b.episode_sums - before).double().numpy()
+        w[:, TERM_INDEX["joint_acceleration"]] *= 3.0
+        w = np.delete(w, TERM_INDEX["termination"], axis=1)
+        pos, neg = np.clip(w, 0, None).sum(1), np.clip(w, None, 0).sum(1) / cfg.policy_dt_s
+        alive &= ~done.numpy()
+        want += np.where(alive, pos * np.exp(neg / 25.0), 0.0)
+    np.testing.assert_allclose(tally.recomposed[:, 0].numpy(), want, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(want, tally.reward.numpy(), rtol=1e-4)  # the scaled term changed the reward
+    with pytest.raises(ValueError, match="no reward term"):
+        RewardTally(e, term_scales={"joint_accel": 2.0})
+
+
 def test_additive_terms_are_added_after_the_exp_composition():
     from apt_warp.tvae.frozen import FrozenDecoders
     from kernels.rewards import TERM_INDEX

@@ -3,6 +3,7 @@ lane) and gait_sequence.describe."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from experiments.promotion_vs_success import verdicts
 
@@ -37,6 +38,19 @@ def test_gait_reward_terms_ranks_the_terms_by_how_much_they_favour_one_gait():
     assert list(deltas) == ["joint_acceleration", "termination", "foot_clearance"]
     assert deltas["joint_acceleration"] == 2.0  # bound minus trot: the bound pays 2 /s less
     assert deltas["termination"] == -0.2 and abs(deltas["foot_clearance"] + 0.1) < 1e-12
+
+
+def test_gait_reward_terms_scale_flags_name_reward_terms():
+    import argparse
+
+    from experiments.gait_reward_terms import parse_term_scales
+
+    p = argparse.ArgumentParser()
+    assert parse_term_scales(p, ["joint_acceleration=6", "foot_clearance=0.5"]) == {
+        "joint_acceleration": 6.0, "foot_clearance": 0.5}
+    for bad in (["joint_accel=6"], ["joint_acceleration"], ["joint_acceleration=x"]):
+        with pytest.raises(SystemExit):
+            parse_term_scales(p, bad)
 
 
 def test_gait_joint_acceleration_differences_stay_inside_each_trajectory():

@@ -18,9 +18,11 @@ class RewardTally:
     them) while it is alive (the rollout freezes a world at its first done); ``ret`` is its return:
     the reward of every step it lived, the terminating step and its penalty included. ``recomposed``
     [N, len(temperatures_per_s)] sums, over the same steps as ``terms``, the reward that the 'exp'
-    composition would give those terms at each temperature T [1/s] (:func:`apt_warp.env.rewards.compose_reward`)."""
+    composition would give those terms at each temperature T [1/s] (:func:`apt_warp.env.rewards.compose_reward`),
+    each weighted term first multiplied by its ``term_scales`` entry (a term's weight times the scale; 1 for the
+    terms not named)."""
 
-    def __init__(self, env, temperatures_per_s: tuple[float, ...] = ()):
+    def __init__(self, env, temperatures_per_s: tuple[float, ...] = (), term_scales: dict[str, float] | None = None):
         import torch
 
         from apt_warp.env.rewards import compose_reward
@@ -34,6 +36,15 @@ class RewardTally:
         self._compose = compose_reward
         self.temperatures_per_s = tuple(float(t) for t in temperatures_per_s)
         self.recomposed = torch.zeros(env.num_envs, len(self.temperatures_per_s), device=env.device)
+        from kernels.rewards import TERM_INDEX
+
+        unknown = set(term_scales or {}) - set(TERM_INDEX)
+        if unknown:
+            raise ValueError(f"term_scales: no reward term {sorted(unknown)}; the terms: {list(TERM_INDEX)}")
+        self.term_scales = dict(term_scales or {})
+        self._scale = torch.ones(NUM_REWARD_TERMS, device=env.device)
+        for name, k in self.term_scales.items():
+            self._scale[TERM_INDEX[name]] = float(k)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -53,7 +64,8 @@ class RewardTally:
         weighted = env.b.episode_sums - before
         self.terms += weighted * ok.view(-1, 1)
         for j, t in enumerate(self.temperatures_per_s):
-            self.recomposed[:, j] += self._compose(weighted, env.composed_terms, "exp", t, env.cfg.policy_dt_s) * ok
+            self.recomposed[:, j] += self._compose(weighted * self._scale, env.composed_terms, "exp", t,
+                                                   env.cfg.policy_dt_s) * ok
         self.reward += rew * ok
         self.ret += rew * self.alive.float()
         self.alive &= ~done
