@@ -26,7 +26,7 @@ class RewardTally:
         import torch
 
         from apt_warp.env.rewards import compose_reward
-        from kernels.rewards import NUM_REWARD_TERMS
+        from kernels.rewards import NUM_REWARD_TERMS, TERM_INDEX
 
         self._env = env
         self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
@@ -36,8 +36,6 @@ class RewardTally:
         self._compose = compose_reward
         self.temperatures_per_s = tuple(float(t) for t in temperatures_per_s)
         self.recomposed = torch.zeros(env.num_envs, len(self.temperatures_per_s), device=env.device)
-        from kernels.rewards import TERM_INDEX
-
         unknown = set(term_scales or {}) - set(TERM_INDEX)
         if unknown:
             raise ValueError(f"term_scales: no reward term {sorted(unknown)}; the terms: {list(TERM_INDEX)}")
@@ -63,9 +61,9 @@ class RewardTally:
         ok = (self.alive & ~done).float()
         weighted = env.b.episode_sums - before
         self.terms += weighted * ok.view(-1, 1)
+        scaled = weighted * self._scale if self.term_scales else weighted
         for j, t in enumerate(self.temperatures_per_s):
-            self.recomposed[:, j] += self._compose(weighted * self._scale, env.composed_terms, "exp", t,
-                                                   env.cfg.policy_dt_s) * ok
+            self.recomposed[:, j] += self._compose(scaled, env.composed_terms, "exp", t, env.cfg.policy_dt_s) * ok
         self.reward += rew * ok
         self.ret += rew * self.alive.float()
         self.alive &= ~done

@@ -150,7 +150,7 @@ class AptLogger(Logger):
 
     def stop_logging_writer(self) -> None:
         """rsl-rl's stop, then close a tensorboard ``SummaryWriter``, which the stock stop leaves open: its
-        last scalars (it flushes every 10 s) would be lost when the process ends right after the run."""
+        writer thread outlives the run and keeps the run directory's event file open."""
         super().stop_logging_writer()
         close = getattr(self.writer, "close", None)
         if close is not None and not isinstance(self.writer, LogWriter):
