@@ -49,7 +49,7 @@ def term_deltas(trot: dict, bound: dict, top: int | None = 4) -> dict:
     return {k: bound.get(k, 0.0) - trot.get(k, 0.0) for k in keys[:top]}
 
 
-def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
+def run(lane, gait: str, decoders, ckpt: Path, args, kept: list | None = None) -> dict:
     from apt_warp.eval.replay import RewardTally
     from apt_warp.eval.rollout import EvalCase, rollout
     from apt_warp.rl.checkpoint import read_checkpoint
@@ -63,11 +63,16 @@ def run(lane, gait: str, decoders, ckpt: Path, args) -> dict:
                                            tag="gait_reward_terms")
     iteration = args.iteration if args.iteration is not None else int(read_checkpoint(ckpt).get("iteration") or 0)
     env.set_training_iteration(iteration)
-    tally = RewardTally(env, temperatures_per_s=tuple(args.temperatures), term_scales=args.term_scales)
+    tally = RewardTally(env, temperatures_per_s=tuple(args.temperatures), term_scales=args.term_scales,
+                        keep_steps=kept is not None)
     out = rollout(tally, policy, case, int(round(args.duration_s / env.cfg.policy_dt_s)), seed=args.seed)
     alive_s = np.maximum(out["time_survived_s"], env.cfg.policy_dt_s)
     per_s = tally.terms.numpy() / alive_s[:, None]
     name = "flat" if terrain is None else f"{terrain} L{level}"
+    if kept is not None:  # the steps that experiments/gait_lever_grid.py prices again
+        kept.append({"steps": tally.steps().numpy().astype(np.float32), "alive_s": alive_s.astype(np.float32),
+                     "composed": env.composed_terms.cpu().numpy().astype(np.float32),
+                     "policy_dt_s": env.cfg.policy_dt_s})
     return {"lane": f"{name} {speed:g} m/s", "terrain": terrain, "level": level, "speed_m_s": speed, "gait": gait,
             "iteration": iteration, "survived": float(out["survived"].mean()),
             "forward_speed_m_s": float(np.mean(out["distance_m"] / alive_s)),
@@ -120,6 +125,8 @@ def main() -> int:
                    help="'exp' temperatures T [1/s] to recompose the recorded terms at (none: skip)")
     p.add_argument("--scale", nargs="*", default=[], metavar="TERM=K",
                    help="multiply these weighted terms by K before recomposing (the env's own reward is unchanged)")
+    p.add_argument("--save-steps", default=None, metavar="NPZ",
+                   help="also write every row's per-step weighted terms here (experiments/gait_lever_grid.py)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     require_positive(p, num_envs=args.num_envs, duration_s=args.duration_s)
@@ -141,9 +148,9 @@ def main() -> int:
     source = argparse.Namespace(decoders=None, stub_decoders=False, seed=args.seed)
     match_checkpoint_file_decoders(source, ckpt)  # the decoders the teacher was trained with
     decoders = load_decoders(source, "cpu")
-    rows = []
+    rows, kept = [], ([] if args.save_steps else None)
     for lane in lanes:
-        pair = {gait: run(lane, gait, decoders, ckpt, args) for gait in COMPARED}
+        pair = {gait: run(lane, gait, decoders, ckpt, args, kept) for gait in COMPARED}
         deltas = term_deltas(pair["trot"]["terms_per_s"], pair["bound"]["terms_per_s"], top=None)
         pair["bound"]["delta_per_s"] = deltas
         pair["bound"]["top_terms"] = " ".join(f"{k} {v:+.3f}" for k, v in list(deltas.items())[:4])
@@ -154,7 +161,28 @@ def main() -> int:
         print(f"bound - trot, {args.duration_s:g}-s return recomposed at T [1/s]:")
         print_table(prefs, [("lane", "lane", "s")] + [(k, k, "s") for k in prefs[0] if k != "lane"], flush=True)
     write_cpu_rows("gait_reward_terms", args, rows, COLUMNS, checkpoint=args.checkpoint)
+    if kept is not None:
+        save_steps(args.save_steps, rows, kept, args)
     return 0
+
+
+def save_steps(path: str, rows: list[dict], kept: list[dict], args) -> None:
+    """One npz: ``steps_<i>`` [S, N, K] and ``alive_s_<i>`` [N] of row i, the composed mask [K], the policy dt, the
+    term names and the rows' lane, gait, iteration and checkpoint (``meta``, JSON)."""
+    import json
+
+    from kernels.rewards import REWARD_TERMS
+
+    arrays = {}
+    for i, k in enumerate(kept):
+        arrays[f"steps_{i}"], arrays[f"alive_s_{i}"] = k["steps"], k["alive_s"]
+    meta = {"checkpoint": args.checkpoint, "terms": [t for t, _w in REWARD_TERMS],
+            "policy_dt_s": kept[0]["policy_dt_s"], "duration_s": args.duration_s, "seed": args.seed,
+            "rows": [{k: r[k] for k in ("lane", "terrain", "level", "speed_m_s", "gait", "iteration", "survived",
+                                       "forward_speed_m_s")} for r in rows]}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, composed=kept[0]["composed"], meta=np.array(json.dumps(meta)), **arrays)
+    print(f"wrote {path} ({len(kept)} rows of steps)")
 
 
 if __name__ == "__main__":

@@ -514,6 +514,40 @@ def test_reward_tally_scales_named_terms_before_recomposing():
         RewardTally(e, term_scales={"joint_accel": 2.0})
 
 
+def test_reward_tally_keeps_the_steps_that_recompose_steps_prices_again():
+    """The kept steps are each living world's weighted terms; recompose_steps prices them under other scales
+    and temperatures as the numpy 'exp' composition does, with nothing after a world's first done."""
+    from apt_warp.eval.replay import RewardTally, recompose_steps
+    from kernels.rewards import NUM_REWARD_TERMS, TERM_INDEX
+
+    cfg = EnvConfig.preset("default", num_envs=N, seed=1)
+    e = make_env(cfg)
+    tally = RewardTally(e, temperatures_per_s=(10.0,), keep_steps=True)
+    rec, alive = [], np.ones(N, dtype=bool)
+    for step in range(6):
+        before = e.b.episode_sums.clone()
+        _, _, done, _ = tally.step(_actions(seed=70 + step) * 3.0)
+        alive &= ~done.numpy()
+        rec.append((e.b.episode_sums - before).double().numpy() * alive[:, None])
+    rec = np.stack(rec)
+    steps = tally.steps()
+    assert steps.shape == (6, N, NUM_REWARD_TERMS)
+    np.testing.assert_allclose(steps.numpy(), rec, rtol=1e-6, atol=1e-7)
+    scale = torch.ones(NUM_REWARD_TERMS)
+    scale[TERM_INDEX["joint_acceleration"]] = 6.0
+    w = rec * scale.double().numpy()
+    w = np.delete(w, TERM_INDEX["termination"], axis=2)
+    pos, neg = np.clip(w, 0, None).sum(2), np.clip(w, None, 0).sum(2) / cfg.policy_dt_s
+    for t in (25.0, 3.0):
+        got = recompose_steps(steps, e.composed_terms.cpu(), t, cfg.policy_dt_s, scale)
+        np.testing.assert_allclose(got.numpy(), (pos * np.exp(neg / t)).sum(0), rtol=1e-5, atol=1e-6)
+    # unscaled at the tally's own temperature: the same sum the tally made step by step
+    np.testing.assert_allclose(recompose_steps(steps, e.composed_terms.cpu(), 10.0, cfg.policy_dt_s).numpy(),
+                               tally.recomposed[:, 0].numpy(), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="keep_steps"):
+        RewardTally(e).steps()
+
+
 def test_additive_terms_are_added_after_the_exp_composition():
     from apt_warp.tvae.frozen import FrozenDecoders
     from kernels.rewards import TERM_INDEX

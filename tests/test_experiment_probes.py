@@ -75,3 +75,51 @@ def test_gait_joint_acceleration_differences_stay_inside_each_trajectory():
     assert qdd_w.shape == (34 + 5, 2) and list(who_w) == [0] * 34 + [1] * 5
     assert np.isclose(qdd_w[0, 0], (0.0 - np.sin(-w * dt)) / dt) and np.all(qdd_w[34:] == 0.0)
     assert np.array_equal(qdd_w[1:34], qdd[:33])
+
+
+def test_gait_lever_grid_prices_saved_steps_and_scores_them_against_the_papers_choice(tmp_path):
+    import json
+
+    from experiments.gait_lever_grid import load_steps, price, score, standing_lanes, wanted_gait
+
+    terms, dt = ["lin_vel_tracking", "joint_acceleration", "termination"], 0.02
+    rows = [{"lane": lane, "terrain": ter, "level": lvl, "speed_m_s": v, "gait": g, "iteration": 1,
+             "survived": 1.0, "forward_speed_m_s": v} for lane, ter, lvl, v in
+            [("flat 1 m/s", None, None, 1.0), ("gap L6 2 m/s", "gap", 6, 2.0)] for g in ("trot", "bound")]
+    # two robots, two steps each: tracking +0.04 a step; the trot's joint acceleration -0.004 a step on flat ground,
+    # the bound's -0.012 (three times the trot's) on flat ground and -0.002 on the gap
+    ja = {0: -0.004, 1: -0.012, 2: -0.008, 3: -0.002}
+    arrays = {}
+    for i in range(4):
+        st = np.zeros((2, 2, 3), np.float32)
+        st[:, :, 0], st[:, :, 1] = 0.04, ja[i]
+        st[1, 1] = 0.0  # robot 1 fell after its first step: a frozen world's row is zero
+        arrays[f"steps_{i}"], arrays[f"alive_s_{i}"] = st, np.array([2 * dt, dt], np.float32)
+    meta = {"checkpoint": "p.pt", "terms": terms, "policy_dt_s": dt, "rows": rows}
+    np.savez_compressed(tmp_path / "s.npz", composed=np.array([1, 1, 0], np.float32),
+                        meta=np.array(json.dumps(meta)), **arrays)
+    m, loaded = load_steps(str(tmp_path / "s.npz"))
+    assert [r["lane"] for r in loaded] == [r["lane"] for r in rows] and loaded[0]["steps"].shape == (2, 2, 3)
+
+    def per_s(i, k, t):  # numpy reference: 0.04 exp(k ja / dt / T) a living step, over the time alive
+        r = 0.04 * np.exp(k * ja[i] / dt / t)
+        return float(np.mean([2 * r / (2 * dt), r / dt]))
+
+    for k, t in ((1.0, 25.0), (6.0, 10.0)):
+        paid = price(loaded, m, {"joint_acceleration": k}, t)
+        for i, r in enumerate(rows):
+            assert abs(paid[f"{r['lane']}|{r['gait']}"] - per_s(i, k, t)) < 1e-5
+    assert wanted_gait(rows[0]) == "trot" and wanted_gait(rows[2]) == "bound"
+    assert wanted_gait({"terrain": None, "speed_m_s": 5.0}) == "bound"
+    assert wanted_gait({"terrain": "stairs", "level": 6, "speed_m_s": 2.0}) is None
+    assert wanted_gait({"terrain": "gap", "level": 4, "speed_m_s": 2.0}) is None
+    s = score(loaded, price(loaded, m, {}, 25.0), None)
+    # flat: the trot's smaller penalty wins; gap: the bound's: both as the paper chooses
+    assert s["as_paper"] == 2 and s["scored"] == 2 and s["min_margin"] > 0
+    assert s["lanes"]["flat 1 m/s"].startswith("trot") and s["lanes"]["gap L6 2 m/s"].startswith("bound")
+    # a standing recording counts only where both its gaits stand
+    stand_rows = [dict(r, forward_speed_m_s=0.02) for r in rows[:2]] + [dict(r, forward_speed_m_s=0.5) for r in rows[2:]]
+    assert standing_lanes(stand_rows) == {"flat 1 m/s"}
+    half = {k: v / 2 for k, v in price(loaded, m, {}, 25.0).items()}
+    s = score(loaded, price(loaded, m, {}, 25.0), half, {"flat 1 m/s"})
+    assert list(s["run_over_stand"]) == ["flat 1 m/s"] and abs(s["run_over_stand"]["flat 1 m/s"] - 2.0) < 1e-9

@@ -20,9 +20,12 @@ class RewardTally:
     [N, len(temperatures_per_s)] sums, over the same steps as ``terms``, the reward that the 'exp'
     composition would give those terms at each temperature T [1/s] (:func:`apt_warp.env.rewards.compose_reward`),
     each weighted term first multiplied by its ``term_scales`` entry (a term's weight times the scale; 1 for the
-    terms not named)."""
+    terms not named). ``keep_steps`` also keeps each step's unscaled weighted terms of the living worlds on the
+    CPU (``steps()`` [S, N, K], zero once a world is frozen), so that :func:`recompose_steps` can price the same
+    steps under any scales and temperatures later without another rollout."""
 
-    def __init__(self, env, temperatures_per_s: tuple[float, ...] = (), term_scales: dict[str, float] | None = None):
+    def __init__(self, env, temperatures_per_s: tuple[float, ...] = (), term_scales: dict[str, float] | None = None,
+                 keep_steps: bool = False):
         import torch
 
         from apt_warp.env.rewards import compose_reward
@@ -43,6 +46,15 @@ class RewardTally:
         self._scale = torch.ones(NUM_REWARD_TERMS, device=env.device)
         for name, k in self.term_scales.items():
             self._scale[TERM_INDEX[name]] = float(k)
+        self._kept: list | None = [] if keep_steps else None
+
+    def steps(self):
+        """The kept steps' weighted terms [S, N, K] (``keep_steps=True``)."""
+        import torch
+
+        if self._kept is None:
+            raise ValueError("RewardTally(keep_steps=True) keeps the steps")
+        return torch.stack(self._kept) if self._kept else torch.zeros(0, *self.terms.shape)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -61,6 +73,8 @@ class RewardTally:
         ok = (self.alive & ~done).float()
         weighted = env.b.episode_sums - before
         self.terms += weighted * ok.view(-1, 1)
+        if self._kept is not None:
+            self._kept.append((weighted * ok.view(-1, 1)).cpu())
         scaled = weighted * self._scale if self.term_scales else weighted
         for j, t in enumerate(self.temperatures_per_s):
             self.recomposed[:, j] += self._compose(scaled, env.composed_terms, "exp", t, env.cfg.policy_dt_s) * ok
@@ -68,6 +82,16 @@ class RewardTally:
         self.ret += rew * self.alive.float()
         self.alive &= ~done
         return obs, rew, done, extras
+
+
+def recompose_steps(steps, composed, temperature_per_s: float, policy_dt_s: float, scale=None):
+    """Each world's return [N] under the 'exp' composition at ``temperature_per_s`` [1/s] of the kept weighted
+    terms ``steps`` [S, N, K] (:meth:`RewardTally.steps`), each term first multiplied by ``scale`` [K] (None: 1);
+    ``composed`` [K] as in :func:`apt_warp.env.rewards.compose_reward`. A frozen world's zero rows add nothing."""
+    from apt_warp.env.rewards import compose_reward
+
+    w = steps if scale is None else steps * scale
+    return compose_reward(w, composed, "exp", temperature_per_s, policy_dt_s).sum(dim=0)
 
 
 def cycle_of(ds, gait: str, speed: float) -> dict:
