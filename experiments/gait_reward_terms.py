@@ -18,7 +18,9 @@ each T pays more, lane by lane. Under r_pos exp(r_neg / T) a penalty of 1 /s is 
 tracking at the margin (about 0.07 at T = 25, where tracking is about 1.9 /s), so the gait that tracks best
 wins at large T, and the one with the smaller penalties where T is near r_pos, as under a plain sum.
 ``--scale TERM=K`` multiplies those weighted terms by K before the recomposition (the env's reward, and so
-the rollout, stay as they are): what a re-weighted reward would pay the same steps.
+the rollout, stay as they are): what a re-weighted reward would pay the same steps. ``--save-steps S.npz``
+keeps every step's weighted terms, so that ``experiments/gait_lever_grid.py`` can price a grid of scales and
+temperatures without another rollout.
 """
 
 from __future__ import annotations
