@@ -53,29 +53,13 @@ def wanted_gait(row: dict) -> str | None:
     return None
 
 
-def parse_scale_grid(p: argparse.ArgumentParser, items: list[str], terms: list[str]) -> dict[str, list[float]]:
-    grid = {}
-    for item in items:
-        name, sep, values = item.partition("=")
-        try:
-            ks = [float(v) for v in values.split(",")]
-        except ValueError:
-            ks = []
-        if not sep or not ks or name not in terms:
-            p.error(f"--scale {item!r}: want TERM=K1,K2,... with TERM one of {terms}")
-        grid[name] = ks
-    return grid
-
-
 def price(rows: list[dict], meta: dict, scales: dict[str, float], temperature_per_s: float) -> dict[str, float]:
     """Reward per second alive, the mean over robots, of each row ("<lane>|<gait>") under the scales and T."""
     import torch
 
-    from apt_warp.eval.replay import recompose_steps
+    from apt_warp.eval.replay import recompose_steps, term_scale_vector
 
-    scale = torch.ones(len(meta["terms"]))
-    for name, k in scales.items():
-        scale[meta["terms"].index(name)] = k
+    scale = term_scale_vector(scales, meta["terms"])
     composed = torch.as_tensor(meta["composed"])
     out = {}
     for r in rows:
@@ -125,8 +109,10 @@ def main() -> int:
             p.error(f"not found: {f}")
     if any(not t > 0 for t in args.temperatures):
         p.error(f"--temperatures must be > 0, got {args.temperatures}")
+    from experiments.gait_reward_terms import parse_term_values
+
+    grid = parse_term_values(p, args.scale, many=True)
     meta, rows = load_steps(args.steps)
-    grid = parse_scale_grid(p, args.scale, meta["terms"])
     smeta, srows = load_steps(args.standing) if args.standing else (None, None)
     if smeta is not None and smeta["terms"] != meta["terms"]:
         p.error("--standing was recorded with other reward terms than --steps")

@@ -98,20 +98,26 @@ def preference_rows(rows: list[dict]) -> list[dict]:
     return out
 
 
-def parse_term_scales(p: argparse.ArgumentParser, items: list[str]) -> dict[str, float]:
+def parse_term_values(p: argparse.ArgumentParser, items: list[str], many: bool = False) -> dict[str, list[float]]:
+    """``--scale`` items TERM=K (``many``: TERM=K1,K2,...) as {term: [K, ...]}; ``p.error`` where TERM is no reward
+    term or a K no number."""
     from kernels.rewards import TERM_INDEX
 
-    scales = {}
+    out = {}
     for item in items:
-        name, sep, value = item.partition("=")
+        name, sep, values = item.partition("=")
         try:
-            k = float(value)
+            ks = [float(v) for v in values.split(",")]
         except ValueError:
-            k = None
-        if not sep or k is None or name not in TERM_INDEX:
-            p.error(f"--scale {item!r}: want TERM=K with TERM one of {list(TERM_INDEX)}")
-        scales[name] = k
-    return scales
+            ks = []
+        if not sep or not ks or (len(ks) > 1 and not many) or name not in TERM_INDEX:
+            p.error(f"--scale {item!r}: want {'TERM=K1,K2,...' if many else 'TERM=K'} with TERM one of {list(TERM_INDEX)}")
+        out[name] = ks
+    return out
+
+
+def parse_term_scales(p: argparse.ArgumentParser, items: list[str]) -> dict[str, float]:
+    return {name: ks[0] for name, ks in parse_term_values(p, items).items()}
 
 
 def main() -> int:

@@ -29,7 +29,7 @@ class RewardTally:
         import torch
 
         from apt_warp.env.rewards import compose_reward
-        from kernels.rewards import NUM_REWARD_TERMS, TERM_INDEX
+        from kernels.rewards import NUM_REWARD_TERMS
 
         self._env = env
         self.alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
@@ -39,22 +39,17 @@ class RewardTally:
         self._compose = compose_reward
         self.temperatures_per_s = tuple(float(t) for t in temperatures_per_s)
         self.recomposed = torch.zeros(env.num_envs, len(self.temperatures_per_s), device=env.device)
-        unknown = set(term_scales or {}) - set(TERM_INDEX)
-        if unknown:
-            raise ValueError(f"term_scales: no reward term {sorted(unknown)}; the terms: {list(TERM_INDEX)}")
         self.term_scales = dict(term_scales or {})
-        self._scale = torch.ones(NUM_REWARD_TERMS, device=env.device)
-        for name, k in self.term_scales.items():
-            self._scale[TERM_INDEX[name]] = float(k)
-        self._kept: list | None = [] if keep_steps else None
+        self._scale = term_scale_vector(self.term_scales, device=env.device)
+        self._kept: list | None = [] if keep_steps else None  # on the env's device: no copy in the step loop
 
     def steps(self):
-        """The kept steps' weighted terms [S, N, K] (``keep_steps=True``)."""
+        """The kept steps' weighted terms [S, N, K] on the CPU (``keep_steps=True``)."""
         import torch
 
         if self._kept is None:
             raise ValueError("RewardTally(keep_steps=True) keeps the steps")
-        return torch.stack(self._kept) if self._kept else torch.zeros(0, *self.terms.shape)
+        return torch.stack(self._kept).cpu() if self._kept else torch.zeros(0, *self.terms.shape)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -72,9 +67,10 @@ class RewardTally:
         # a done world's sums were reset in step(): its last terms are lost, and it is frozen anyway
         ok = (self.alive & ~done).float()
         weighted = env.b.episode_sums - before
-        self.terms += weighted * ok.view(-1, 1)
+        live = weighted * ok.view(-1, 1)
+        self.terms += live
         if self._kept is not None:
-            self._kept.append((weighted * ok.view(-1, 1)).cpu())
+            self._kept.append(live)
         scaled = weighted * self._scale if self.term_scales else weighted
         for j, t in enumerate(self.temperatures_per_s):
             self.recomposed[:, j] += self._compose(scaled, env.composed_terms, "exp", t, env.cfg.policy_dt_s) * ok
@@ -82,6 +78,23 @@ class RewardTally:
         self.ret += rew * self.alive.float()
         self.alive &= ~done
         return obs, rew, done, extras
+
+
+def term_scale_vector(term_scales: dict[str, float], terms: list[str] | None = None, device="cpu"):
+    """[K] in the order of ``terms`` (default: ``REWARD_TERMS``'): each named term's scale, 1 for the others;
+    ValueError for a name that is not among them."""
+    import torch
+
+    from kernels.rewards import REWARD_TERMS
+
+    names = [t for t, _w in REWARD_TERMS] if terms is None else list(terms)
+    unknown = set(term_scales) - set(names)
+    if unknown:
+        raise ValueError(f"term_scales: no reward term {sorted(unknown)}; the terms: {names}")
+    scale = torch.ones(len(names), device=device)
+    for name, k in term_scales.items():
+        scale[names.index(name)] = float(k)
+    return scale
 
 
 def recompose_steps(steps, composed, temperature_per_s: float, policy_dt_s: float, scale=None):
